@@ -12,9 +12,7 @@ trajectories.json (the last forward and reset trajectories, for `srrl plot traje
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-from collections import deque
 from typing import Any, Literal
 
 import numpy as np
@@ -25,7 +23,8 @@ from ..rl.agents import make_agent
 from ..rl.config import SACConfig
 from ..rl.replay import ExampleBuffer, ReplayBuffer
 from ..rl.trainer import TrainConfig, _success_examples, flat, make_env, space_dims
-from .machine import MachineConfig, Role, SRRLMachine, StepEvent, Verdict
+from .loop import SRRLLoop, abort_score, run_seeds
+from .machine import MachineConfig, Role, Transition
 
 log = logging.getLogger(__name__)
 
@@ -59,18 +58,10 @@ class SRRLRunConfig(TrainConfig):
         )
 
 
-@dataclasses.dataclass
-class Phase:
-    """The trajectory of the phase in progress (one forward or reset episode), for Fig. 5."""
-
-    role: str
-    bay_x: float
-    poses: list[list[float]] = dataclasses.field(default_factory=list)
-    end: str = ""
-
-
 class SRRLTrainer:
-    """Envs, both agents, both buffers, the machine; one `step` executes at most one env step."""
+    """Envs, both agents, both buffers and the shared `SRRLLoop`; the loop's `Backend` in-process:
+    the env is the robot, the agents act and learn in this process, hard resets are acked at once.
+    `step` executes at most one env step."""
 
     def __init__(self, run: SRRLRunConfig, forward_cfg: SACConfig, reset_cfg: SACConfig | None):
         if run.framework == "srrl" and reset_cfg is None:
@@ -79,8 +70,7 @@ class SRRLTrainer:
             raise ValueError(f"reset agent must be ebsac or lnt, got {reset_cfg.agent!r}")
         self.run, self.forward_cfg = run, forward_cfg
         self.reset_cfg = reset_cfg if run.framework == "srrl" else None
-        seeds = [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(run.seed).spawn(7)]
-        self.seeds = seeds
+        self.seeds = seeds = run_seeds(run.seed)
         # The machine counts phase steps; the env must not truncate on its own.
         self.env = make_env(run.env_id, {**run.env_kwargs, "step_limit": None})
         self.eval_env = make_env(run.env_id, run.env_kwargs)
@@ -97,24 +87,32 @@ class SRRLTrainer:
                 self.reset_cfg.replay_size, obs_dim, self.act_dim, seeds[3]
             )
         self.examples: ExampleBuffer | None = None
-        self.rng = np.random.default_rng(seeds[4])  # warm-up actions and the retry noise
-        self.machine = SRRLMachine(run.machine_config())
-        self.obs = np.zeros(obs_dim, np.float32)
-        self.info: dict[str, Any] = {}
-        self.episode_return = 0.0
-        self.phase: Phase | None = None
-        self.trajectories = {r: deque(maxlen=run.trajectories_kept) for r in ("forward", "reset")}
+        lnt = self.reset_cfg is not None and self.reset_cfg.agent == "lnt"
+        self.loop = SRRLLoop(run, self.act_dim, forward_cfg.warmup_steps, lnt, self)
+
+    @property
+    def machine(self):
+        return self.loop.machine
+
+    @property
+    def trajectories(self):
+        return self.loop.trajectories
+
+    @property
+    def steps(self) -> int:
+        return self.loop.steps
 
     # --- lifecycle -------------------------------------------------------------------------------
     def start(self) -> None:
-        obs, self.info = self.env.reset(seed=self.seeds[0])
+        obs, info = self.env.reset(seed=self.seeds[0])
         self.eval_env.reset(seed=self.seeds[1])
         if self.reset_cfg is not None and self.reset_cfg.agent == "ebsac":
             s_star = _success_examples(self.env, self.reset_cfg, self.buffers[Role.FORWARD].obs_dim)
             self.examples = ExampleBuffer(s_star, self.seeds[5])
-        self.obs = flat(obs)
-        self.machine.start(self.obs)
-        self._begin_phase()
+        self.loop.start(flat(obs), info)
+
+    def step(self) -> None:
+        self.loop.step()
 
     def state_dict(self) -> dict[str, Any]:
         """Everything to continue exactly: agents, buffers, RNG, the machine and its counters,
@@ -123,9 +121,7 @@ class SRRLTrainer:
             "agents": {r.value: a.state_dict() for r, a in self.agents.items()},
             "buffers": {r.value: b.state_dict() for r, b in self.buffers.items()},
             "examples": None if self.examples is None else self.examples.state_dict(),
-            "rng": self.rng.bit_generator.state,
-            "machine": self.machine,  # plain Python objects: pickled as they are
-            "loop": (self.obs, self.info, self.phase, self.trajectories),
+            **self.loop.state_dict(),  # rng, machine (plain Python objects), loop
             "envs": (self.env, self.eval_env),
         }
 
@@ -137,109 +133,45 @@ class SRRLTrainer:
         if state["examples"] is not None:
             self.examples = ExampleBuffer(state["examples"]["observations"])
             self.examples.load_state_dict(state["examples"])
-        self.rng.bit_generator.state = state["rng"]
-        self.machine = state["machine"]
-        self.obs, self.info, self.phase, self.trajectories = state["loop"]
+        self.loop.load_state_dict(state)
         self.env, self.eval_env = state["envs"]
 
-    @property
-    def steps(self) -> int:
-        return self.machine.counters.executed_steps
+    # --- the Backend of the loop -----------------------------------------------------------------
+    def reset_robot(self) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.env.reset()  # simulation: the "operator" resets at once
+        return flat(obs), info
 
-    def step(self) -> None:
-        """Advance the machine by one decision: a hard reset, an abort, or one executed step."""
-        m = self.machine
-        if m.role is Role.HOLD:  # simulation: the "operator" resets at once
-            obs, self.info = self.env.reset()
-            self.obs = flat(obs)
-            bridge = m.hard_reset_done(self.obs)
-            if bridge is not None:
-                self._store(bridge)
-            self._begin_phase()
-            return
-        role = m.role
-        action = self._act(role)
-        if role is Role.FORWARD and m.abort_check_needed(bool(self.info.get("in_reset_set"))):
-            verdict = m.judge(self._score(action), retried=False, action=action)
-            if verdict is Verdict.RETRY:
-                noise = self.rng.normal(0.0, self.run.abort_noise_std, self.act_dim)
-                action = np.clip(action + noise, -1.0, 1.0).astype(np.float32)
-                verdict = m.judge(self._score(action), retried=True, action=action)
-            if verdict is Verdict.ABORT:  # not executed; RESET takes over from this state
-                self._end_phase("abort")
-                self._begin_phase()
-                return
+    def step_robot(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
         next_obs, reward, terminated, _, info = self.env.step(self.amap(action))
-        next_obs, reward, self.info = flat(next_obs), float(reward), info
-        violation = bool(terminated)  # the charging bay terminates on violations only
-        in_t = bool(info.get("in_reset_set", False))
-        lnt = self.reset_cfg is not None and self.reset_cfg.agent == "lnt"
-        reset_reward = (-1.0 if violation else self.run.lnt_reset_reward * in_t) if lnt else None
-        if self.phase is not None and "pose" in info:
-            self.phase.poses.append([float(v) for v in np.asarray(info["pose"])[:2]])
-        out = m.step(
-            StepEvent(self.obs, action, reward, next_obs, violation, in_t, info, reset_reward)
-        )
-        for transition in out.transitions:
-            self._store(transition)
-        self._learn(out.trains)
-        self.obs = next_obs
-        if out.role is not role:
-            self._end_phase(
-                out.hard_reset.value
-                if out.hard_reset
-                else ("soft_reset" if role is Role.RESET else "step_limit")
-            )
-            if out.role is not Role.HOLD:
-                self._begin_phase()
+        return flat(next_obs), float(reward), bool(terminated), info
 
-    # --- pieces ----------------------------------------------------------------------------------
-    def _act(self, role: Role) -> np.ndarray:
-        agent = self.agents[role]
-        c = self.machine.counters
-        if role is Role.FORWARD and c.forward_steps < self.forward_cfg.warmup_steps:
-            return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
-        return agent.act(self.obs)  # the reset agent acts with its policy from the start
+    def act(self, role: Role, obs: np.ndarray) -> np.ndarray:
+        return self.agents[role].act(obs)
 
-    def _score(self, action: np.ndarray) -> float:
-        """R(s, a) ∈ [0, 1] of the reset agent's target critics (Eq. 8): EBSAC's
-        (mean Q̄ + 1)/(K_ex + 1); LNT's with K = its reward in T over (1 − γ)."""
-        agent = self.agents[Role.RESET]
-        obs = torch.as_tensor(self.obs, device=agent.device).unsqueeze(0)
-        act = torch.as_tensor(action, device=agent.device).unsqueeze(0)
-        if hasattr(agent, "reset_score"):
-            return float(agent.reset_score(obs, act)[0])
-        k = self.run.lnt_reset_reward / (1.0 - agent.config.gamma)
-        return float((agent.q_value(obs, act)[0] + 1.0) / (k + 1.0))
+    def score(self, obs: np.ndarray, action: np.ndarray) -> float:
+        return abort_score(self.agents[Role.RESET], obs, action, self.run.lnt_reset_reward)
 
-    def _store(self, t) -> None:
-        self.buffers[Role(t.role)].add(
-            t.obs, t.action, t.reward, t.next_obs, float(t.done), float(self.info.get("cost", 0.0))
-        )
+    def store(self, t: Transition, cost: float) -> None:
+        self.buffers[Role(t.role)].add(t.obs, t.action, t.reward, t.next_obs, float(t.done), cost)
 
-    def _learn(self, role: Role) -> None:
-        """Only the role that executed the step trains, once past its warm-up (SPEC §3)."""
-        agent, buffer = self.agents[role], self.buffers[role]
-        c = self.machine.counters
-        done_steps = c.forward_steps if role is Role.FORWARD else c.reset_steps
-        if done_steps < agent.config.warmup_steps or len(buffer) < agent.config.batch_size:
-            return
-        for _ in range(agent.config.utd):
-            kwargs = {}
-            if role is Role.RESET and self.examples is not None:
-                ex = self.examples.sample(agent.config.batch_size)
-                kwargs["examples"] = torch.from_numpy(ex).to(agent.device)
-            agent.update(buffer.sample(agent.config.batch_size).to_torch(agent.device), **kwargs)
+    def learn(self, role: Role, role_steps: int) -> None:
+        learn_step(self.agents[role], self.buffers[role], role_steps, self.examples)
 
-    def _begin_phase(self) -> None:
-        role = self.machine.role
-        bay_x = float(self.info.get("bay_x", getattr(self.env.unwrapped, "bay_x", 0.0)))
-        self.phase = Phase(role.value, bay_x)
-        if "pose" in self.info:
-            self.phase.poses.append([float(v) for v in np.asarray(self.info["pose"])[:2]])
+    def flush(self) -> None:
+        pass
 
-    def _end_phase(self, end: str) -> None:
-        if self.phase is not None and self.phase.role in self.trajectories:
-            self.phase.end = end
-            self.trajectories[self.phase.role].append(dataclasses.asdict(self.phase))
-        self.phase = None
+
+def learn_step(agent, buffer: ReplayBuffer, role_steps: int, examples: ExampleBuffer | None) -> int:
+    """One executed step's learning for its role (SPEC §3): L updates once past the warm-up and
+    with a full batch stored; EBSAC also samples S*. Returns the updates done. The learner service
+    calls exactly this."""
+    cfg = agent.config
+    if role_steps < cfg.warmup_steps or len(buffer) < cfg.batch_size:
+        return 0
+    for _ in range(cfg.utd):
+        kwargs = {}
+        if examples is not None and cfg.agent == "ebsac":
+            ex = examples.sample(cfg.batch_size)
+            kwargs["examples"] = torch.from_numpy(ex).to(agent.device)
+        agent.update(buffer.sample(cfg.batch_size).to_torch(agent.device), **kwargs)
+    return cfg.utd

@@ -22,6 +22,8 @@ from ..networks import Actor
 from ..optim import make_optimizer
 from ..replay import TorchBatch
 
+ACT_SEED_OFFSET = 7_919  # the acting generator's seed is the agent's seed + this
+
 
 def resolve_device(name: str) -> torch.device:
     """`auto`: CUDA if present, else CPU; anything else is passed to torch.device."""
@@ -44,8 +46,11 @@ class Agent:
         self.config = config
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.device = resolve_device(config.device)
-        # One generator for all of the agent's sampling (actions, subsets, τ): checkpointed.
+        # One generator for the learner's sampling (a′, subsets, τ) and one for acting, so that
+        # an actor process and a learner process draw what one in-process agent draws: both
+        # checkpointed. Acting runs on the CPU (actors are CPU processes next to the robot).
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        self.act_generator = torch.Generator().manual_seed(seed + ACT_SEED_OFFSET)
         self._init_rng = torch.Generator().manual_seed(seed + 1)  # for weight init only
         scheme = "lecun" if config.init == "public" else "torch"
         with torch.random.fork_rng(devices=[]):
@@ -101,11 +106,12 @@ class Agent:
         x = torch.as_tensor(np.asarray(obs, np.float32), device=self.device)
         single = x.dim() == 1
         x = x.unsqueeze(0) if single else x
-        a = (
-            self.actor.deterministic(x)
-            if deterministic
-            else self.actor.sample(x, self.generator)[0]
-        )
+        if deterministic:
+            a = self.actor.deterministic(x)
+        else:  # the noise is drawn on the CPU from the acting generator (device-independent)
+            mean, log_std = self.actor(x)
+            eps = torch.randn(mean.shape, generator=self.act_generator).to(mean.device)
+            a = torch.tanh(mean + log_std.exp() * eps)  # = Actor.sample's action
         a = a.cpu().numpy()
         return a[0] if single else a
 
@@ -141,13 +147,20 @@ class Agent:
         return dict(zip(values, numbers, strict=True))
 
     # --- weights out and in ----------------------------------------------------------------------
-    def policy_state(self) -> dict[str, Any]:
-        """What an actor process needs: the actor's weights (on CPU) and their version."""
-        weights = {k: v.detach().cpu().clone() for k, v in self.actor.state_dict().items()}
-        return {"actor": weights, "version": self.updates}
+    def policy_state(self, with_critic_target: bool = False) -> dict[str, Any]:
+        """What an actor process needs: the actor's weights (on CPU) and their version; the
+        reset role's actor also scores actions (Eq. 8), which needs the target critics."""
+        nets = ["actor"] + (["critic_target"] if with_critic_target else [])
+        state: dict[str, Any] = {"version": self.updates}
+        for name in nets:
+            module = self.nets[name]
+            state[name] = {k: v.detach().cpu().clone() for k, v in module.state_dict().items()}
+        return state
 
     def load_policy_state(self, state: dict[str, Any]) -> None:
         self.actor.load_state_dict(state["actor"])
+        if "critic_target" in state:
+            self.nets["critic_target"].load_state_dict(state["critic_target"])
         self.updates = int(state["version"])
 
     def state_dict(self) -> dict[str, Any]:
@@ -159,6 +172,7 @@ class Agent:
             "optims": {k: o.state_dict() for k, o in self.optims.items()},
             "log_alpha": self.log_alpha.detach().clone(),
             "generator": self.generator.get_state(),
+            "act_generator": self.act_generator.get_state(),
             "updates": self.updates,
         }
 
@@ -175,4 +189,6 @@ class Agent:
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
         self.generator.set_state(state["generator"].cpu())  # a CPU tensor, even for CUDA
+        if "act_generator" in state:  # checkpoints from before the split have none
+            self.act_generator.set_state(state["act_generator"].cpu())
         self.updates = int(state["updates"])

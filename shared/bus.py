@@ -1,0 +1,196 @@
+"""The Zenoh bus: the only module that imports zenoh (SPEC §4's measured facts applied here).
+
+    bus = Bus("learner-forward", session_config("peer", connect=["tcp/127.0.0.1:7447"]))
+    inbox = bus.subscribe(keys.transitions("forward"))      # callbacks only enqueue
+    pub = bus.publisher(keys.weights("forward"), "weights"); pub.wait_matching(5.0)
+    reply = bus.request(keys.act("forward"), encode(msg), timeout=1.0)   # bytes or None
+    bus.close()                                             # on every exit path
+
+Sessions come from `session_config` alone: peers on loopback (multicast scouting off, endpoints
+pinned, gossip meshes peers that connect to one pinned endpoint), or clients of a router across
+machines. Transitions and control use BLOCK congestion control (DROP loses up to 30 % of a burst);
+weights go out at low priority and are received latest-wins (a ring of 1).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, Literal
+
+import zenoh
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["peer", "client", "router"]
+_CLASSES = {  # what each kind of traffic needs (SPEC §4)
+    "data": dict(congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.DATA),
+    "control": dict(
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        priority=zenoh.Priority.INTERACTIVE_HIGH,
+        express=True,
+    ),
+    "weights": dict(
+        congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.DATA_LOW
+    ),
+    "heartbeat": dict(
+        congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.BACKGROUND
+    ),
+}
+
+
+def session_config(
+    mode: Mode, listen: list[str] | None = None, connect: list[str] | None = None
+) -> zenoh.Config:
+    """The one way a session is configured: `mode`, pinned endpoints, no multicast scouting."""
+    if mode not in ("peer", "client", "router"):
+        raise ValueError(f"zenoh mode must be peer, client or router, got {mode!r}")
+    for endpoint in [*(listen or []), *(connect or [])]:
+        if "/" not in endpoint:
+            raise ValueError(f"endpoint must look like tcp/HOST:PORT, got {endpoint!r}")
+    if mode == "client" and not connect:
+        raise ValueError("a zenoh client needs --connect ENDPOINT (the router)")
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(list(listen or [])))
+    config.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+    if mode != "client":  # keep trying the pinned endpoint while the other side starts
+        config.insert_json5("connect/timeout_ms", "-1")
+    return config
+
+
+class Publisher:
+    def __init__(self, pub: Any):
+        self._pub = pub
+
+    def put(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+    @property
+    def matching(self) -> bool:
+        return bool(self._pub.matching_status.matching)  # the status object itself is truthy
+
+    def wait_matching(self, timeout: float, stop: threading.Event | None = None) -> bool:
+        """Messages published before a subscriber matches are lost: wait for one."""
+        deadline = time.monotonic() + timeout
+        while not self.matching:
+            if time.monotonic() > deadline or (stop is not None and stop.is_set()):
+                return False
+            time.sleep(0.005)
+        return True
+
+
+class Query:
+    """A received query, answered later from the main loop (callbacks only enqueue)."""
+
+    def __init__(self, query: Any):
+        self._query = query
+        self.key = str(query.key_expr)
+        self.payload = b"" if query.payload is None else query.payload.to_bytes()
+
+    def reply(self, payload: bytes) -> None:
+        try:
+            self._query.reply(self._query.key_expr, payload)
+        finally:
+            self._query.drop()  # finalises the query: the asker stops waiting for more
+
+
+class Bus:
+    """One process's session: publishers, inboxes, queryables, requests, liveliness, heartbeat."""
+
+    def __init__(self, name: str, config: zenoh.Config, alive_key: str | None = None):
+        self.name = name
+        self.session = zenoh.open(config)
+        self._entities: list[Any] = []
+        self._closed = False
+        if alive_key is not None:
+            self._entities.append(self.session.liveliness().declare_token(alive_key))
+
+    def publisher(self, key: str, kind: str = "data") -> Publisher:
+        pub = self.session.declare_publisher(key, **_CLASSES[kind])
+        self._entities.append(pub)
+        return Publisher(pub)
+
+    def subscribe(
+        self, key: str, inbox: queue.SimpleQueue | None = None, tag: Any = None
+    ) -> queue.SimpleQueue:
+        """Every sample on `key` goes into `inbox` as (tag, key, payload bytes)."""
+        inbox = queue.SimpleQueue() if inbox is None else inbox
+
+        def on_sample(sample: Any) -> None:
+            inbox.put((tag, str(sample.key_expr), sample.payload.to_bytes()))
+
+        self._entities.append(self.session.declare_subscriber(key, on_sample))
+        return inbox
+
+    def subscribe_latest(self, key: str) -> Callable[[], bytes | None]:
+        """A ring of 1 (weights): returns a function giving the newest payload or None."""
+        sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
+        self._entities.append(sub)
+
+        def latest() -> bytes | None:
+            sample = sub.try_recv()
+            return None if sample is None else sample.payload.to_bytes()
+
+        return latest
+
+    def queryable(self, key: str, inbox: queue.SimpleQueue, tag: Any = None) -> None:
+        """Every query on `key` goes into `inbox` as (tag, key, Query)."""
+
+        def on_query(query: Any) -> None:
+            q = Query(query)
+            inbox.put((tag, q.key, q))
+
+        self._entities.append(self.session.declare_queryable(key, on_query))
+
+    def request(self, key: str, payload: bytes, timeout: float) -> bytes | None:
+        """One query round trip: the first good reply's bytes, or None (no answer in time)."""
+        replies = self.session.get(key, payload=payload, timeout=timeout)
+        for reply in replies:
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+            log.warning("%s: error reply on %s: %s", self.name, key, reply.err)
+        return None
+
+    def watch_alive(self, key: str, on_change: Callable[[str, bool], None]) -> None:
+        """Liveliness of every process matching `key` (with history: the ones already up)."""
+
+        def on_sample(sample: Any) -> None:
+            on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self.session.liveliness().declare_subscriber(key, on_sample, history=True)
+        self._entities.append(sub)
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (an open one hangs the process at exit)."""
+        if self._closed:
+            return
+        self._closed = True
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except Exception as err:  # already gone with a broken session: closing matters more
+                log.debug("%s: undeclare failed: %s", self.name, err)
+        self.session.close()
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        self.close()
+
+
+def run_router(listen: list[str], stop: threading.Event) -> None:
+    """A Python session in router mode (no zenohd binary is needed): routes for clients."""
+    bus = Bus("router", session_config("router", listen=listen))
+    try:
+        log.info("zenoh router listening on %s", ", ".join(listen))
+        while not stop.wait(0.5):
+            pass
+    finally:
+        bus.close()
