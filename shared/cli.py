@@ -331,6 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .cli_srrl import add_plot
 
     add_plot(sub)
+    from .up import add_up
+
+    add_up(sub)
     return parser
 
 

@@ -13,6 +13,18 @@ log = logging.getLogger("srrl")
 
 RESET_AGENTS = ("ebsac", "lnt")
 _FLAGGED = ("framework", "env_id", "env_kwargs", "steps", "seed")  # set by flags, not --set
+# `--profile small` in SRRL runs also shortens the warm-ups, the phases and the abort threshold,
+# so that a few hundred steps (the `srrl up` demo, the services' tests) show learning, soft and
+# hard resets and early aborts; --set overrides each. The paper profile keeps SPEC §3's numbers.
+SMALL_RUN = {
+    "forward_step_limit": 100,
+    "reset_step_limit": 50,
+    "abort_min_reset_steps": 100,
+    "log_every": 100,
+    "eval_every": 1000,
+    "checkpoint_every": 1000,
+}
+SMALL_AGENT = {"forward": {"warmup_steps": 100}, "reset": {"warmup_steps": 50}}
 
 
 def is_srrl_run(folder: Path) -> bool:
@@ -81,11 +93,16 @@ def resolve_srrl(args: argparse.Namespace, settings: dict[str, Any]):
         if args.agent is not None:
             raise UsageError("SRRL runs name their agents with --forward and --reset, not --agent")
         forward_name = args.forward or ("dredq" if args.framework == "srrl" else "sac")
+        small = args.profile == "small"
+        if small:
+            run_sets = {**SMALL_RUN, **run_sets}
+            forward_sets = {**SMALL_AGENT["forward"], **forward_sets}
+            reset_sets = {**SMALL_AGENT["reset"], **reset_sets}
         forward = _agent(forward_name, args.profile, forward_sets, "forward")
         reset = None
         if args.framework == "srrl":
             reset = _agent(args.reset or "ebsac", args.profile, reset_sets, "reset")
-        elif args.reset is not None or reset_sets:
+        elif args.reset is not None or (reset_sets and not small):
             raise UsageError("--framework external has no reset agent: drop --reset")
         env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
         env_kwargs.update(_key_values(args.env_set, "--env-set"))

@@ -24,7 +24,7 @@ _NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 def check_name(kind: str, value: str) -> str:
     """A robot id, role or prefix: letters, digits, '_' and '-' only (no '/', '*', '$')."""
-    if not isinstance(value, str) or not _NAME.match(value):
+    if not isinstance(value, str) or not _NAME.fullmatch(value):
         raise ValueError(f"{kind} must be 1–64 letters, digits, '_' or '-', got {value!r}")
     return value
 

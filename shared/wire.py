@@ -28,7 +28,9 @@ MAX_MESSAGE_BYTES = 64 << 20  # weights of the paper-size agents are ~10 MB; not
 MAX_SMALL_BYTES = 4 << 20  # every message but Weights and Examples
 MAX_ARRAY_ELEMENTS = 16 << 20
 MAX_TEXT = 4096
+MAX_RANK = 8
 DTYPES = ("float32", "float64", "int64", "bool")
+_WIRE_DTYPES = {np.dtype(n).newbyteorder("<"): n for n in DTYPES}  # little-endian on the wire
 
 
 class WireError(ValueError):
@@ -68,10 +70,13 @@ class Map:
 
 def _encode_value(value: Any) -> Any:
     if isinstance(value, np.ndarray):
-        if value.dtype.name not in DTYPES:
-            raise TypeError(f"cannot send dtype {value.dtype}")
+        name = _WIRE_DTYPES.get(value.dtype)  # dtype.name is a slow Python property
+        if name is None:
+            if value.dtype.name not in DTYPES:
+                raise TypeError(f"cannot send dtype {value.dtype}")
+            value, name = value.astype(value.dtype.newbyteorder("<")), value.dtype.name
         arr = np.ascontiguousarray(value)
-        return {"dtype": arr.dtype.name, "shape": list(arr.shape), "data": arr.tobytes()}
+        return {"dtype": name, "shape": list(arr.shape), "data": arr.tobytes()}
     if isinstance(value, dict):
         return {str(k): _encode_value(v) for k, v in value.items()}
     if isinstance(value, np.generic):
@@ -93,12 +98,16 @@ def _array(name: str, raw: Any, spec: Arr) -> np.ndarray:
         raise WireError("bad_shape", f"{name}: shape {shape!r}")
     if spec.rank is not None and len(shape) != spec.rank:
         raise WireError("bad_shape", f"{name}: rank {len(shape)}, expected {spec.rank}")
+    if len(shape) > MAX_RANK:
+        raise WireError("bad_shape", f"{name}: rank {len(shape)} > {MAX_RANK}")
     count = math.prod(shape)
-    if count > MAX_ARRAY_ELEMENTS:
-        raise WireError("oversize", f"{name}: {count} elements")
-    if not isinstance(data, bytes) or len(data) != count * np.dtype(dtype).itemsize:
+    if count > MAX_ARRAY_ELEMENTS or max(shape, default=0) > MAX_ARRAY_ELEMENTS:
+        raise WireError("oversize", f"{name}: shape {shape}")
+    if not isinstance(data, bytes):
+        raise WireError("bad_array", f"{name}: data is {type(data).__name__}, not bytes")
+    if len(data) != count * np.dtype(dtype).itemsize:
         raise WireError("bad_shape", f"{name}: {len(data)} bytes do not hold shape {shape}")
-    arr = np.frombuffer(data, dtype=dtype).reshape(shape)
+    arr = np.frombuffer(data, dtype=np.dtype(dtype).newbyteorder("<")).reshape(shape)
     if spec.finite and arr.dtype.kind == "f" and not np.isfinite(arr).all():
         raise WireError("not_finite", f"{name}: NaN or inf")
     return arr
@@ -171,8 +180,13 @@ _OBS = Arr("float32", 1)
 _ACTION = Arr("float32", 1)
 
 
-@_message("command", kind=Num(str), action=Arr(optional=True), seed=Num(int, optional=True),
-          n_examples=Num(int))  # fmt: skip
+@_message(
+    "command",
+    kind=Num(str),
+    action=Arr(optional=True),
+    seed=Num(int, optional=True),
+    n_examples=Num(int),
+)
 class Command(Message):
     """Supervisor → robot. kind: `start` (first reset, with `seed`; `n_examples` success
     examples wanted), `step` (execute `action` ∈ [−1, 1]^A once), `reset` (a hard reset was
@@ -188,9 +202,17 @@ class Command(Message):
     KINDS: ClassVar[tuple[str, ...]] = ("start", "step", "reset", "hold")
 
 
-@_message("observation", MAX_MESSAGE_BYTES, kind=Num(str), obs=_OBS, reward=Num(float),
-          terminated=Num(bool), info=Map(), examples=Arr("float32", 2, optional=True),
-          deadman=Num(int))  # fmt: skip
+@_message(
+    "observation",
+    MAX_MESSAGE_BYTES,
+    kind=Num(str),
+    obs=_OBS,
+    reward=Num(float),
+    terminated=Num(bool),
+    info=Map(),
+    examples=Arr("float32", 2, optional=True),
+    deadman=Num(int),
+)
 class Observation(Message):
     """Robot → supervisor: the state after command `seq` (kind echoes the command's), the step's
     reward and termination, the `info` fields the machine needs (collision, in_reset_set, cost,
@@ -207,9 +229,20 @@ class Observation(Message):
     deadman: int = 0
 
 
-@_message("transitions", obs=Arr(rank=2), action=Arr(rank=2), reward=Arr(), next_obs=Arr(rank=2),
-          done=Arr(), cost=Arr(), policy_version=Arr("int64"), role=Num(str), train=Num(bool),
-          role_steps=Num(int), reply=Num(bool))  # fmt: skip
+@_message(
+    "transitions",
+    obs=Arr(rank=2),
+    action=Arr(rank=2),
+    reward=Arr(),
+    next_obs=Arr(rank=2),
+    done=Arr(),
+    cost=Arr(),
+    policy_version=Arr("int64"),
+    role=Num(str),
+    train=Num(bool),
+    role_steps=Num(int),
+    reply=Num(bool),
+)
 class Transitions(Message):
     """Supervisor → learner of `role`: rows to store in order (seq numbers the messages of one
     role), then, if `train`, the executed step's L updates; `role_steps` is the role's executed
@@ -239,8 +272,14 @@ class Examples(Message):
     observations: np.ndarray
 
 
-@_message("learner_ack", role=Num(str), updates=Num(int), weights_version=Num(int),
-          replay_size=Num(int), error=Num(str, optional=True))  # fmt: skip
+@_message(
+    "learner_ack",
+    role=Num(str),
+    updates=Num(int),
+    weights_version=Num(int),
+    replay_size=Num(int),
+    error=Num(str, optional=True),
+)
 class LearnerAck(Message):
     """Learner → supervisor: transitions (or examples) `seq` are stored and their updates done."""
 
@@ -253,8 +292,14 @@ class LearnerAck(Message):
     error: str | None = None
 
 
-@_message("weights", MAX_MESSAGE_BYTES, role=Num(str), version=Num(int),
-          tensors=Map(Arr(rank=None), max_items=512), config_digest=Num(str))  # fmt: skip
+@_message(
+    "weights",
+    MAX_MESSAGE_BYTES,
+    role=Num(str),
+    version=Num(int),
+    tensors=Map(Arr(rank=None), max_items=512),
+    config_digest=Num(str),
+)
 class Weights(Message):
     """Learner → actors: what acting needs (policy; the reset role adds its target critics),
     `version` = the learner's update count when they were taken."""
@@ -278,8 +323,7 @@ class ActRequest(Message):
     min_version: int = 0
 
 
-@_message("act_reply", action=Arr(optional=True), version=Num(int),
-          error=Num(str, optional=True))  # fmt: skip
+@_message("act_reply", action=Arr(optional=True), version=Num(int), error=Num(str, optional=True))
 class ActReply(Message):
     """Actor → supervisor: the action (None with `error`) and the weights version behind it."""
 
@@ -301,8 +345,9 @@ class ScoreRequest(Message):
     min_version: int = 0
 
 
-@_message("score_reply", score=Num(float, optional=True), version=Num(int),
-          error=Num(str, optional=True))  # fmt: skip
+@_message(
+    "score_reply", score=Num(float, optional=True), version=Num(int), error=Num(str, optional=True)
+)
 class ScoreReply(Message):
     robot: str
     seq: int
@@ -345,17 +390,21 @@ def decode(raw: bytes | bytearray | memoryview, *expected: type[Message]) -> Mes
         raise WireError("undecodable", f"top level is {type(body).__name__}, not a map")
     if body.get("v") != SCHEMA_VERSION:
         raise WireError("schema_version", f"v={body.get('v')!r}, expected {SCHEMA_VERSION}")
-    cls = REGISTRY.get(body.get("type"))  # type: ignore[arg-type]
+    type_name = body.get("type")
+    cls = REGISTRY.get(type_name) if isinstance(type_name, str) else None
     if cls is None or (expected and cls not in expected):
         names = ", ".join(t.TYPE for t in expected)
-        raise WireError("unexpected_type", f"type {body.get('type')!r}, expected {names}")
+        raise WireError("unexpected_type", f"type {type_name!r}, expected {names}")
+    if len(raw) > cls.MAX_BYTES:
+        raise WireError("oversize", f"{cls.TYPE}: {len(raw)} bytes > {cls.MAX_BYTES}")
     unknown = set(body) - set(cls.FIELDS) - {"v", "type"}
     if unknown:
-        raise WireError("bad_field", f"{cls.TYPE}: unknown fields {sorted(unknown)}")
+        raise WireError("bad_field", f"{cls.TYPE}: unknown fields {sorted(map(repr, unknown))}")
     values = {}
     for name, spec in cls.FIELDS.items():
         if name not in body:
             if getattr(spec, "optional", False):
+                values[name] = None
                 continue
             raise WireError("bad_field", f"{cls.TYPE}: missing {name}")
         values[name] = _field(name, body[name], spec)

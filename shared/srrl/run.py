@@ -134,30 +134,14 @@ def train_srrl(
         )
 
     c = tr.machine.counters
-    seen_episodes = c.forward_episodes
+    lines = StepLines(metrics, run, c)
     try:
         while tr.steps < run.steps:
             before = tr.steps
             tr.step()
             if tr.steps == before:
                 continue  # a hard reset or an abort: no executed step
-            while seen_episodes < c.forward_episodes:  # one line per finished forward episode
-                metrics.write(
-                    "episode",
-                    tr.steps,
-                    role="forward",
-                    **{"return": c.forward_returns[seen_episodes]},
-                )
-                seen_episodes += 1
-            if tr.steps % run.log_every == 0:
-                metrics.progress(
-                    tr.steps,
-                    run.steps,
-                    _updates(tr),
-                    c.forward_returns[-5:],
-                    {"hard_resets": float(c.hard_resets)},
-                )
-                metrics.write("counters", tr.steps, **c.snapshot())
+            lines.after_step(tr.steps, _updates(tr))
             if tr.steps % run.eval_every == 0:
                 report("eval", tr.eval_env)
             if tr.steps % run.checkpoint_every == 0:
@@ -169,6 +153,26 @@ def train_srrl(
     finally:
         metrics.close()
     return {"step": tr.steps, "wall_s": time.perf_counter() - started, **c.snapshot()}
+
+
+class StepLines:
+    """The `episode` and `counters` lines of metrics.jsonl after each executed step: written by
+    the in-process trainer and by the supervisor service alike, so their files can be compared."""
+
+    def __init__(self, metrics: files.MetricsWriter, run: SRRLRunConfig, counters: Any):
+        self.metrics, self.run, self.c = metrics, run, counters
+        self.seen = counters.forward_episodes
+
+    def after_step(self, steps: int, updates: int, total: int | None = None) -> None:
+        c = self.c
+        while self.seen < c.forward_episodes:  # one line per finished forward episode
+            ret = c.forward_returns[self.seen]
+            self.metrics.write("episode", steps, role="forward", **{"return": ret})
+            self.seen += 1
+        if steps % self.run.log_every == 0:
+            recent, hard = c.forward_returns[-5:], {"hard_resets": float(c.hard_resets)}
+            self.metrics.progress(steps, total or self.run.steps, updates, recent, hard)
+            self.metrics.write("counters", steps, **c.snapshot())
 
 
 def _updates(tr: SRRLTrainer) -> int:

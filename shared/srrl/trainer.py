@@ -165,13 +165,23 @@ def learn_step(agent, buffer: ReplayBuffer, role_steps: int, examples: ExampleBu
     """One executed step's learning for its role (SPEC §3): L updates once past the warm-up and
     with a full batch stored; EBSAC also samples S*. Returns the updates done. The learner service
     calls exactly this."""
-    cfg = agent.config
-    if role_steps < cfg.warmup_steps or len(buffer) < cfg.batch_size:
+    if not ready_to_learn(agent, buffer, role_steps):
         return 0
-    for _ in range(cfg.utd):
-        kwargs = {}
-        if examples is not None and cfg.agent == "ebsac":
-            ex = examples.sample(cfg.batch_size)
-            kwargs["examples"] = torch.from_numpy(ex).to(agent.device)
-        agent.update(buffer.sample(cfg.batch_size).to_torch(agent.device), **kwargs)
-    return cfg.utd
+    for _ in range(agent.config.utd):
+        update_once(agent, buffer, examples)
+    return agent.config.utd
+
+
+def ready_to_learn(agent, buffer: ReplayBuffer, role_steps: int) -> bool:
+    """Past the role's warm-up, with a full batch stored."""
+    cfg = agent.config
+    return role_steps >= cfg.warmup_steps and len(buffer) >= cfg.batch_size
+
+
+def update_once(agent, buffer: ReplayBuffer, examples: ExampleBuffer | None) -> dict[str, float]:
+    """One gradient update on a fresh replay batch (and, for EBSAC, a batch of S*)."""
+    cfg, kwargs = agent.config, {}
+    if examples is not None and cfg.agent == "ebsac":
+        ex = examples.sample(cfg.batch_size)
+        kwargs["examples"] = torch.from_numpy(ex).to(agent.device)
+    return agent.update(buffer.sample(cfg.batch_size).to_torch(agent.device), **kwargs)

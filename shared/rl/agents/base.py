@@ -163,6 +163,31 @@ class Agent:
             self.nets["critic_target"].load_state_dict(state["critic_target"])
         self.updates = int(state["version"])
 
+    def policy_arrays(self, with_critic_target: bool = False) -> dict[str, np.ndarray]:
+        """`policy_state` flattened for the wire: "actor.trunk.0.weight" → float32 array."""
+        state = self.policy_state(with_critic_target)
+        return {
+            f"{net}.{name}": t.numpy()
+            for net, tensors in state.items()
+            if net != "version"
+            for name, t in tensors.items()
+        }
+
+    def load_policy_arrays(self, arrays: dict[str, np.ndarray], version: int) -> None:
+        """The inverse of `policy_arrays`; names or shapes that do not fit raise ValueError."""
+        state: dict[str, Any] = {"version": version}
+        for key, value in arrays.items():
+            net, _, name = key.partition(".")
+            if net not in ("actor", "critic_target") or not name:
+                raise ValueError(f"unexpected weights entry {key!r}")
+            state.setdefault(net, {})[name] = torch.from_numpy(np.array(value, copy=True))
+        if "actor" not in state:
+            raise ValueError("weights carry no actor")
+        try:
+            self.load_policy_state(state)
+        except RuntimeError as err:  # missing/unexpected keys or shape mismatch
+            raise ValueError(f"weights do not fit this agent: {err}") from None
+
     def state_dict(self) -> dict[str, Any]:
         """Everything to continue exactly: networks, targets, optimisers, α, RNG, counters."""
         return {

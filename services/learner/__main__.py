@@ -1,0 +1,8 @@
+"""`python -m services.learner`."""
+
+import sys
+
+from .service import main
+
+if __name__ == "__main__":
+    sys.exit(main())

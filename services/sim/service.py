@@ -1,0 +1,189 @@
+"""The simulated robot: the env of one robot, stepped only by the supervisor's commands.
+
+Subscribes `srrl/<robot>/cmd`, answers every command with one Observation on `srrl/<robot>/obs`
+(seq = the command's). A command already executed is not executed again: its Observation is
+sent again (the supervisor resends after a timeout). In `realtime` pacing a step is applied on
+the next control tick (every dt) and the deadman stops the robot when no command came within
+`--deadline-periods` control periods: on this simulator "stopped" means the simulation does not
+advance (a real robot's driver brakes to a halt); each miss is counted and logged. The contract a
+real robot's driver must meet: docs/robot-driver.md.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import time
+from typing import Any
+
+import numpy as np
+
+from shared.keys import Keys
+from shared.service import (
+    Beat,
+    env_dims,
+    install_stop,
+    main_guard,
+    open_bus,
+    resolve_run,
+    service_parser,
+    setup_logging,
+)
+from shared.wire import Command, Decoder, Observation, encode
+
+log = logging.getLogger("srrl.sim")
+
+INFO_KEYS = (
+    "collision",
+    "out_of_bounds",
+    "in_reset_set",
+    "cost",
+    "pose",
+    "target_pose",
+    "bay_x",
+    "v",
+    "beta",
+    "delta_x",
+    "delta_y",
+    "delta_theta",
+    "delta_v",
+)
+
+
+def wire_info(info: dict[str, Any]) -> dict[str, Any]:
+    """The env's info as plain values (bools, floats, lists of floats) for the Observation."""
+    out: dict[str, Any] = {}
+    for key in INFO_KEYS:
+        if key not in info:
+            continue
+        value = info[key]
+        if isinstance(value, bool | np.bool_):
+            out[key] = bool(value)
+        elif np.ndim(value) == 0:
+            out[key] = float(value)
+        else:
+            out[key] = [float(v) for v in np.asarray(value, np.float64).ravel()]
+    return out
+
+
+class SimRobot:
+    """The command handler; pure apart from the env (no clock: the service paces it)."""
+
+    def __init__(self, robot: str, env: Any, amap: Any):
+        self.robot, self.env, self.amap = robot, env, amap
+        self.last_seq = -1
+        self.last_reply: bytes | None = None
+        self.obs: np.ndarray | None = None
+        self.info: dict[str, Any] = {}
+        self.deadman = 0
+        self.steps = 0
+
+    def handle(self, cmd: Command) -> bytes:
+        if cmd.seq <= self.last_seq and self.last_reply is not None:
+            return self.last_reply  # a resend: never execute a command twice
+        reward, terminated, examples = 0.0, False, None
+        if cmd.kind == "start":
+            obs, info = self.env.reset(seed=cmd.seed)
+            if cmd.n_examples > 0:
+                examples = np.asarray(
+                    self.env.unwrapped.sample_success_examples(cmd.n_examples), np.float32
+                ).reshape(cmd.n_examples, -1)
+        elif cmd.kind == "reset":
+            obs, info = self.env.reset()
+        elif cmd.kind == "step":
+            if self.obs is None or cmd.action is None:
+                raise ValueError("step before start, or without an action")
+            obs, reward, terminated, _, info = self.env.step(self.amap(cmd.action))
+            self.steps += 1
+        elif cmd.kind == "hold":
+            if self.obs is None:
+                raise ValueError("hold before start")
+            obs, info = self.obs, self.info
+        else:
+            raise ValueError(f"unknown command kind {cmd.kind!r}")
+        self.obs = np.asarray(obs, np.float32).reshape(-1)
+        self.info = info
+        reply = Observation(
+            self.robot,
+            cmd.seq,
+            cmd.kind,
+            self.obs,
+            float(reward),
+            bool(terminated),
+            wire_info(info),
+            examples,
+            self.deadman,
+        )
+        self.last_seq, self.last_reply = cmd.seq, encode(reply)
+        return self.last_reply
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = service_parser("srrl-sim", "One robot's simulator: steps only on supervisor commands.")
+    p.add_argument(
+        "--deadline-periods",
+        type=float,
+        default=2.0,
+        help="realtime deadman: no command within this many periods → stop (2)",
+    )
+    args = p.parse_args(argv)
+    return main_guard(lambda: serve(args), "sim")
+
+
+def serve(args: Any) -> int:
+    spec = resolve_run(args, "sim")
+    setup_logging(args.log_level, spec.name)
+    _, _, amap, env = env_dims(spec.run)
+    dt = float(getattr(env.unwrapped, "cfg", None).dt) if hasattr(env.unwrapped, "cfg") else 0.05
+    realtime, deadline = spec.pacing == "realtime", args.deadline_periods * dt
+    keys, stop, decoder = Keys(args.robot, args.prefix), install_stop(), Decoder()
+    robot = SimRobot(args.robot, env, amap)
+    bus = open_bus(args, spec.name, keys)
+    try:
+        inbox = bus.subscribe(keys.cmd())
+        pub = bus.publisher(keys.obs(), "control")
+        beat = Beat(bus, keys, spec)
+        log.info("robot %s ready (%s pacing, dt %.3f s)", args.robot, spec.pacing, dt)
+        last_obs_at = None  # when the newest Observation went out (realtime)
+        while not stop.is_set():
+            stats = {"steps": robot.steps, "deadman": robot.deadman, "dropped": decoder.total}
+            beat.tick(stats)
+            try:
+                _, key, raw = inbox.get(timeout=min(deadline, 0.1) if realtime else 0.1)
+            except queue.Empty:
+                late = last_obs_at is not None and time.monotonic() - last_obs_at > deadline
+                if realtime and late and robot.obs is not None:
+                    robot.deadman += 1  # zero command: the robot stops (here: time stands)
+                    log.warning(
+                        "deadman: no command within %.0f ms (#%d)",
+                        deadline * 1e3,
+                        robot.deadman,
+                    )
+                    last_obs_at = time.monotonic()
+                continue
+            cmd = decoder(raw, Command, source=key)
+            if cmd is None:
+                continue
+            if cmd.robot != args.robot:
+                log.error("command for robot %r on robot %s's key: ignored", cmd.robot, args.robot)
+                continue
+            if realtime and cmd.kind == "step" and last_obs_at is not None:
+                wait = last_obs_at + dt - time.monotonic()  # applied on the next control tick
+                if wait > 0:
+                    time.sleep(wait)
+            try:
+                reply = robot.handle(cmd)
+            except (ValueError, RuntimeError) as err:  # the supervisor resends, then holds
+                log.error("command %d (%s) refused: %s", cmd.seq, cmd.kind, err)
+                continue
+            if not pub.matching:
+                pub.wait_matching(2.0, stop)
+            pub.put(reply)
+            # Held on purpose (a hard reset or the end of a run): no deadline runs while held.
+            last_obs_at = None if cmd.kind == "hold" else time.monotonic()
+        beat.tick({"steps": robot.steps, "deadman": robot.deadman}, force=True)
+    finally:
+        bus.close()
+        env.close()
+    log.info("stopped after %d steps (%d deadman stops)", robot.steps, robot.deadman)
+    return 0

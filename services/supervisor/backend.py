@@ -1,0 +1,253 @@
+"""The SRRL loop's Backend over the bus: the robot, the actors and the learners as processes.
+
+The loop (shared/srrl/loop.py) calls it exactly as it calls the in-process trainer: reset_robot,
+step_robot, act, score, store, learn, flush. Commands carry a sequence number and are resent
+until the robot answers that number (the robot never executes one twice). Lockstep: transitions
+go as queries and the learner answers after its L updates with its weights version; the next
+action request asks the actor for at least that version. Realtime: transitions are published
+(BLOCK) and nobody waits for the learner. No answer from an actor raises `NoReply`: the
+supervisor then stops the robot (fail safe), it never guesses an action.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import queue
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from shared.bus import Bus
+from shared.keys import Keys
+from shared.srrl.machine import Role, Transition
+from shared.wire import (
+    ActReply,
+    ActRequest,
+    Command,
+    Decoder,
+    Examples,
+    LearnerAck,
+    Observation,
+    ScoreReply,
+    ScoreRequest,
+    Transitions,
+    encode,
+)
+
+log = logging.getLogger("srrl.supervisor")
+
+
+class NoReply(RuntimeError):
+    """A process did not answer in time: the robot must be stopped, not guessed for."""
+
+
+class Stopped(RuntimeError):
+    """The supervisor was asked to stop while waiting."""
+
+
+class RemoteBackend:
+    def __init__(
+        self,
+        bus: Bus,
+        keys: Keys,
+        pacing: str,
+        dt: float,
+        act_dim: int,
+        stop: threading.Event,
+        decoder: Decoder,
+        board: Any,
+    ):
+        self.act_dim = act_dim
+        self.bus, self.keys, self.stop, self.decoder, self.board = bus, keys, stop, decoder, board
+        self.lockstep = pacing == "lockstep"
+        self.dt = dt
+        self.obs_inbox = bus.subscribe(keys.obs())
+        self.cmd_pub = bus.publisher(keys.cmd(), "control")
+        self.tr_pub = {r: bus.publisher(keys.transitions(r), "data") for r in ("forward", "reset")}
+        self.cmd_seq = 0
+        self.seq = {"forward": 0, "reset": 0}
+        self.expected = {"forward": 0, "reset": 0}  # weights versions the actors must hold
+        self.pending: dict[str, list[tuple[Transition, float, int]]] = {"forward": [], "reset": []}
+        self.train: dict[str, int | None] = {"forward": None, "reset": None}
+        self.acted_version = -1  # the weights behind this step's action; -1: warm-up
+        self.versions = {"forward": -1, "reset": -1}
+        self.latency_ms: list[float] = []  # observation received → next command sent
+        self._obs_at: float | None = None
+        self.missed = 0  # requests that got no answer
+        self.deadman = 0
+
+    # --- the robot ---------------------------------------------------------------------------
+    def command(self, kind: str, timeout: float, **fields: Any) -> Observation:
+        """Send a command and wait for the robot's Observation of it (resent until answered)."""
+        self.cmd_seq += 1
+        raw = encode(Command(self.keys.robot, self.cmd_seq, kind, **fields))
+        if not self.cmd_pub.matching and not self.cmd_pub.wait_matching(timeout, self.stop):
+            raise NoReply("no robot is subscribed to the command key")
+        if self._obs_at is not None and kind == "step":
+            self.latency_ms.append((time.monotonic() - self._obs_at) * 1e3)
+            self.latency_ms = self.latency_ms[-20_000:]
+        tries = 0
+        while True:
+            self.cmd_pub.put(raw)
+            obs = self._wait_obs(self.cmd_seq, timeout)
+            if obs is not None:
+                self._obs_at = time.monotonic()
+                self.deadman = obs.deadman
+                return obs
+            tries += 1
+            self.missed += 1
+            log.warning(
+                "robot did not answer command %d (%s) in %.1f s: resending (#%d)",
+                self.cmd_seq,
+                kind,
+                timeout,
+                tries,
+            )
+
+    def _wait_obs(self, seq: int, timeout: float) -> Observation | None:
+        deadline = time.monotonic() + timeout
+        while True:
+            if self.stop.is_set():
+                raise Stopped()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            try:
+                _, key, raw = self.obs_inbox.get(timeout=min(left, 0.1))
+            except queue.Empty:
+                continue
+            msg = self.decoder(raw, Observation, source=key)
+            if msg is not None and msg.seq == seq and msg.robot == self.keys.robot:
+                return msg
+
+    @property
+    def robot_timeout(self) -> float:
+        return 5.0 if self.lockstep else max(0.5, 4 * self.dt)
+
+    def start_robot(self, seed: int, n_examples: int) -> Observation:
+        return self.command("start", self.robot_timeout, seed=seed, n_examples=n_examples)
+
+    def hold(self) -> None:
+        """Zero command: the robot stops and stays (sent when a reply is missing)."""
+        with contextlib.suppress(NoReply):
+            self.command("hold", self.robot_timeout)
+
+    def reset_robot(self) -> tuple[np.ndarray, dict[str, Any]]:
+        obs = self.command("reset", self.robot_timeout)
+        return np.array(obs.obs), obs.info
+
+    def step_robot(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
+        a = np.asarray(action, np.float32)
+        obs = self.command("step", self.robot_timeout, action=a)
+        return np.array(obs.obs), obs.reward, obs.terminated, obs.info
+
+    # --- the actors ----------------------------------------------------------------------------
+    def _ask(self, key: str, msg: Any, reply_type: type, what: str) -> Any:
+        timeout = 60.0 if self.lockstep else 2 * self.dt
+        raw = self.bus.request(key, encode(msg), timeout=timeout)
+        reply = None if raw is None else self.decoder(raw, reply_type, source=key)
+        if reply is None or reply.error is not None:
+            self.missed += 1
+            why = "no answer" if reply is None else reply.error
+            raise NoReply(f"{what}: {why}")
+        return reply
+
+    def act(self, role: Role, obs: np.ndarray) -> np.ndarray:
+        r = role.value
+        req = ActRequest(
+            self.keys.robot,
+            self.cmd_seq,
+            r,
+            np.asarray(obs, np.float32),
+            self.expected[r] if self.lockstep else 0,
+        )
+        reply: ActReply = self._ask(self.keys.act(r), req, ActReply, f"{r} actor")
+        if reply.action is None or reply.action.shape != (self.act_dim,):
+            raise NoReply(f"{r} actor sent no action")
+        self.acted_version = self.versions[r] = reply.version
+        return np.clip(reply.action, -1.0, 1.0).astype(np.float32)
+
+    def score(self, obs: np.ndarray, action: np.ndarray) -> float:
+        req = ScoreRequest(
+            self.keys.robot,
+            self.cmd_seq,
+            np.asarray(obs, np.float32),
+            np.asarray(action, np.float32),
+            self.expected["reset"] if self.lockstep else 0,
+        )
+        reply: ScoreReply = self._ask(self.keys.score(), req, ScoreReply, "reset actor score")
+        return float(reply.score)
+
+    # --- the learners --------------------------------------------------------------------------
+    def store(self, t: Transition, cost: float) -> None:
+        # The executed row comes first and carries the version that acted; bridging rows -1.
+        self.pending[Role(t.role).value].append((t, cost, self.acted_version))
+        self.acted_version = -1
+
+    def learn(self, role: Role, role_steps: int) -> None:
+        self.train[role.value] = role_steps
+
+    def flush(self) -> None:
+        try:
+            for role in ("forward", "reset"):
+                if self.pending[role]:
+                    self._deliver(role, self.pending[role], self.train[role])
+        finally:
+            self.pending = {"forward": [], "reset": []}
+            self.train = {"forward": None, "reset": None}
+            self.acted_version = -1
+
+    def _deliver(self, role: str, rows: list, role_steps: int | None) -> None:
+        self.seq[role] += 1
+        ts = [t for t, _, _ in rows]
+        msg = Transitions(
+            self.keys.robot,
+            self.seq[role],
+            np.stack([np.asarray(t.obs, np.float32) for t in ts]),
+            np.stack([np.asarray(t.action, np.float32) for t in ts]),
+            np.array([t.reward for t in ts], np.float32),
+            np.stack([np.asarray(t.next_obs, np.float32) for t in ts]),
+            np.array([float(t.done) for t in ts], np.float32),
+            np.array([c for _, c, _ in rows], np.float32),
+            np.array([v for _, _, v in rows], np.int64),
+            role,
+            role_steps is not None,
+            role_steps or 0,
+            self.lockstep,
+        )
+        raw = encode(msg)
+        if not self.lockstep:
+            pub = self.tr_pub[role]
+            if not pub.matching and not pub.wait_matching(5.0, self.stop):
+                log.warning("no %s learner subscribed: transitions %d are lost", role, msg.seq)
+            pub.put(raw)
+            return
+        while True:  # lockstep: the learner answers after the step's updates
+            if self.stop.is_set():
+                raise Stopped()
+            answer = self.bus.request(self.keys.transitions(role), raw, timeout=600.0)
+            ack = None if answer is None else self.decoder(answer, LearnerAck, source=role)
+            if ack is not None and ack.seq == msg.seq:
+                break
+            self.missed += 1
+            log.warning("%s learner did not acknowledge transitions %d: resending", role, msg.seq)
+            time.sleep(0.5)
+        if ack.error is not None:
+            raise RuntimeError(f"{role} learner refused transitions {msg.seq}: {ack.error}")
+        self.expected[role] = ack.weights_version
+        self.board.learner_ack(role, ack)
+
+    def send_examples(self, observations: np.ndarray) -> None:
+        msg = Examples(self.keys.robot, 1, np.asarray(observations, np.float32))
+        while True:
+            if self.stop.is_set():
+                raise Stopped()
+            answer = self.bus.request(self.keys.examples("reset"), encode(msg), timeout=10.0)
+            ack = None if answer is None else self.decoder(answer, LearnerAck, source="examples")
+            if ack is not None:
+                return
+            log.warning("the reset learner did not acknowledge S*: resending")
+            time.sleep(0.5)

@@ -1,0 +1,274 @@
+"""`srrl up` — the whole system as separate processes — and `srrl router`.
+
+    srrl up --max-steps 300 --profile small --auto-ack     # all here, peers on loopback
+    srrl up --side learner --listen tcp/0.0.0.0:7447      # GPU host: a router + the learners
+    srrl up --side robot --connect tcp/gpu:7447 --auto-ack  # robot host: sim, actors, supervisor
+
+Each child is its own command (`python -m services.learner --role forward …`: `ps` shows who is
+who, and each can be started alone with the same flags), logs to OUT/logs/<name>.log, and gets
+the run flags unchanged, so every process resolves the same configuration (the supervisor
+compares their digests). On one machine the supervisor listens on a pinned loopback endpoint and
+the others connect to it as peers (no router); across machines every process is a client of a
+router (`--listen` starts one here, `--connect` names one elsewhere). Ctrl-C or SIGTERM stops the
+children (supervisor first: it holds the robot) within 10 s, exit 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+from .service import add_run_args
+
+log = logging.getLogger("srrl.up")
+
+STOP_WAIT_S = 8.0
+PROGRESS_S = 2.0
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def local_endpoint(endpoint: str) -> str:
+    """tcp/0.0.0.0:7447 → tcp/127.0.0.1:7447: where processes on this host connect."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if host in ("0.0.0.0", "[::]", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
+
+
+def run_flags(args: argparse.Namespace) -> list[str]:
+    """The run configuration flags, passed unchanged to every child."""
+    flags = ["--pacing", args.pacing, "--framework", args.framework, "--profile", args.profile]
+    flags += ["--seed", str(args.seed), "--robot", args.robot, "--prefix", args.prefix]
+    for name in ("forward", "reset", "env"):
+        if getattr(args, name):
+            flags += [f"--{name}", getattr(args, name)]
+    for pair in args.set:
+        flags += ["--set", pair]
+    for pair in args.env_set:
+        flags += ["--env-set", pair]
+    return [*flags, "--log-level", args.log_level]
+
+
+def plan(args: argparse.Namespace, out: Path) -> list[tuple[str, list[str]]]:
+    """(name, command) of every child, in start order; the router first, the supervisor last."""
+    py, flags, children = [sys.executable, "-m"], run_flags(args), []
+    with_reset = args.framework == "srrl"
+    roles = ["forward", "reset"] if with_reset else ["forward"]
+    if args.listen:
+        children.append(("router", [*py, "shared.cli", "router", "--listen", args.listen]))
+        bus = ["--mode", "client", "--connect", local_endpoint(args.listen)]
+        hub = bus
+    elif args.connect:
+        bus = hub = ["--mode", "client", "--connect", args.connect]
+    else:  # one machine: peers meshed through the supervisor's pinned loopback endpoint
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        bus = ["--mode", "peer", "--connect", endpoint, "--listen", "tcp/127.0.0.1:0"]
+        hub = ["--mode", "peer", "--listen", endpoint]
+    if args.side in ("all", "learner"):
+        for role in roles:
+            extra = ["--device", args.device] if args.device else []
+            extra += ["--out", str(out)]
+            children.append(
+                (f"learner-{role}", [*py, "services.learner", "--role", role, *bus, *flags, *extra])
+            )
+    if args.side in ("all", "robot"):
+        children.append((f"sim-{args.robot}", [*py, "services.sim", *bus, *flags]))
+        for role in roles:
+            children.append(
+                (
+                    f"actor-{role}-{args.robot}",
+                    [*py, "services.actor", "--role", role, *bus, *flags],
+                )
+            )
+        sup = [*py, "services.supervisor", *hub, *flags, "--max-steps", str(args.max_steps)]
+        sup += ["--out", str(out), "--http-host", args.http_host]
+        sup += ["--http-port", str(args.http_port)] + (["--auto-ack"] if args.auto_ack else [])
+        children.append((f"supervisor-{args.robot}", sup))
+    return children
+
+
+class Children:
+    def __init__(self, log_dir: Path):
+        self.log_dir = log_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, command: list[str]) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.log_dir / f"{name}.log", "ab") as out:
+            self.procs[name] = subprocess.Popen(
+                command,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,  # our signals reach them in the order we choose
+            )
+        log.info("started %s (pid %d)", name, self.procs[name].pid)
+
+    def dead(self) -> list[tuple[str, int]]:
+        return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
+
+    def stop(self) -> None:
+        """SIGTERM the supervisor first (it holds the robot), then the rest; SIGKILL stragglers."""
+        order = sorted(self.procs, key=lambda n: (not n.startswith("supervisor"), n == "router"))
+        deadline = time.monotonic() + STOP_WAIT_S
+        for name in order:
+            proc = self.procs[name]
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                if name.startswith("supervisor"):
+                    _wait(proc, min(4.0, deadline - time.monotonic()))
+        for name in order:
+            proc = self.procs[name]
+            if not _wait(proc, deadline - time.monotonic()):
+                log.warning("%s did not stop in time: killed (its stacks: its log)", name)
+                proc.send_signal(signal.SIGUSR1)  # faulthandler: where it hangs, into its log
+                _wait(proc, 0.5)
+                proc.kill()
+                proc.wait(2.0)
+
+
+def _wait(proc: subprocess.Popen, seconds: float) -> bool:
+    try:
+        proc.wait(timeout=max(0.05, seconds))
+        return True
+    except subprocess.TimeoutExpired:
+        return False
+
+
+def progress_line(status: dict[str, Any]) -> str:
+    c = status.get("counters") or {}
+    ret = c.get("forward_return_mean_last100")
+    share = c.get("soft_reset_share_last100")
+    parts = [f"step {status.get('steps', 0)}", f"mode {status.get('mode', '?')}"]
+    parts.append(f"return {ret:.2f}" if ret is not None else "return -")
+    parts.append(f"hard resets {status.get('hard_resets', 0)}")
+    parts.append(f"soft share {share:.2f}" if share is not None else "soft share -")
+    for role, s in status.get("learner", {}).items():
+        parts.append(f"{role}: {s['updates_per_s']:.0f} upd/s v{s['weights_version']}")
+    for role, s in status.get("actors", {}).items():
+        parts.append(f"actor {role} v{s['weights_version']}")
+    return " | ".join(parts)
+
+
+def fetch_status(url: str) -> dict[str, Any] | None:
+    try:
+        with urllib.request.urlopen(url, timeout=1.0) as response:
+            return json.loads(response.read())
+    except (OSError, ValueError):
+        return None
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    if args.side != "all" and not (args.connect or args.listen):
+        log.error("--side %s runs on two machines: give --listen ENDPOINT or --connect", args.side)
+        return 2
+    if args.connect and args.listen:
+        log.error("give --listen (start a router here) or --connect (use one), not both")
+        return 2
+    if args.http_port == 0:
+        args.http_port = free_port()
+    out = args.out or Path("runs") / time.strftime(f"up-{args.side}-%Y%m%d-%H%M%S")
+    if (out / "metrics.jsonl").exists():
+        log.error("%s already holds a run: pick another --out", out)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    children = Children(out / "logs")
+    url = f"http://{'127.0.0.1' if args.http_host == '0.0.0.0' else args.http_host}"
+    url += f":{args.http_port}/api/status"
+    code = 0
+    try:
+        for name, command in plan(args, out):
+            children.start(name, command)
+        if args.side != "learner":
+            log.info("status: %s   (logs: %s)", url, out / "logs")
+        last = 0.0
+        while not stop.wait(0.2):
+            dead = children.dead()
+            sup = [d for d in dead if d[0].startswith("supervisor")]
+            if sup:
+                code = sup[0][1]
+                log.info("the supervisor finished (exit %d)", code)
+                break
+            if dead:
+                name, rc = dead[0]
+                log.error("%s exited with %d (see %s)", name, rc, out / "logs" / f"{name}.log")
+                code = 1
+                break
+            if args.side != "learner" and time.monotonic() - last >= PROGRESS_S:
+                last = time.monotonic()
+                status = fetch_status(url)
+                if status is not None:
+                    log.info("%s", progress_line(status))
+    finally:
+        children.stop()
+    log.info("all processes stopped")
+    return code
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from .bus import run_router
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    run_router(args.listen or ["tcp/0.0.0.0:7447"], stop)
+    return 0
+
+
+def add_up(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("up", help="start the whole system (sim, actors, learners, supervisor)")
+    add_run_args(p)
+    p.add_argument("--max-steps", type=int, default=1_500_000, help="executed steps (1.5e6)")
+    p.add_argument("--out", type=Path, default=None, help="run folder (runs/up-…)")
+    p.add_argument("--robot", default="r0", help="robot id (r0)")
+    p.add_argument("--prefix", default="srrl", help="Zenoh key prefix (srrl)")
+    p.add_argument("--http-host", default="127.0.0.1", help="status API host (127.0.0.1)")
+    p.add_argument("--http-port", type=int, default=8080, help="status API port (8080; 0: any)")
+    p.add_argument("--auto-ack", action="store_true", help="simulation: ack hard resets at once")
+    p.add_argument(
+        "--side",
+        choices=("all", "robot", "learner"),
+        default="all",
+        help="all here, or the robot / learning side of a two-host setup",
+    )
+    p.add_argument(
+        "--listen",
+        default=None,
+        metavar="ENDPOINT",
+        help="start a router here on ENDPOINT (e.g. tcp/0.0.0.0:7447)",
+    )
+    p.add_argument(
+        "--connect",
+        default=None,
+        metavar="ENDPOINT",
+        help="the router to connect to (e.g. tcp/gpu-host:7447)",
+    )
+    p.add_argument("--device", default=None, help="the learners' device (their config: auto)")
+    p.set_defaults(func=cmd_up)
+    r = sub.add_parser("router", help="a Zenoh router (a Python session; no zenohd needed)")
+    r.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint(s) to listen on (tcp/0.0.0.0:7447)",
+    )
+    r.set_defaults(func=cmd_router)
