@@ -24,7 +24,10 @@ SMALL_RUN = {
     "eval_every": 1000,
     "checkpoint_every": 1000,
 }
-SMALL_AGENT = {"forward": {"warmup_steps": 100}, "reset": {"warmup_steps": 50}}
+SMALL_AGENT = {
+    "forward": {"warmup_steps": 100, "batch_size": 64},
+    "reset": {"warmup_steps": 50, "batch_size": 64},
+}
 
 
 def is_srrl_run(folder: Path) -> bool:

@@ -88,7 +88,8 @@ def plan(args: argparse.Namespace, out: Path) -> list[tuple[str, list[str]]]:
                 (f"learner-{role}", [*py, "services.learner", "--role", role, *bus, *flags, *extra])
             )
     if args.side in ("all", "robot"):
-        children.append((f"sim-{args.robot}", [*py, "services.sim", *bus, *flags]))
+        sim = [*py, "services.sim", *bus, *flags, "--out", str(out)]
+        children.append((f"sim-{args.robot}", sim))
         for role in roles:
             children.append(
                 (

@@ -15,6 +15,7 @@ import queue
 import time
 from typing import Any
 
+import numpy as np
 import torch
 
 from shared.keys import Keys
@@ -76,7 +77,7 @@ class Actor:
         if req.obs.shape != (self.agent.obs_dim,):
             return ActReply(req.robot, req.seq, None, self.version, f"obs shape {req.obs.shape}")
         self.served += 1
-        return ActReply(req.robot, req.seq, self.agent.act(req.obs), self.version)
+        return ActReply(req.robot, req.seq, self.agent.act(np.array(req.obs)), self.version)
 
     def score(self, req: ScoreRequest) -> ScoreReply:
         if req.obs.shape != (self.agent.obs_dim,) or req.action.shape != (self.agent.act_dim,):

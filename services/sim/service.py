@@ -11,9 +11,11 @@ real robot's driver must meet: docs/robot-driver.md.
 
 from __future__ import annotations
 
+import json
 import logging
 import queue
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -118,6 +120,18 @@ class SimRobot:
         return self.last_reply
 
 
+def latency_stats(ms: list[float]) -> dict[str, float]:
+    if not ms:
+        return {}
+    p50, p99 = np.percentile(ms, [50, 99])
+    return {
+        "latency_ms_p50": float(p50),
+        "latency_ms_p99": float(p99),
+        "latency_ms_max": max(ms),
+        "latency_n": len(ms),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     p = service_parser("srrl-sim", "One robot's simulator: steps only on supervisor commands.")
     p.add_argument(
@@ -125,6 +139,12 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=2.0,
         help="realtime deadman: no command within this many periods → stop (2)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for sim-<robot>.json at exit (steps, deadman, latency)",
     )
     args = p.parse_args(argv)
     return main_guard(lambda: serve(args), "sim")
@@ -144,9 +164,15 @@ def serve(args: Any) -> int:
         pub = bus.publisher(keys.obs(), "control")
         beat = Beat(bus, keys, spec)
         log.info("robot %s ready (%s pacing, dt %.3f s)", args.robot, spec.pacing, dt)
-        last_obs_at = None  # when the newest Observation went out (realtime)
+        last_obs_at = None  # when the newest Observation of a step went out
+        latency: list[float] = []  # ms from an Observation to the next step command, at the robot
         while not stop.is_set():
-            stats = {"steps": robot.steps, "deadman": robot.deadman, "dropped": decoder.total}
+            stats = {
+                "steps": robot.steps,
+                "deadman": robot.deadman,
+                "dropped": decoder.total,
+                **latency_stats(latency[-2000:]),
+            }
             beat.tick(stats)
             try:
                 _, key, raw = inbox.get(timeout=min(deadline, 0.1) if realtime else 0.1)
@@ -167,6 +193,8 @@ def serve(args: Any) -> int:
             if cmd.robot != args.robot:
                 log.error("command for robot %r on robot %s's key: ignored", cmd.robot, args.robot)
                 continue
+            if cmd.kind == "step" and last_obs_at is not None:
+                latency.append((time.monotonic() - last_obs_at) * 1e3)  # obs out → command in
             if realtime and cmd.kind == "step" and last_obs_at is not None:
                 wait = last_obs_at + dt - time.monotonic()  # applied on the next control tick
                 if wait > 0:
@@ -179,11 +207,22 @@ def serve(args: Any) -> int:
             if not pub.matching:
                 pub.wait_matching(2.0, stop)
             pub.put(reply)
-            # Held on purpose (a hard reset or the end of a run): no deadline runs while held.
-            last_obs_at = None if cmd.kind == "hold" else time.monotonic()
+            # The deadline runs while the robot drives: after a step, not while it stands (after
+            # start, a hard reset, or held on purpose).
+            last_obs_at = time.monotonic() if cmd.kind == "step" else None
         beat.tick({"steps": robot.steps, "deadman": robot.deadman}, force=True)
     finally:
         bus.close()
         env.close()
+        if args.out is not None:
+            summary = {
+                "steps": robot.steps,
+                "deadman": robot.deadman,
+                "pacing": spec.pacing,
+                "commands_latency_ms": latency_stats(latency),
+                "dropped": decoder.total,
+            }
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / f"{spec.name}.json").write_text(json.dumps(summary, indent=1))
     log.info("stopped after %d steps (%d deadman stops)", robot.steps, robot.deadman)
     return 0

@@ -161,7 +161,8 @@ def serve(args: Any) -> int:
         metrics = files.MetricsWriter(out)
         lines = StepLines(metrics, run, loop.machine.counters)
         log.info("running %d steps (%s pacing)", args.max_steps, spec.pacing)
-        control_loop(loop, backend, board, beat, lines, args.max_steps, stop, decoder)
+        decoders = (decoder, pump_decoder)
+        control_loop(loop, backend, board, beat, lines, args.max_steps, stop, decoders)
         write_trajectories(out, loop)
         summary = {
             "steps": loop.steps,
@@ -195,7 +196,7 @@ def control_loop(
     lines: StepLines,
     max_steps: int,
     stop: threading.Event,
-    decoder: Decoder,
+    decoders: tuple[Decoder, ...],
 ) -> None:
     c = loop.machine.counters
     while loop.steps < max_steps and not stop.is_set():
@@ -222,8 +223,9 @@ def control_loop(
             latency_ms_p50=float(np.percentile(lat, 50)) if lat else None,
             latency_ms_p99=float(np.percentile(lat, 99)) if lat else None,
         )
-        board.set_dropped({"supervisor": decoder.total})
-        beat.tick({"steps": loop.steps, "dropped": decoder.total})
+        dropped = sum(d.total for d in decoders)
+        board.set_dropped({"supervisor": dropped} if dropped else {})
+        beat.tick({"steps": loop.steps})
     if stop.is_set():
         log.info("stopped at step %d", loop.steps)
 

@@ -34,8 +34,8 @@ def run_seeds(seed: int) -> list[int]:
 def abort_score(agent: Any, obs: np.ndarray, action: np.ndarray, lnt_reset_reward: float) -> float:
     """R(s, a) ∈ [0, 1] of the reset agent's target critics (Eq. 8): EBSAC's
     (mean Q̄ + 1)/(K_ex + 1); LNT's with K = its reward in T over (1 − γ)."""
-    o = torch.as_tensor(np.asarray(obs, np.float32), device=agent.device).unsqueeze(0)
-    a = torch.as_tensor(np.asarray(action, np.float32), device=agent.device).unsqueeze(0)
+    o = torch.as_tensor(np.array(obs, np.float32), device=agent.device).unsqueeze(0)
+    a = torch.as_tensor(np.array(action, np.float32), device=agent.device).unsqueeze(0)
     if hasattr(agent, "reset_score"):
         return float(agent.reset_score(o, a)[0])
     k = lnt_reset_reward / (1.0 - agent.config.gamma)

@@ -1,0 +1,129 @@
+"""`srrl up` as a newcomer runs it, and the two-host setup, with real processes and Zenoh."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+
+import pytest
+
+from .helpers import SRRL, free_port, get_json, kill_group, start, stop
+
+SERVICES = {
+    "sim-r0",
+    "actor-forward-r0",
+    "actor-reset-r0",
+    "learner-forward",
+    "learner-reset",
+    "supervisor-r0",
+}
+
+
+@pytest.mark.timeout(240)
+def test_srrl_up_demo_runs_learns_and_exits_cleanly(tmp_path):
+    port, out = free_port(), tmp_path / "run"
+    cmd = [SRRL, "up", "--max-steps", "300", "--profile", "small", "--auto-ack"]
+    proc = start([*cmd, "--out", str(out), "--http-port", str(port)], tmp_path / "up.log")
+    seen_alive, answers, versions = set(), 0, []
+    try:
+        while proc.poll() is None:
+            status = get_json(f"http://127.0.0.1:{port}/api/status")
+            if status is not None:
+                answers += 1
+                seen_alive |= {n for n, s in status["services"].items() if s["alive"]}
+                versions.append(status["actors"].get("forward", {}).get("weights_version", 0))
+            time.sleep(0.2)
+        assert proc.wait(timeout=180) == 0, (tmp_path / "up.log").read_text()[-3000:]
+    finally:
+        kill_group(proc)
+    assert answers > 0, "/api/status never answered during the run"
+    assert seen_alive >= SERVICES - {"supervisor-r0"}, f"never seen alive: {SERVICES - seen_alive}"
+    assert max(versions) > min(versions), "the forward actor's weights version never rose"
+    for role in ("forward", "reset"):
+        learner = json.loads((out / f"learner-{role}.json").read_text())
+        assert learner["updates"] > 0, f"the {role} learner did not update"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 300
+    for name in ("config.yaml", "metrics.jsonl", "trajectories.json"):
+        assert (out / name).is_file()
+    log = (tmp_path / "up.log").read_text()
+    assert "all processes stopped" in log and "did not stop in time" not in log
+
+
+@pytest.mark.timeout(240)
+def test_two_hosts_router_learner_side_robot_side(tmp_path):
+    """A router, then the learning side and the robot side as separate commands; SIGTERM."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    run = ["--profile", "small", "--seed", "1"]
+    procs = []
+    try:
+        router = start([SRRL, "router", "--listen", endpoint], tmp_path / "router.log")
+        procs.append(router)
+        learners = start(
+            [
+                SRRL,
+                "up",
+                "--side",
+                "learner",
+                "--connect",
+                endpoint,
+                *run,
+                "--out",
+                str(tmp_path / "learning"),
+            ],
+            tmp_path / "learner.log",
+        )
+        procs.append(learners)
+        robot = start(
+            [
+                SRRL,
+                "up",
+                "--side",
+                "robot",
+                "--connect",
+                endpoint,
+                *run,
+                "--auto-ack",
+                "--max-steps",
+                "250",
+                "--out",
+                str(tmp_path / "robot"),
+                "--http-port",
+                str(free_port()),
+            ],
+            tmp_path / "robot.log",
+        )
+        procs.append(robot)
+        assert robot.wait(timeout=180) == 0, (tmp_path / "robot.log").read_text()[-3000:]
+        assert learners.poll() is None, (
+            "the learning side died: " + (tmp_path / "learner.log").read_text()[-2000:]
+        )
+        t0 = time.monotonic()
+        assert stop(learners) == 0
+        assert stop(router) == 0
+        assert time.monotonic() - t0 < 20
+    finally:
+        for p in procs:
+            kill_group(p)
+    trained = json.loads((tmp_path / "learning" / "learner-forward.json").read_text())
+    assert trained["updates"] > 0 and trained["replay_size"] > 0
+    assert json.loads((tmp_path / "robot" / "summary.json").read_text())["steps"] == 250
+
+
+@pytest.mark.timeout(60)
+def test_up_refuses_a_half_setup_with_a_clear_message(tmp_path):
+    res = subprocess.run(
+        [SRRL, "up", "--side", "robot"], capture_output=True, text=True, timeout=30
+    )
+    assert res.returncode == 2
+    assert "--listen" in res.stderr and "--connect" in res.stderr
+
+
+def test_every_service_has_help():
+    for name in ("srrl-sim", "srrl-actor", "srrl-learner", "srrl-supervisor"):
+        res = subprocess.run([SRRL + name[4:], "--help"], capture_output=True, text=True)
+        assert res.returncode == 0 and "--robot" in res.stdout, name
+    for sub in ("up", "router"):
+        res = subprocess.run([SRRL, sub, "--help"], capture_output=True, text=True)
+        assert res.returncode == 0 and "--listen" in res.stdout
