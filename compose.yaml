@@ -12,7 +12,7 @@
 # SRRL_PACING (realtime | lockstep), SRRL_PROFILE (paper | small), SRRL_SEED (0), SRRL_MAX_STEPS,
 # SRRL_RUN (the supervisor's run folder in the `runs` volume; must be new), SRRL_HTTP_PORT (8080),
 # SRRL_OPERATOR_TOKEN (the operator's ack token), SRRL_DEVICE (learners: auto | cpu | cuda),
-# SRRL_TAG (image tag).
+# SRRL_AUTO_ACK (1: simulation, the supervisor acknowledges hard resets itself), SRRL_TAG (image tag).
 #
 # Every process is a Zenoh *client* of the router: a router does not relay between peers. The run
 # configuration flags (--profile, --seed, --pacing, ...) must be the same in every command: each
@@ -59,7 +59,7 @@ services:
   sim:
     <<: *robot-side
     command: [
-      "srrl-sim", "--deadline-periods", "2",
+      "srrl-sim", "--deadline-periods", "2", "--out", "/app/runs/${SRRL_RUN:-run}",
       "--robot", "${SRRL_ROBOT:-r0}",
       "--mode", "client", "--connect", "${SRRL_ZENOH:-tcp/zenoh:7447}",
       "--pacing", "${SRRL_PACING:-realtime}", "--profile", "${SRRL_PROFILE:-paper}",
@@ -104,6 +104,7 @@ services:
     ]
     environment:
       SRRL_OPERATOR_TOKEN: ${SRRL_OPERATOR_TOKEN:-}
+      SRRL_AUTO_ACK: ${SRRL_AUTO_ACK:-}  # 1: simulation, hard resets acknowledged at once
     ports:
       - "${SRRL_HTTP_PORT:-8080}:${SRRL_HTTP_PORT:-8080}"
     healthcheck:  # /health answers 503 until every service is alive
@@ -123,6 +124,7 @@ services:
     profiles: ["learner"]
     command: [
       "srrl-learner", "--role", "forward", "--device", "${SRRL_DEVICE:-auto}",
+      "--out", "/app/runs/${SRRL_RUN:-run}",
       "--robot", "${SRRL_ROBOT:-r0}",
       "--mode", "client", "--connect", "${SRRL_ZENOH:-tcp/zenoh:7447}",
       "--pacing", "${SRRL_PACING:-realtime}", "--profile", "${SRRL_PROFILE:-paper}",
@@ -134,6 +136,7 @@ services:
     profiles: ["learner"]
     command: [
       "srrl-learner", "--role", "reset", "--device", "${SRRL_DEVICE:-auto}",
+      "--out", "/app/runs/${SRRL_RUN:-run}",
       "--robot", "${SRRL_ROBOT:-r0}",
       "--mode", "client", "--connect", "${SRRL_ZENOH:-tcp/zenoh:7447}",
       "--pacing", "${SRRL_PACING:-realtime}", "--profile", "${SRRL_PROFILE:-paper}",

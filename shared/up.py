@@ -42,6 +42,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def port_free(host: str, port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind((host, port))
+            return True
+        except OSError:
+            return False
+
+
 def local_endpoint(endpoint: str) -> str:
     """tcp/0.0.0.0:7447 → tcp/127.0.0.1:7447: where processes on this host connect."""
     proto, _, address = endpoint.partition("/")
@@ -160,8 +169,10 @@ def progress_line(status: dict[str, Any]) -> str:
     parts.append(f"return {ret:.2f}" if ret is not None else "return -")
     parts.append(f"hard resets {status.get('hard_resets', 0)}")
     parts.append(f"soft share {share:.2f}" if share is not None else "soft share -")
+    realtime = status.get("pacing") == "realtime"
     for role, s in status.get("learner", {}).items():
-        parts.append(f"{role}: {s['updates_per_s']:.0f} upd/s v{s['weights_version']}")
+        lag = f" lag {s['policy_lag_steps']:.1f} steps" if realtime else ""
+        parts.append(f"{role}: {s['updates_per_s']:.0f} upd/s v{s['weights_version']}{lag}")
     for role, s in status.get("actors", {}).items():
         parts.append(f"actor {role} v{s['weights_version']}")
     return " | ".join(parts)
@@ -184,6 +195,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         return 2
     if args.http_port == 0:
         args.http_port = free_port()
+    elif args.side != "learner" and not port_free(args.http_host, args.http_port):
+        log.error("port %d is in use: pass --http-port N (0: any free port)", args.http_port)
+        return 2
     out = args.out or Path("runs") / time.strftime(f"up-{args.side}-%Y%m%d-%H%M%S")
     if (out / "metrics.jsonl").exists():
         log.error("%s already holds a run: pick another --out", out)
@@ -220,7 +234,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                     log.info("%s", progress_line(status))
     finally:
         children.stop()
-    log.info("all processes stopped")
+    log.info("all processes stopped; run folder: %s", out)
     return code
 
 

@@ -192,6 +192,9 @@ def serve(args: Any) -> int:
                     "duplicates": learner.duplicates,
                     "dropped": decoder.total,
                     "policy_lag_updates": sum(lag) / len(lag) if lag else 0.0,
+                    "policy_lag_steps": sum(lag) / len(lag) / learner.agent.config.utd
+                    if lag
+                    else 0.0,
                     "examples": 0 if learner.examples is None else len(learner.examples),
                 }
             )

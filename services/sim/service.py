@@ -73,6 +73,7 @@ class SimRobot:
 
     def __init__(self, robot: str, env: Any, amap: Any):
         self.robot, self.env, self.amap = robot, env, amap
+        self.act_dim = int(np.prod(amap.space.shape))
         self.last_seq = -1
         self.last_reply: bytes | None = None
         self.obs: np.ndarray | None = None
@@ -95,6 +96,8 @@ class SimRobot:
         elif cmd.kind == "step":
             if self.obs is None or cmd.action is None:
                 raise ValueError("step before start, or without an action")
+            if cmd.action.shape != (self.act_dim,) or np.abs(cmd.action).max() > 1.0 + 1e-6:
+                raise ValueError(f"action must be {self.act_dim} numbers in [-1, 1]")
             obs, reward, terminated, _, info = self.env.step(self.amap(cmd.action))
             self.steps += 1
         elif cmd.kind == "hold":

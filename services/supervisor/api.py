@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 
 import uvicorn
 from fastapi import FastAPI
@@ -49,8 +50,14 @@ class HttpServer:
         self.thread = threading.Thread(target=self.server.run, name="http", daemon=True)
         self.url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{port}"
 
-    def start(self) -> None:
+    def start(self, timeout: float = 10.0) -> None:
+        """Serve, or raise ValueError when the port cannot be bound (uvicorn's thread ends)."""
         self.thread.start()
+        deadline = time.monotonic() + timeout
+        while not self.server.started:
+            if not self.thread.is_alive() or time.monotonic() > deadline:
+                raise ValueError(f"cannot serve HTTP on {self.url}: is the port in use?")
+            time.sleep(0.02)
 
     def stop(self) -> None:
         self.server.should_exit = True

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import queue
 import threading
 import time
@@ -51,7 +52,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--http-host", default="127.0.0.1", help="status API host (127.0.0.1)")
     p.add_argument("--http-port", type=int, default=8080, help="status API port (8080)")
     p.add_argument(
-        "--auto-ack", action="store_true", help="simulation: hard resets are acknowledged at once"
+        "--auto-ack",
+        action="store_true",
+        default=os.environ.get("SRRL_AUTO_ACK", "").lower() in ("1", "true", "yes"),
+        help="simulation: hard resets are acknowledged at once (or env SRRL_AUTO_ACK=1)",
     )
     p.add_argument(
         "--wait-services",

@@ -137,6 +137,7 @@ class StatusBoard:
                             int(beat.get("replay_size", 0)), ack.get("replay_size", 0)
                         ),
                         "policy_lag_updates": float(beat.get("policy_lag_updates", 0.0)),
+                        "policy_lag_steps": float(beat.get("policy_lag_steps", 0.0)),
                     }
                 actor = self._services.get(f"actor-{role}-{self.robot}", {}).get("stats", {})
                 if actor:

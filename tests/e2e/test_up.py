@@ -127,3 +127,25 @@ def test_every_service_has_help():
     for sub in ("up", "router"):
         res = subprocess.run([SRRL, sub, "--help"], capture_output=True, text=True)
         assert res.returncode == 0 and "--listen" in res.stdout
+
+
+@pytest.mark.timeout(180)
+def test_sigterm_stops_every_process_within_10_s_exit_0(tmp_path):
+    port, out = free_port(), tmp_path / "run"
+    cmd = [SRRL, "up", "--max-steps", "100000", "--profile", "small", "--auto-ack"]
+    proc = start([*cmd, "--out", str(out), "--http-port", str(port)], tmp_path / "up.log")
+    try:
+        url = f"http://127.0.0.1:{port}/api/status"
+        deadline = time.monotonic() + 120
+        while (get_json(url) or {}).get("steps", 0) < 50:
+            assert proc.poll() is None and time.monotonic() < deadline, "the run did not start"
+            time.sleep(0.2)
+        t0 = time.monotonic()
+        assert stop(proc, timeout=10.0) == 0
+        assert time.monotonic() - t0 < 10.0
+    finally:
+        kill_group(proc)
+    log = (tmp_path / "up.log").read_text()
+    assert "did not stop in time" not in log, log[-2000:]
+    for name in ("supervisor-r0", "sim-r0", "learner-forward", "actor-reset-r0"):
+        assert "stopped" in (out / "logs" / f"{name}.log").read_text(), name
