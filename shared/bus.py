@@ -109,7 +109,11 @@ class Bus:
         self._entities: list[Any] = []
         self._closed = False
         if alive_key is not None:
-            self._entities.append(self.session.liveliness().declare_token(alive_key))
+            try:
+                self._entities.append(self.session.liveliness().declare_token(alive_key))
+            except Exception:
+                self.session.close()  # an open session hangs the process at exit
+                raise
 
     def publisher(self, key: str, kind: str = "data") -> Publisher:
         pub = self.session.declare_publisher(key, **_CLASSES[kind])
@@ -148,14 +152,33 @@ class Bus:
 
         self._entities.append(self.session.declare_queryable(key, on_query))
 
-    def request(self, key: str, payload: bytes, timeout: float) -> bytes | None:
-        """One query round trip: the first good reply's bytes, or None (no answer in time)."""
+    def request(
+        self, key: str, payload: bytes, timeout: float, stop: threading.Event | None = None
+    ) -> bytes | None:
+        """One query round trip: the first good reply's bytes, or None (no answer in time, or
+        `stop` was set while waiting: a long lockstep wait must not delay a clean exit)."""
         replies = self.session.get(key, payload=payload, timeout=timeout)
-        for reply in replies:
-            if reply.ok is not None:
+        if stop is None:
+            for reply in replies:
+                if reply.ok is not None:
+                    return reply.ok.payload.to_bytes()
+                _log_reply_error(self.name, key, reply.err)
+            return None
+        pause = 2e-5
+        while True:
+            try:
+                reply = replies.try_recv()
+            except zenoh.ZError:  # closed: every queryable answered, or the timeout passed
+                return None
+            if reply is None:
+                if stop.is_set():
+                    return None
+                time.sleep(pause)
+                pause = min(pause * 2, 1e-3)  # fast for quick answers, cheap for long waits
+            elif reply.ok is not None:
                 return reply.ok.payload.to_bytes()
-            log.warning("%s: error reply on %s: %s", self.name, key, reply.err)
-        return None
+            else:
+                _log_reply_error(self.name, key, reply.err)
 
     def watch_alive(self, key: str, on_change: Callable[[str, bool], None]) -> None:
         """Liveliness of every process matching `key` (with history: the ones already up)."""
@@ -183,6 +206,12 @@ class Bus:
 
     def __exit__(self, *_: Any) -> None:
         self.close()
+
+
+def _log_reply_error(name: str, key: str, err: Any) -> None:
+    text = err.payload.to_bytes().decode(errors="replace") if err is not None else "?"
+    level = logging.DEBUG if "timeout" in text.lower() else logging.WARNING
+    log.log(level, "%s: error reply on %s: %s", name, key, text)
 
 
 def run_router(listen: list[str], stop: threading.Event) -> None:

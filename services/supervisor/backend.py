@@ -147,7 +147,9 @@ class RemoteBackend:
     # --- the actors ----------------------------------------------------------------------------
     def _ask(self, key: str, msg: Any, reply_type: type, what: str) -> Any:
         timeout = 60.0 if self.lockstep else 2 * self.dt
-        raw = self.bus.request(key, encode(msg), timeout=timeout)
+        raw = self.bus.request(key, encode(msg), timeout=timeout, stop=self.stop)
+        if raw is None and self.stop.is_set():
+            raise Stopped()
         reply = None if raw is None else self.decoder(raw, reply_type, source=key)
         if reply is None or reply.error is not None:
             self.missed += 1
@@ -228,7 +230,7 @@ class RemoteBackend:
         while True:  # lockstep: the learner answers after the step's updates
             if self.stop.is_set():
                 raise Stopped()
-            answer = self.bus.request(self.keys.transitions(role), raw, timeout=600.0)
+            answer = self.bus.request(self.keys.transitions(role), raw, 600.0, self.stop)
             ack = None if answer is None else self.decoder(answer, LearnerAck, source=role)
             if ack is not None and ack.seq == msg.seq:
                 break
@@ -245,7 +247,7 @@ class RemoteBackend:
         while True:
             if self.stop.is_set():
                 raise Stopped()
-            answer = self.bus.request(self.keys.examples("reset"), encode(msg), timeout=10.0)
+            answer = self.bus.request(self.keys.examples("reset"), encode(msg), 10.0, self.stop)
             ack = None if answer is None else self.decoder(answer, LearnerAck, source="examples")
             if ack is not None:
                 return
