@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import socket
 import subprocess
@@ -109,6 +110,7 @@ def plan(args: argparse.Namespace, out: Path) -> list[tuple[str, list[str]]]:
         sup = [*py, "services.supervisor", *hub, *flags, "--max-steps", str(args.max_steps)]
         sup += ["--out", str(out), "--http-host", args.http_host]
         sup += ["--http-port", str(args.http_port)] + (["--auto-ack"] if args.auto_ack else [])
+        sup += ["--token-file", str(args.token_file)] if args.token_file else []
         children.append((f"supervisor-{args.robot}", sup))
     return children
 
@@ -193,6 +195,13 @@ def cmd_up(args: argparse.Namespace) -> int:
     if args.connect and args.listen:
         log.error("give --listen (start a router here) or --connect (use one), not both")
         return 2
+    has_token = args.token_file or os.environ.get("SRRL_OPERATOR_TOKEN")
+    if args.side != "learner" and not args.auto_ack and not has_token:
+        log.error(
+            "no operator token: set SRRL_OPERATOR_TOKEN=<secret> (16+ characters) or "
+            "pass --token-file FILE (lines name:token); in simulation use --auto-ack"
+        )
+        return 2
     if args.http_port == 0:
         args.http_port = free_port()
     elif args.side != "learner" and not port_free(args.http_host, args.http_port):
@@ -258,6 +267,12 @@ def add_up(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--http-host", default="127.0.0.1", help="status API host (127.0.0.1)")
     p.add_argument("--http-port", type=int, default=8080, help="status API port (8080; 0: any)")
     p.add_argument("--auto-ack", action="store_true", help="simulation: ack hard resets at once")
+    p.add_argument(
+        "--token-file",
+        type=Path,
+        default=None,
+        help="operator tokens (lines name:token); or env SRRL_OPERATOR_TOKEN",
+    )
     p.add_argument(
         "--side",
         choices=("all", "robot", "learner"),

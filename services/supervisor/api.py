@@ -1,41 +1,204 @@
-"""The supervisor's HTTP API (FastAPI, served by uvicorn in a thread beside the control loop).
+"""The supervisor's HTTP API and the operator's page (FastAPI; uvicorn in a thread beside the
+control loop). Every route reads the StatusBoard and the Operator; nothing here touches the bus.
 
-    GET /api/status   everything the system knows: robot, steps, mode, pacing, hard resets,
-                      services alive, learners, actors, dropped messages (StatusBoard.status)
-    GET /health       503 until every required service is alive, 200 after
-
-The operator's page, the hard-reset acknowledgement and the stop button come with the operator
-issue; they will live here too.
+    GET  /                          the operator's page (static/; no external assets)
+    GET  /api/status                everything the page shows (robot, mode and why, counters, …)
+    GET  /api/history               series for the plots (return, hard resets, soft-reset share)
+    GET  /api/hard-resets           every hard reset: id, robot, cause, state, times, who acked
+    POST /api/hard-resets/{id}/ack  "Hard reset done" (Bearer token; idempotent)
+    POST /api/stop                  hold the robot now, with a reason (no token: anyone may stop)
+    POST /api/resume                release a Stop (Bearer token; refused while a reset is pending)
+    GET  /api/audit                 the recent audit log
+    GET  /api/events                server-sent events: the status, twice a second
+    GET  /health                    503 until every required service is alive, 200 after
+    GET  /metrics                   Prometheus text format
 """
 
 from __future__ import annotations
 
+import asyncio
+import json
 import logging
 import threading
 import time
+from pathlib import Path
+from typing import Any
 
 import uvicorn
-from fastapi import FastAPI
-from fastapi.responses import JSONResponse
+from fastapi import FastAPI, Header, HTTPException, Request
+from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from .metrics import CONTENT_TYPE, Metrics
+from .operator import Conflict, Operator
 from .status import StatusBoard
 
 log = logging.getLogger("srrl.supervisor")
+STATIC = Path(__file__).parent / "static"
+EVENT_PERIOD_S = 0.5
 
 
-def make_app(board: StatusBoard) -> FastAPI:
-    app = FastAPI(title="SRRL supervisor", version="1")
+class HardResetOut(BaseModel):
+    id: str
+    robot: str
+    cause: str
+    step: int
+    state: str = Field(description="pending or done")
+    requested_at: float = Field(description="unix time")
+    acked_at: float | None = None
+    acked_by: str | None = Field(None, description="the token's name, or auto-ack")
+    waited_s: float | None = Field(None, description="time the robot was held for a human")
+
+
+class AckIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    note: str = Field("", max_length=500)
+
+
+class AckOut(BaseModel):
+    changed: bool = Field(description="false: it was acknowledged before; nothing changed")
+    message: str
+    hard_reset: HardResetOut
+
+
+class StopIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    reason: str = Field(min_length=1, max_length=500)
+
+
+class StopOut(BaseModel):
+    stopped: bool
+    reason: str | None = None
+    by: str | None = None
+    at: float | None = None
+
+
+class Message(BaseModel):
+    detail: str
+
+
+def status_of(board: StatusBoard, op: Operator) -> dict[str, Any]:
+    s = board.status()
+    o = op.snapshot()
+    s.update(o)
+    if o["stopped"] is not None:
+        s["mode"], s["held_reason"] = "held", f"stopped: {o['stopped']['reason']}"
+    elif o["pending_hard_resets"]:
+        first = o["pending_hard_resets"][0]
+        s["mode"], s["held_reason"] = "held", f"hard reset {first['id']}: {first['cause']}"
+    else:
+        s["held_reason"] = None
+    s["audit"] = list(op.audit.recent)[-20:]
+    return s
+
+
+def make_app(board: StatusBoard, op: Operator, metrics: Metrics | None = None) -> FastAPI:
+    app = FastAPI(title="SRRL supervisor", version="1", description=__doc__)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        # A body that is not even UTF-8 JSON is malformed like any other: 422, not 400.
+        if exc.status_code == 400 and "parsing the body" in str(exc.detail):
+            error = {"loc": ["body"], "msg": "the body is not JSON", "type": "json_invalid"}
+            return JSONResponse({"detail": [error]}, status_code=422)
+        return JSONResponse(
+            {"detail": exc.detail},
+            status_code=exc.status_code,
+            headers=getattr(exc, "headers", None),
+        )
+
+    metrics = metrics or Metrics(lambda: status_of(board, op))
+    closing = threading.Event()
+    app.state.closing = closing
+    errors = {401: {"model": Message}, 403: {"model": Message}}
+
+    def operator_name(authorization: str | None) -> str:
+        if not authorization or not authorization.startswith("Bearer "):
+            raise HTTPException(
+                401,
+                "operator token required: Authorization: Bearer <token>",
+                headers={"WWW-Authenticate": "Bearer"},
+            )
+        who = op.tokens.who(authorization)
+        if who is None:
+            raise HTTPException(403, "this token is not an operator token")
+        return who
+
+    @app.get("/", include_in_schema=False)
+    def page() -> FileResponse:
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
     @app.get("/api/status")
-    def status() -> dict:
-        return board.status()
+    def status() -> dict[str, Any]:
+        return status_of(board, op)
 
-    @app.get("/health")
+    @app.get("/api/history")
+    def history() -> dict[str, list]:
+        return board.history()
+
+    @app.get("/api/hard-resets")
+    def hard_resets() -> list[HardResetOut]:
+        return [HardResetOut(**h) for h in op.listing()]
+
+    @app.post("/api/hard-resets/{reset_id}/ack", responses={**errors, 404: {"model": Message}})
+    def ack(
+        reset_id: str, body: AckIn | None = None, authorization: str | None = Header(None)
+    ) -> AckOut:
+        who = operator_name(authorization)
+        try:
+            changed, hr = op.ack(reset_id, who)
+        except KeyError:
+            raise HTTPException(404, f"no hard reset {reset_id!r}") from None
+        if body is not None and body.note and changed:
+            op.audit.append(event="note", id=reset_id, by=who, note=body.note, at=time.time())
+        message = "acknowledged: the robot resumes" if changed else "already acknowledged"
+        return AckOut(changed=changed, message=message, hard_reset=HardResetOut(**hr.public()))
+
+    @app.post("/api/stop")
+    def stop(body: StopIn, authorization: str | None = Header(None)) -> StopOut:
+        who = (op.tokens.who(authorization) if authorization else None) or "anonymous"
+        return StopOut(stopped=True, **op.stop(body.reason, who))
+
+    @app.post("/api/resume", responses={**errors, 409: {"model": Message}})
+    def resume(authorization: str | None = Header(None)) -> StopOut:
+        who = operator_name(authorization)
+        try:
+            op.resume(who)
+        except Conflict as err:
+            raise HTTPException(409, str(err)) from None
+        return StopOut(stopped=False)
+
+    @app.get("/api/audit")
+    def audit(limit: int = 50) -> list[dict[str, Any]]:
+        limit = max(0, min(limit, 1000))
+        return list(op.audit.recent)[-limit:] if limit else []
+
+    @app.get("/api/events", include_in_schema=False)
+    async def events(request: Request) -> StreamingResponse:
+        async def stream():
+            yield "retry: 1000\n\n"  # the browser reconnects by itself after a restart
+            while not closing.is_set() and not await request.is_disconnected():
+                yield f"data: {json.dumps(status_of(board, op))}\n\n"
+                await asyncio.sleep(EVENT_PERIOD_S)
+
+        return StreamingResponse(
+            stream(), media_type="text/event-stream", headers={"Cache-Control": "no-cache"}
+        )
+
+    @app.get("/health", responses={503: {"model": dict[str, Any]}})
     def health() -> JSONResponse:
         missing, mismatched = board.missing(), board.mismatched()
         ok = not missing and not mismatched
         body = {"ok": ok, "missing": missing, "config_mismatch": mismatched}
         return JSONResponse(body, status_code=200 if ok else 503)
+
+    @app.get("/metrics", response_class=Response)
+    def prometheus() -> Response:
+        return Response(metrics.render(), media_type=CONTENT_TYPE)
 
     return app
 
@@ -43,10 +206,12 @@ def make_app(board: StatusBoard) -> FastAPI:
 class HttpServer:
     """uvicorn in a daemon thread; `stop()` asks it to exit and waits (bounded)."""
 
-    def __init__(self, board: StatusBoard, host: str, port: int):
-        config = uvicorn.Config(make_app(board), host=host, port=port, log_level="warning")
+    def __init__(self, app: FastAPI, host: str, port: int):
+        config = uvicorn.Config(
+            app, host=host, port=port, log_level="warning", timeout_graceful_shutdown=1
+        )
+        self.app = app
         self.server = uvicorn.Server(config)
-        self.server.install_signal_handlers = lambda: None  # the service owns SIGTERM/SIGINT
         self.thread = threading.Thread(target=self.server.run, name="http", daemon=True)
         self.url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{port}"
 
@@ -60,5 +225,6 @@ class HttpServer:
             time.sleep(0.02)
 
     def stop(self) -> None:
+        self.app.state.closing.set()  # ends the event streams
         self.server.should_exit = True
         self.thread.join(timeout=5.0)

@@ -75,6 +75,7 @@ class RemoteBackend:
         self.acted_version = -1  # the weights behind this step's action; -1: warm-up
         self.versions = {"forward": -1, "reset": -1}
         self.latency_ms: list[float] = []  # observation received → next command sent
+        self.latency_total = 0
         self._obs_at: float | None = None
         self.missed = 0  # requests that got no answer
         self.deadman = 0
@@ -88,7 +89,9 @@ class RemoteBackend:
             raise NoReply("no robot is subscribed to the command key")
         if self._obs_at is not None and kind == "step":
             self.latency_ms.append((time.monotonic() - self._obs_at) * 1e3)
-            self.latency_ms = self.latency_ms[-20_000:]
+            self.latency_total += 1
+            if len(self.latency_ms) > 20_000:
+                del self.latency_ms[:10_000]
         tries = 0
         while True:
             self.cmd_pub.put(raw)

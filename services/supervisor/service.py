@@ -38,8 +38,11 @@ from shared.srrl.loop import SRRLLoop, run_seeds
 from shared.srrl.run import StepLines, config_dict, write_trajectories
 from shared.wire import Decoder, Heartbeat
 
-from .api import HttpServer
-from .backend import NoReply, RemoteBackend, Stopped
+from .api import HttpServer, make_app, status_of
+from .backend import RemoteBackend, Stopped
+from .control import Control
+from .metrics import Metrics
+from .operator import AUDIT_FILE, AuditLog, Operator, Tokens
 from .status import StatusBoard
 
 log = logging.getLogger("srrl.supervisor")
@@ -56,6 +59,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         default=os.environ.get("SRRL_AUTO_ACK", "").lower() in ("1", "true", "yes"),
         help="simulation: hard resets are acknowledged at once (or env SRRL_AUTO_ACK=1)",
+    )
+    p.add_argument(
+        "--token-file",
+        type=Path,
+        default=None,
+        help="operator tokens, lines name:token (or env SRRL_OPERATOR_TOKEN)",
     )
     p.add_argument(
         "--wait-services",
@@ -107,31 +116,21 @@ def serve(args: Any) -> int:
     spec = resolve_run(args, "supervisor", steps=args.max_steps)
     setup_logging(args.log_level, spec.name)
     run, reset = spec.run, spec.reset
-    if not args.auto_ack:
-        raise ValueError(
-            "hard resets need an operator acknowledgement, which comes with the operator page; "
-            "for now run simulations with --auto-ack"
-        )
     out = Path(args.out)
     if (out / files.METRICS_FILE).exists():
         raise ValueError(f"{out} already holds a run: pick another --out")
+    op = Operator(
+        args.robot, Tokens.load(args.token_file), AuditLog(out / AUDIT_FILE), args.auto_ack
+    )
     _, act_dim, _, env = env_dims(run)
     dt = float(env.unwrapped.cfg.dt) if hasattr(env.unwrapped, "cfg") else 0.05
     env.close()
-    keys, stop, decoder, pump_decoder = (
-        Keys(args.robot, args.prefix),
-        install_stop(),
-        Decoder(),
-        Decoder(),
-    )
-    board = StatusBoard(
-        args.robot,
-        spec.pacing,
-        required_services(args.robot, reset is not None),
-        spec.digest,
-        spec.name,
-    )
-    http = HttpServer(board, args.http_host, args.http_port)
+    keys, stop = Keys(args.robot, args.prefix), install_stop()
+    decoder, pump_decoder = Decoder(), Decoder()
+    required = required_services(args.robot, reset is not None)
+    board = StatusBoard(args.robot, spec.pacing, required, spec.digest, spec.name)
+    prom = Metrics(lambda: status_of(board, op))
+    http = HttpServer(make_app(board, op, prom), args.http_host, args.http_port)
     bus = open_bus(args, spec.name, keys)
     pump_stop = threading.Event()
     metrics = None
@@ -143,7 +142,7 @@ def serve(args: Any) -> int:
             target=pump, args=(bus_queue, board, pump_decoder, pump_stop), name="pump", daemon=True
         ).start()
         http.start()
-        log.info("status: %s/api/status", http.url)
+        log.info("operator page: %s/  (status: %s/api/status)", http.url, http.url)
         beat = Beat(bus, keys, spec)
         backend = RemoteBackend(bus, keys, spec.pacing, dt, act_dim, stop, decoder, board)
         ready_stop = threading.Event()
@@ -165,17 +164,28 @@ def serve(args: Any) -> int:
         metrics = files.MetricsWriter(out)
         lines = StepLines(metrics, run, loop.machine.counters)
         log.info("running %d steps (%s pacing)", args.max_steps, spec.pacing)
-        decoders = (decoder, pump_decoder)
-        control_loop(loop, backend, board, beat, lines, args.max_steps, stop, decoders)
+        control = Control(
+            loop, backend, board, op, beat, lines, prom, (decoder, pump_decoder), stop
+        )
+        control.run(args.max_steps)
         write_trajectories(out, loop)
+        o = op.snapshot()
         summary = {
             "steps": loop.steps,
             "updates": board.total_updates(),
+            "held_s": o["held_s"],
+            "stopped_s": o["stopped_s"],
             **loop.machine.counters.snapshot(),
         }
+        metrics.write("operator", loop.steps, held_s=o["held_s"], stopped_s=o["stopped_s"])
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
         backend.hold()
-        log.info("done: %d steps, %d hard resets", loop.steps, loop.machine.counters.hard_resets)
+        log.info(
+            "done: %d steps, %d hard resets, %.1f s held for a human",
+            loop.steps,
+            loop.machine.counters.hard_resets,
+            o["held_s"],
+        )
     except Stopped:
         log.info("stopped before the run began")
     finally:
@@ -190,48 +200,6 @@ def serve(args: Any) -> int:
 def _beat_while(beat: Beat, done: threading.Event) -> None:
     while not done.wait(0.2):
         beat.tick({"phase": "waiting for services"})
-
-
-def control_loop(
-    loop: SRRLLoop,
-    backend: RemoteBackend,
-    board: StatusBoard,
-    beat: Beat,
-    lines: StepLines,
-    max_steps: int,
-    stop: threading.Event,
-    decoders: tuple[Decoder, ...],
-) -> None:
-    c = loop.machine.counters
-    while loop.steps < max_steps and not stop.is_set():
-        before = loop.steps
-        try:
-            loop.step()
-        except NoReply as err:  # fail safe: stop the robot, ask again next period
-            log.warning("%s: holding the robot", err)
-            backend.hold()
-        except Stopped:
-            break
-        if loop.steps != before:
-            lines.after_step(loop.steps, board.total_updates(), max_steps)
-        lat = backend.latency_ms[-1000:]
-        board.update_loop(
-            steps=loop.steps,
-            mode=loop.machine.role.value,
-            hard_resets=c.hard_resets,
-            hard_resets_by_cause=dict(c.hard_resets_by_cause),
-            pending_hard_resets=[],
-            counters=c.snapshot(),
-            missed_replies=backend.missed,
-            deadman=backend.deadman,
-            latency_ms_p50=float(np.percentile(lat, 50)) if lat else None,
-            latency_ms_p99=float(np.percentile(lat, 99)) if lat else None,
-        )
-        dropped = sum(d.total for d in decoders)
-        board.set_dropped({"supervisor": dropped} if dropped else {})
-        beat.tick({"steps": loop.steps})
-    if stop.is_set():
-        log.info("stopped at step %d", loop.steps)
 
 
 def _services_section(args: Any) -> dict[str, Any]:

@@ -15,6 +15,8 @@ from typing import Any
 from shared.wire import Heartbeat, LearnerAck
 
 STALE_S = 3.0  # six missed heartbeats
+HISTORY_POINTS = 2000  # per series; when full, every other point is dropped (the shape stays)
+SERIES = ("forward_return_mean_last100", "hard_resets", "soft_reset_share_last100")
 
 
 class StatusBoard:
@@ -26,6 +28,8 @@ class StatusBoard:
         self._loop: dict[str, Any] = {"steps": 0, "mode": "starting"}
         self._acks: dict[str, dict[str, Any]] = {}
         self._dropped: dict[str, int] = {}
+        self._history: dict[str, list] = {"step": [], **{k: [] for k in SERIES}}
+        self._stride, self._last_step = 1, -1
         self.started = time.time()
 
     def _entry(self, name: str) -> dict[str, Any]:
@@ -70,6 +74,26 @@ class StatusBoard:
     def update_loop(self, **values: Any) -> None:
         with self._lock:
             self._loop.update(values)
+
+    def record(self, step: int, counters: dict[str, Any]) -> None:
+        """A point of the plots over training (every `stride` steps; the stride doubles when
+        the series are full, so a run of any length fits)."""
+        with self._lock:
+            if step - self._last_step < self._stride:
+                return
+            self._last_step = step
+            h = self._history
+            h["step"].append(step)
+            for k in SERIES:
+                h[k].append(counters.get(k))
+            if len(h["step"]) >= HISTORY_POINTS:
+                for k in h:
+                    h[k] = h[k][::2]
+                self._stride *= 2
+
+    def history(self) -> dict[str, list]:
+        with self._lock:
+            return {k: list(v) for k, v in self._history.items()}
 
     def set_dropped(self, dropped: dict[str, int]) -> None:
         with self._lock:

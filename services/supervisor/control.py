@@ -1,0 +1,128 @@
+"""The supervisor's control loop: the shared SRRL loop, gated by the operator.
+
+Before each decision: a Stop holds the robot until an operator resumes; a hard reset requested by
+the machine (role HOLD) holds it until the operator acknowledges (or at once with --auto-ack) —
+only then does the loop ask the robot for its state and go on from it. While held, no action is
+asked for and no step is sent: nothing moves, whatever an actor would send. No answer from an
+actor holds the robot too (fail safe), and the next period asks again.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Any
+
+import numpy as np
+
+from shared.srrl.loop import SRRLLoop
+from shared.srrl.machine import Role
+from shared.srrl.run import StepLines
+from shared.wire import Decoder
+
+from .backend import NoReply, RemoteBackend, Stopped
+from .metrics import Metrics
+from .operator import Operator
+from .status import StatusBoard
+
+log = logging.getLogger("srrl.supervisor")
+
+
+class Control:
+    def __init__(
+        self,
+        loop: SRRLLoop,
+        backend: RemoteBackend,
+        board: StatusBoard,
+        op: Operator,
+        beat: Any,
+        lines: StepLines,
+        prom: Metrics,
+        decoders: tuple[Decoder, ...],
+        stop: threading.Event,
+    ):
+        self.loop, self.backend, self.board, self.op = loop, backend, board, op
+        self.beat, self.lines, self.prom, self.decoders, self.stop = (
+            beat,
+            lines,
+            prom,
+            decoders,
+            stop,
+        )
+        self._latency_seen = 0
+
+    def run(self, max_steps: int) -> None:
+        loop, c = self.loop, self.loop.machine.counters
+        while loop.steps < max_steps and not self.stop.is_set():
+            if self.op.stopped is not None:
+                self.backend.hold()
+                log.info("stopped by %s: %s", self.op.stopped["by"], self.op.stopped["reason"])
+                if not self.op.wait_released(None, self.stop, self.publish):
+                    break
+                log.info("resumed")
+                continue
+            if loop.machine.role is Role.HOLD and not self._hard_reset():
+                break
+            before = loop.steps
+            try:
+                loop.step()
+            except NoReply as err:  # fail safe: stop the robot, ask again next period
+                log.warning("%s: holding the robot", err)
+                self.backend.hold()
+            except Stopped:
+                break
+            if loop.steps != before:
+                self.lines.after_step(loop.steps, self.board.total_updates(), max_steps)
+                self.board.record(loop.steps, c.snapshot())
+            self.publish()
+        if self.stop.is_set():
+            log.info("stopped at step %d", loop.steps)
+
+    def _hard_reset(self) -> bool:
+        """The machine asked for a hard reset: hold, wait for the human; False on shutdown."""
+        c = self.loop.machine.counters
+        cause = next(e[1] for e in reversed(c.log) if e[0] == "hard_reset")
+        hr = self.op.request_hard_reset(cause, self.loop.steps)
+        if hr.state != "done":
+            self.backend.hold()
+            log.warning(
+                "hard reset %s (%s) requested: the robot is held until an operator acknowledges it",
+                hr.id,
+                cause,
+            )
+        self.publish()
+        if not self.op.wait_released(hr, self.stop, self.publish):
+            return False
+        self.lines.metrics.write(
+            "hard_reset",
+            self.loop.steps,
+            id=hr.id,
+            cause=cause,
+            waited_s=hr.waited_s,
+            by=hr.acked_by,
+            auto=hr.acked_by == "auto-ack",
+        )
+        return True
+
+    def publish(self) -> None:
+        """The status board, the latency histogram and the heartbeat, after every decision."""
+        loop, b, c = self.loop, self.backend, self.loop.machine.counters
+        fresh = min(b.latency_total - self._latency_seen, len(b.latency_ms))
+        for ms in b.latency_ms[len(b.latency_ms) - fresh :]:
+            self.prom.latency.observe(ms / 1e3)
+        self._latency_seen = b.latency_total
+        lat = b.latency_ms[-1000:]
+        self.board.update_loop(
+            steps=loop.steps,
+            mode=loop.machine.role.value,
+            hard_resets=c.hard_resets,
+            hard_resets_by_cause=dict(c.hard_resets_by_cause),
+            counters=c.snapshot(),
+            missed_replies=b.missed,
+            deadman=b.deadman,
+            latency_ms_p50=float(np.percentile(lat, 50)) if lat else None,
+            latency_ms_p99=float(np.percentile(lat, 99)) if lat else None,
+        )
+        dropped = sum(d.total for d in self.decoders)
+        self.board.set_dropped({"supervisor": dropped} if dropped else {})
+        self.beat.tick({"steps": loop.steps})

@@ -1,0 +1,260 @@
+"""The operator's side of the supervisor: hard resets waiting for a person, stop and resume, the
+operator tokens and the append-only audit log (SPEC §5).
+
+    op = Operator(robot, tokens, audit, auto_ack=False)
+    hr = op.request_hard_reset("forward_violation", step)   # the control loop, on HOLD
+    op.wait_released(stop, tick)                            # returns once acked and not stopped
+    op.ack(hr.id, "alice")                                  # the HTTP API, with a valid token
+
+Thread-safe: the HTTP threads and the control loop meet here, under one lock and condition.
+The clock is passed in (`clock`, `wall`), so tests drive time themselves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hmac
+import json
+import logging
+import os
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger("srrl.supervisor")
+
+TOKEN_ENV = "SRRL_OPERATOR_TOKEN"
+MIN_TOKEN_LEN = 16
+AUDIT_FILE = "audit.jsonl"
+
+
+class Tokens:
+    """name → token; `who(header)` compares a Bearer token to each in constant time."""
+
+    def __init__(self, tokens: dict[str, str]):
+        for name, token in tokens.items():
+            if len(token) < MIN_TOKEN_LEN:
+                raise ValueError(
+                    f"operator token {name!r} is too short: use at least {MIN_TOKEN_LEN} "
+                    "characters (e.g. `python -c 'import secrets; print(secrets.token_urlsafe())'`)"
+                )
+        self._tokens = dict(tokens)
+
+    @classmethod
+    def load(cls, token_file: Path | None) -> Tokens:
+        """From --token-file (lines `name:token`, or one bare token) and/or SRRL_OPERATOR_TOKEN."""
+        tokens: dict[str, str] = {}
+        if token_file is not None:
+            try:
+                text = Path(token_file).read_text()
+            except OSError as err:
+                raise ValueError(f"cannot read --token-file {token_file}: {err}") from None
+            for n, line in enumerate(text.splitlines(), 1):
+                line = line.strip()
+                if not line or line.startswith("#"):
+                    continue
+                name, sep, token = line.partition(":")
+                name, token = (name.strip(), token.strip()) if sep else (f"token-{n}", name)
+                tokens[name] = token
+        if os.environ.get(TOKEN_ENV):
+            tokens.setdefault("operator", os.environ[TOKEN_ENV])
+        return cls(tokens)
+
+    def __bool__(self) -> bool:
+        return bool(self._tokens)
+
+    def who(self, authorization: str | None) -> str | None:
+        """The name of the token in an `Authorization: Bearer <token>` header, or None."""
+        if not authorization or not authorization.startswith("Bearer "):
+            return None
+        given = authorization[len("Bearer ") :].strip().encode()
+        found = None
+        for name, token in self._tokens.items():  # no early exit: constant time over tokens
+            if hmac.compare_digest(given, token.encode()):
+                found = name
+        return found
+
+
+class AuditLog:
+    """Append-only JSON lines, each flushed and fsync'ed before the action is confirmed."""
+
+    def __init__(self, path: Path | None, keep: int = 200):
+        self.path = path
+        self.recent: deque[dict[str, Any]] = deque(maxlen=keep)
+        if path is not None and path.exists():
+            for line in path.read_text().splitlines()[-keep:]:
+                self.recent.append(json.loads(line))
+
+    def append(self, **entry: Any) -> dict[str, Any]:
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with open(self.path, "a") as f:
+                f.write(json.dumps(entry) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+        self.recent.append(entry)
+        return entry
+
+
+@dataclasses.dataclass
+class HardReset:
+    id: str
+    robot: str
+    cause: str
+    step: int
+    requested_at: float  # unix time
+    state: str = "pending"  # pending | done
+    acked_at: float | None = None
+    acked_by: str | None = None
+    waited_s: float | None = None  # robot held waiting for a human
+    _requested_mono: float = dataclasses.field(default=0.0, repr=False)
+
+    def public(self) -> dict[str, Any]:
+        return {k: v for k, v in dataclasses.asdict(self).items() if not k.startswith("_")}
+
+
+class Conflict(RuntimeError):
+    """A request that the current state refuses (resume while a hard reset is pending)."""
+
+
+class Operator:
+    def __init__(
+        self,
+        robot: str,
+        tokens: Tokens,
+        audit: AuditLog,
+        auto_ack: bool,
+        clock: Callable[[], float] = time.monotonic,
+        wall: Callable[[], float] = time.time,
+    ):
+        if not auto_ack and not tokens:
+            raise ValueError(
+                "no operator token: hard resets need one to be acknowledged. Set "
+                f"{TOKEN_ENV}=<secret> (≥ {MIN_TOKEN_LEN} characters) or pass --token-file FILE "
+                "(lines name:token); in simulation pass --auto-ack instead"
+            )
+        self.robot, self.tokens, self.audit, self.auto_ack = robot, tokens, audit, auto_ack
+        self.clock, self.wall = clock, wall
+        self._cond = threading.Condition()
+        self.resets: dict[str, HardReset] = {}
+        self.stopped: dict[str, Any] | None = None  # {"reason", "by", "at"} while stopped
+        self.held_s = 0.0  # total time held waiting for a human (hard resets)
+        self.stopped_s = 0.0  # total time held by the Stop button
+        self._stopped_mono = 0.0
+
+    # --- the control loop's side ----------------------------------------------------------------
+    def request_hard_reset(self, cause: str, step: int) -> HardReset:
+        with self._cond:
+            hr = HardReset(
+                f"{self.robot}-{len(self.resets) + 1}",
+                self.robot,
+                cause,
+                step,
+                self.wall(),
+                _requested_mono=self.clock(),
+            )
+            self.resets[hr.id] = hr
+            self.audit.append(
+                event="hard_reset_requested",
+                id=hr.id,
+                robot=self.robot,
+                cause=cause,
+                step=step,
+                at=hr.requested_at,
+            )
+            if self.auto_ack:
+                self._ack(hr, "auto-ack", auto=True)
+            self._cond.notify_all()
+            return hr
+
+    def wait_released(
+        self,
+        hr: HardReset | None,
+        stop: threading.Event,
+        tick: Callable[[], None],
+        period: float = 0.05,
+    ) -> bool:
+        """Block until `hr` is acked (if given) and the robot is not stopped; False on `stop`.
+        `tick` runs every `period` outside the lock (heartbeat, status)."""
+        while not stop.is_set():
+            with self._cond:
+                pending = hr is not None and hr.state != "done"
+                if not pending and self.stopped is None:
+                    return True
+                self._cond.wait(period)
+            tick()
+        return False
+
+    # --- the HTTP API's side --------------------------------------------------------------------
+    def ack(self, reset_id: str, who: str) -> tuple[bool, HardReset]:
+        """(changed, entry); KeyError for an unknown id. A second ack changes nothing."""
+        with self._cond:
+            hr = self.resets[reset_id]
+            if hr.state == "done":
+                return False, hr
+            self._ack(hr, who, auto=False)
+            self._cond.notify_all()
+            return True, hr
+
+    def _ack(self, hr: HardReset, who: str, auto: bool) -> None:
+        hr.state, hr.acked_at, hr.acked_by = "done", self.wall(), who
+        hr.waited_s = self.clock() - hr._requested_mono
+        self.held_s += hr.waited_s
+        self.audit.append(
+            event="hard_reset_acked",
+            id=hr.id,
+            robot=self.robot,
+            by=who,
+            auto=auto,
+            at=hr.acked_at,
+            waited_s=hr.waited_s,
+        )
+        log.info("hard reset %s acknowledged by %s after %.1f s", hr.id, who, hr.waited_s)
+
+    def stop(self, reason: str, who: str) -> dict[str, Any]:
+        with self._cond:
+            if self.stopped is None:
+                self.stopped = {"reason": reason, "by": who, "at": self.wall()}
+                self._stopped_mono = self.clock()
+            self.audit.append(event="stop", robot=self.robot, by=who, reason=reason, at=self.wall())
+            self._cond.notify_all()
+            return dict(self.stopped)
+
+    def resume(self, who: str) -> None:
+        with self._cond:
+            pending = [h.id for h in self.resets.values() if h.state == "pending"]
+            if pending:
+                raise Conflict(f"hard reset {', '.join(pending)} pending: acknowledge it first")
+            if self.stopped is not None:
+                self.stopped_s += self.clock() - self._stopped_mono
+                self.stopped = None
+            self.audit.append(event="resume", robot=self.robot, by=who, at=self.wall())
+            self._cond.notify_all()
+
+    # --- reading --------------------------------------------------------------------------------
+    def pending(self) -> list[dict[str, Any]]:
+        with self._cond:
+            return [h.public() for h in self.resets.values() if h.state == "pending"]
+
+    def listing(self) -> list[dict[str, Any]]:
+        with self._cond:
+            return [h.public() for h in self.resets.values()]
+
+    def snapshot(self) -> dict[str, Any]:
+        with self._cond:
+            now = self.clock()
+            waiting = sum(
+                now - h._requested_mono for h in self.resets.values() if h.state == "pending"
+            )
+            return {
+                "pending_hard_resets": [
+                    h.public() for h in self.resets.values() if h.state == "pending"
+                ],
+                "stopped": None if self.stopped is None else dict(self.stopped),
+                "held_s": self.held_s + waiting,
+                "stopped_s": self.stopped_s + (now - self._stopped_mono if self.stopped else 0),
+                "auto_ack": self.auto_ack,
+            }

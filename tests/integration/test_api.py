@@ -1,0 +1,151 @@
+"""The supervisor's HTTP API against a real Operator and StatusBoard (no bus): the operator's
+protocol over HTTP, /health, /metrics, and schemathesis over the served OpenAPI schema."""
+
+from __future__ import annotations
+
+import schemathesis
+from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, settings
+from prometheus_client.parser import text_string_to_metric_families
+from schemathesis.checks import not_a_server_error
+
+from services.supervisor.api import make_app
+from services.supervisor.operator import AuditLog, Operator, Tokens
+from services.supervisor.status import StatusBoard
+from shared.wire import Heartbeat
+
+TOKEN = "s3cret-operator-token"
+GOOD, WRONG = {"Authorization": f"Bearer {TOKEN}"}, {"Authorization": "Bearer not-the-token!!"}
+REQUIRED = ["sim-r0", "learner-forward"]
+
+
+def system(tmp_path):
+    board = StatusBoard("r0", "realtime", REQUIRED, "digest", "supervisor-r0")
+    op = Operator("r0", Tokens({"alice": TOKEN}), AuditLog(tmp_path / "audit.jsonl"), False)
+    return board, op, TestClient(make_app(board, op))
+
+
+def test_ack_needs_a_valid_token_and_is_idempotent(tmp_path):
+    _, op, client = system(tmp_path)
+    hr = op.request_hard_reset("forward_violation", 10)
+    url = f"/api/hard-resets/{hr.id}/ack"
+    r = client.post(url)
+    assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
+    assert client.post(url, headers=WRONG).status_code == 403
+    assert client.post(url, headers={"Authorization": "Basic xyz"}).status_code == 401
+    assert op.pending() and client.get("/api/status").json()["mode"] == "held"  # still held
+    assert client.post("/api/hard-resets/r0-404/ack", headers=GOOD).status_code == 404
+    first = client.post(url, headers=GOOD)
+    assert first.status_code == 200 and first.json()["changed"] is True
+    assert first.json()["hard_reset"]["acked_by"] == "alice"
+    second = client.post(url, headers=GOOD)
+    assert second.status_code == 200 and second.json()["changed"] is False
+    assert "already" in second.json()["message"]
+    listing = client.get("/api/hard-resets").json()
+    assert [(h["id"], h["state"]) for h in listing] == [(hr.id, "done")]
+    audit = client.get("/api/audit").json()
+    assert [e["event"] for e in audit] == ["hard_reset_requested", "hard_reset_acked"]
+
+
+def test_malformed_bodies_are_422(tmp_path):
+    _, op, client = system(tmp_path)
+    hr = op.request_hard_reset("reset_timeout", 3)
+    for body in ("{not json", '{"reason": ""}', '{"reason": 5}', '{"reason": "x", "extra": 1}'):
+        r = client.post("/api/stop", content=body, headers={"Content-Type": "application/json"})
+        assert r.status_code == 422, body
+    r = client.post(
+        f"/api/hard-resets/{hr.id}/ack",
+        content='{"note": [1]}',
+        headers={**GOOD, "Content-Type": "application/json"},
+    )
+    assert r.status_code == 422 and op.pending()
+
+
+def test_stop_any_time_resume_with_token_only_without_pending(tmp_path):
+    _, op, client = system(tmp_path)
+    r = client.post("/api/stop", json={"reason": "someone in the bay"})
+    assert r.status_code == 200 and r.json()["by"] == "anonymous"
+    status = client.get("/api/status").json()
+    assert status["mode"] == "held" and "someone in the bay" in status["held_reason"]
+    assert client.post("/api/resume").status_code == 401
+    hr = op.request_hard_reset("forward_violation", 4)
+    r = client.post("/api/resume", headers=GOOD)
+    assert r.status_code == 409 and hr.id in r.json()["detail"]
+    client.post(f"/api/hard-resets/{hr.id}/ack", headers=GOOD)
+    assert client.post("/api/resume", headers=GOOD).status_code == 200
+    assert client.get("/api/status").json()["stopped"] is None
+    events = [e["event"] for e in client.get("/api/audit").json()]
+    assert events[0] == "stop" and events[-1] == "resume"
+
+
+def test_health_is_503_until_every_service_is_alive(tmp_path):
+    board, _, client = system(tmp_path)
+    r = client.get("/health")
+    assert r.status_code == 503 and set(r.json()["missing"]) == set(REQUIRED)
+    for name in REQUIRED:
+        board.on_alive(name, True)
+        board.on_heartbeat(Heartbeat("r0", 1, name, 1, "digest", {}))
+    assert client.get("/health").status_code == 200
+    board.on_heartbeat(Heartbeat("r0", 2, "sim-r0", 1, "other", {}))
+    assert client.get("/health").json()["config_mismatch"] == ["sim-r0"]
+
+
+def test_metrics_in_prometheus_text_format(tmp_path):
+    board, op, client = system(tmp_path)
+    op.request_hard_reset("reset_violation", 9)
+    board.update_loop(steps=9, hard_resets_by_cause={"reset_violation": 1})
+    r = client.get("/metrics")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/plain")
+    samples = {
+        s.name + str(sorted(s.labels.items())): s.value
+        for f in text_string_to_metric_families(r.text)
+        for s in f.samples
+    }
+    assert samples["srrl_steps_total[('robot', 'r0')]"] == 9
+    assert samples["srrl_pending_hard_resets[('robot', 'r0')]"] == 1
+    assert samples["srrl_hard_resets_total[('cause', 'reset_violation'), ('robot', 'r0')]"] == 1
+    assert any(k.startswith("srrl_control_latency_seconds_bucket") for k in samples)
+    assert any(k.startswith("srrl_held_seconds_total") for k in samples)
+
+
+def test_page_and_its_assets_are_served_locally(tmp_path):
+    _, _, client = system(tmp_path)
+    page = client.get("/")
+    assert page.status_code == 200 and "Hard reset" in page.text
+    for asset in ("/static/app.js", "/static/app.css"):
+        r = client.get(asset)
+        assert r.status_code == 200 and "http://" not in r.text and "https://" not in r.text
+
+
+# --- schemathesis: every operation in the schema, random inputs: no 5xx, responses conform ------
+def _schema_app():
+    """One app for the whole schema run, with a pending hard reset (in-memory audit log)."""
+    board = StatusBoard("r0", "realtime", REQUIRED, "digest", "supervisor-r0")
+    op = Operator("r0", Tokens({"alice": TOKEN}), AuditLog(None), False)
+    op.request_hard_reset("forward_violation", 1)
+    return make_app(board, op)
+
+
+schema = schemathesis.openapi.from_asgi("/openapi.json", _schema_app())
+
+
+def test_openapi_schema_is_served(tmp_path):
+    _, _, client = system(tmp_path)
+    paths = client.get("/openapi.json").json()["paths"]
+    assert {
+        "/api/status",
+        "/api/hard-resets/{reset_id}/ack",
+        "/api/stop",
+        "/api/resume",
+        "/health",
+        "/metrics",
+    } <= set(paths)
+
+
+@schema.parametrize()
+@settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck))
+def test_api_conforms_to_its_schema(case):
+    response = case.call()
+    by_design = case.path == "/health" and response.status_code == 503  # until services are up
+    assert response.status_code < 500 or by_design, response.text
+    case.validate_response(response, excluded_checks=[not_a_server_error] if by_design else None)

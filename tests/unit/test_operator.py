@@ -1,0 +1,115 @@
+"""The operator's protocol without a network: tokens, audit log, hard resets, stop and resume."""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import pytest
+
+from services.supervisor.operator import AuditLog, Conflict, Operator, Tokens
+
+TOKEN = "s3cret-operator-token"
+
+
+class Clock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def operator(tmp_path, auto_ack=False, clock=None):
+    return Operator(
+        "r0",
+        Tokens({"alice": TOKEN}),
+        AuditLog(tmp_path / "audit.jsonl"),
+        auto_ack,
+        clock=clock or Clock(),
+        wall=lambda: 1_700_000_000.0,
+    )
+
+
+def test_tokens_from_file_and_env(tmp_path, monkeypatch):
+    f = tmp_path / "tokens"
+    f.write_text("# operators\nalice: aaaaaaaaaaaaaaaaaaaa\nbbbbbbbbbbbbbbbbbbbbbbbb\n")
+    monkeypatch.setenv("SRRL_OPERATOR_TOKEN", "cccccccccccccccccccc")
+    tokens = Tokens.load(f)
+    assert tokens.who("Bearer aaaaaaaaaaaaaaaaaaaa") == "alice"
+    assert tokens.who("Bearer bbbbbbbbbbbbbbbbbbbbbbbb") == "token-3"
+    assert tokens.who("Bearer cccccccccccccccccccc") == "operator"
+    for bad in (None, "", "Bearer", "Bearer nope", "Basic aaaaaaaaaaaaaaaaaaaa", "aaaa"):
+        assert tokens.who(bad) is None
+
+
+def test_short_tokens_and_missing_tokens_are_refused(tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match="too short"):
+        Tokens({"x": "short"})
+    monkeypatch.delenv("SRRL_OPERATOR_TOKEN", raising=False)
+    with pytest.raises(ValueError, match="SRRL_OPERATOR_TOKEN"):
+        Operator("r0", Tokens.load(None), AuditLog(None), auto_ack=False)
+    with pytest.raises(ValueError, match="cannot read"):
+        Tokens.load(tmp_path / "missing")
+
+
+def test_ack_is_idempotent_audited_and_measures_the_wait(tmp_path):
+    clock = Clock()
+    op = operator(tmp_path, clock=clock)
+    hr = op.request_hard_reset("forward_violation", 123)
+    assert op.pending()[0]["id"] == hr.id and hr.state == "pending"
+    clock.t += 42.0
+    assert op.snapshot()["held_s"] == pytest.approx(42.0)  # counted while it waits
+    changed, entry = op.ack(hr.id, "alice")
+    assert changed and entry.state == "done" and entry.acked_by == "alice"
+    assert entry.waited_s == pytest.approx(42.0)
+    clock.t += 10.0
+    changed, again = op.ack(hr.id, "alice")
+    assert not changed and again.waited_s == pytest.approx(42.0)
+    assert op.held_s == pytest.approx(42.0)
+    with pytest.raises(KeyError):
+        op.ack("r0-99", "alice")
+    lines = [json.loads(x) for x in (tmp_path / "audit.jsonl").read_text().splitlines()]
+    assert [e["event"] for e in lines] == ["hard_reset_requested", "hard_reset_acked"]
+    assert lines[1]["by"] == "alice" and lines[1]["waited_s"] == pytest.approx(42.0)
+    assert AuditLog(tmp_path / "audit.jsonl").recent[-1]["id"] == hr.id  # read back on restart
+
+
+def test_auto_ack_is_immediate_and_logged_as_such(tmp_path):
+    op = operator(tmp_path, auto_ack=True)
+    hr = op.request_hard_reset("reset_timeout", 5)
+    assert hr.state == "done" and hr.acked_by == "auto-ack"
+    assert op.audit.recent[-1]["auto"] is True
+
+
+def test_resume_refused_while_a_hard_reset_is_pending(tmp_path):
+    op = operator(tmp_path)
+    op.stop("lunch", "anonymous")
+    hr = op.request_hard_reset("reset_violation", 7)
+    with pytest.raises(Conflict, match=hr.id):
+        op.resume("alice")
+    op.ack(hr.id, "alice")
+    op.resume("alice")
+    assert op.stopped is None
+    events = [e["event"] for e in op.audit.recent]
+    assert events == ["stop", "hard_reset_requested", "hard_reset_acked", "resume"]
+
+
+def test_the_loop_waits_for_the_ack_and_for_resume(tmp_path):
+    op = operator(tmp_path)
+    stop = threading.Event()
+    hr = op.request_hard_reset("forward_violation", 1)
+    released = []
+    t = threading.Thread(target=lambda: released.append(op.wait_released(hr, stop, lambda: None)))
+    t.start()
+    t.join(0.2)
+    assert t.is_alive()  # held: no ack yet
+    op.stop("check", "anonymous")
+    op.ack(hr.id, "alice")
+    t.join(0.2)
+    assert t.is_alive()  # acked but stopped: still held
+    op.resume("alice")
+    t.join(2.0)
+    assert released == [True]
+    stop.set()
+    assert op.wait_released(op.request_hard_reset("reset_timeout", 2), stop, lambda: None) is False
