@@ -173,6 +173,7 @@ class StatusBoard:
                 if e["stats"].get("dropped"):
                     dropped[name] = int(e["stats"]["dropped"])
             loop = dict(self._loop)
+            sim = dict(self._services.get(f"sim-{self.robot}", {}).get("stats", {}))
         return {
             "robot": self.robot,
             "pacing": self.pacing,
@@ -182,5 +183,6 @@ class StatusBoard:
             "services": services,
             "learner": learner,
             "actors": actors,
+            "sim": sim,
             "dropped_messages": {"total": sum(dropped.values()), "by_source": dropped},
         }
