@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import time
 
@@ -149,3 +150,28 @@ def test_sigterm_stops_every_process_within_10_s_exit_0(tmp_path):
     assert "did not stop in time" not in log, log[-2000:]
     for name in ("supervisor-r0", "sim-r0", "learner-forward", "actor-reset-r0"):
         assert "stopped" in (out / "logs" / f"{name}.log").read_text(), name
+
+
+@pytest.mark.timeout(120)
+def test_without_auto_ack_a_token_is_required(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "SRRL_OPERATOR_TOKEN"}
+    res = subprocess.run(
+        [SRRL, "up", "--profile", "small", "--max-steps", "10"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 2 and "SRRL_OPERATOR_TOKEN" in res.stderr
+    sup = SRRL + "-supervisor"
+    res = subprocess.run(
+        [sup, "--max-steps", "10", "--out", str(tmp_path / "x")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert (
+        res.returncode == 2 and "SRRL_OPERATOR_TOKEN" in res.stderr and "--token-file" in res.stderr
+    )
+    assert not (tmp_path / "x").exists()
