@@ -94,11 +94,28 @@ class CpuMeter:
         self.ours, self.others = own / wall, max(0.0, busy - own) / wall
 
 
+IDLE = {"wait_s": 0.0}  # --idle-wait
+
+
+def wait_for_idle(max_s: float, below: float = 0.15) -> float:
+    """Wait (up to max_s) until the machine's busy cores over 1 s drop below `below`."""
+    deadline, busy = time.monotonic() + max_s, 0.0
+    while True:
+        b0, t0 = _busy_seconds(), time.monotonic()
+        time.sleep(1.0)
+        busy = (_busy_seconds() - b0) / (time.monotonic() - t0)
+        if busy < below or time.monotonic() >= deadline:
+            return busy
+        print(f"  waiting for the machine: {busy:.2f} cores busy elsewhere", file=sys.stderr)
+
+
 def run_process(
     name: str, cmd: list[str], log_path: Path, timeout: float, during=None
 ) -> dict[str, Any]:
     """Run cmd (output to log_path); `during(proc)` runs in a thread meanwhile."""
     log_path.parent.mkdir(parents=True, exist_ok=True)
+    if IDLE["wait_s"] > 0:
+        wait_for_idle(IDLE["wait_s"])
     print(f"[{time.strftime('%H:%M:%S')}] {name}: {shlex.join(cmd)}", file=sys.stderr, flush=True)
     with CpuMeter() as cpu, open(log_path, "wb") as out:
         launched = time.time()
@@ -170,8 +187,8 @@ def train_args(steps: int, out: Path, sets: list[str]) -> list[str]:
 def run_inprocess(
     name: str, out: Path, steps: int, sets: list[str], profiled: bool = False
 ) -> dict[str, Any]:
-    # No eval or checkpoint inside the loop (the services do neither): at most one, after it.
-    sets = [*sets, f"eval_every={max(steps, 1000)}", f"checkpoint_every={max(steps, 1000)}"]
+    if steps > 1000:  # no eval or checkpoint inside the loop (the services do neither)
+        sets = [*sets, f"eval_every={steps}", f"checkpoint_every={steps}"]
     if profiled:
         cmd = [sys.executable, __file__, "--_profiled-train", *train_args(steps, out, sets)]
     else:
@@ -677,7 +694,7 @@ def print_realtime(r: dict[str, Any], steps: int) -> None:
     lag = [
         p["learner"]["forward"]["policy_lag_updates"]
         for p in polls
-        if "forward" in p.get("learner", {})
+        if "policy_lag_updates" in p.get("learner", {}).get("forward", {})
     ]
     if lag:
         print(
@@ -769,9 +786,16 @@ def main() -> int:
     )
     parser.add_argument("--poll-s", type=float, default=3.0, help="realtime /api/status poll (3)")
     parser.add_argument(
+        "--idle-wait",
+        type=float,
+        default=120.0,
+        help="before each run, wait up to this many seconds for other load to stop (120)",
+    )
+    parser.add_argument(
         "--work", type=Path, default=None, help="folder for the runs (a new one under /tmp)"
     )
     args = parser.parse_args()
+    IDLE["wait_s"] = args.idle_wait
     work = args.work or Path(tempfile.mkdtemp(prefix="srrl-bench-services-"))
     work.mkdir(parents=True, exist_ok=True)
     runs: dict[str, dict[str, Any]] = {}

@@ -2,7 +2,7 @@
 
 Both runs start from the same command-line flags: `srrl train --framework srrl` in one process,
 `srrl up --pacing lockstep` as six processes over Zenoh. The window (1 000 steps, `small`
-profile, Q_min 0.5) holds learning and weight pushes for both roles, soft and hard resets and
+profile, Q_min 0.9) holds learning and weight pushes for both roles, soft and hard resets and
 early aborts — asserted below, so the comparison cannot pass vacuously.
 """
 
@@ -19,7 +19,7 @@ from shared.srrl.digest import replay_digest, weights_digest
 from .helpers import SRRL, free_port, kill_group, lines
 
 STEPS = 1000
-FLAGS = ["--profile", "small", "--seed", "3", "--set", "q_min=0.5"]
+FLAGS = ["--profile", "small", "--seed", "3", "--set", "q_min=0.9"]
 
 
 @pytest.mark.slow
