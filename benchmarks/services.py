@@ -1,7 +1,7 @@
 """The system as services against the in-process trainer, on this machine.
 
 Run: `python benchmarks/services.py [--steps 1000] [--realtime-steps 10000]
-     [--only lockstep|realtime] [--no-breakdown] [--work DIR]`.
+     [--only lockstep|realtime] [--no-breakdown] [--work DIR] [--idle-wait S]`.
 
 lockstep: the same run (`--profile small --seed 0`, N steps) in-process (`srrl train --framework
     srrl`) and as services (`srrl up --pacing lockstep`), one after the other. Steps/s over the
@@ -10,13 +10,15 @@ lockstep: the same run (`--profile small --seed 0`, N steps) in-process (`srrl t
     first interval of `perf/steps_per_s` begins (the metrics writer is made just after the robot's
     start) and ends at the progress line of the last logged step. Excluded: process start-up
     (imports, envs, agents, S*; for the services also the Zenoh sessions and the wait for every
-    service), the in-process trainer's final eval and checkpoint, and shutdown. Wall time with all
-    of it is shown too. The goal is services/in-process ≥ 0.7.
+    service), the in-process trainer's final eval and checkpoint (past 1000 steps both are moved
+    to step N with `--set eval_every/checkpoint_every=N`, so none falls inside the loop), and
+    shutdown. Wall time with all of it is shown too. The goal is services/in-process ≥ 0.7.
     Where the rest goes (unless --no-breakdown): (i) a profiled in-process run (its backend calls
     timed) and a services run with a passive bus tap (a Zenoh peer that timestamps every command,
     observation and weights message) split each executed step into the robot step, the updates
-    (through the weights going out) and the rest (act/score, the machine, the metrics); (ii) the
-    same pair with both warm-ups longer than the run (no updates: pure messaging per step),
+    (through the weights going out) and the rest (act/score, the machine, the metrics), per step
+    the tap saw (it joins the mesh a moment after the start: the first steps may be missed);
+    (ii) the same pair with both warm-ups longer than the run (no updates: pure messaging per step),
     divided by the bus round trips per step counted from the counters and the actors' logs.
 realtime: `srrl up --pacing realtime` for M steps at 1/dt = 20 Hz with both learners training on
     the same cores; the robot's obs→command latency and deadman count (sim-r0.json), the achieved
@@ -24,7 +26,8 @@ realtime: `srrl up --pacing realtime` for M steps at 1/dt = 20 Hz with both lear
     supervisor-side latency, the forward policy lag).
 
 Every run also reports the CPU the rest of the machine used meanwhile (busy cores outside this
-benchmark's processes): timings taken while something else runs on the 2 cores are not clean.
+benchmark's processes): timings taken while something else runs on the 2 cores are not clean, so
+each run first waits (up to --idle-wait seconds) for the machine to be idle.
 """
 
 from __future__ import annotations
@@ -245,6 +248,7 @@ def run_services(
     url = f"http://127.0.0.1:{port}/api/status"
     polls: list[dict[str, Any]] = []
     taps: list[Tap] = []
+    tap_failed: list[Exception] = []
     sampler = CpuSampler(children=True)
 
     def during(proc: subprocess.Popen) -> None:
@@ -252,8 +256,17 @@ def run_services(
         next_poll = 0.0
         while proc.poll() is None:
             sampler.sample()
-            if tap and not taps and (endpoint := _supervisor_endpoint(out)) is not None:
-                taps.append(Tap(endpoint))
+            if (
+                tap
+                and not taps
+                and not tap_failed
+                and (endpoint := _supervisor_endpoint(out)) is not None
+            ):
+                try:
+                    taps.append(Tap(endpoint))
+                except Exception as err:  # no breakdown, the run goes on
+                    print(f"{name}: bus tap failed: {err}", file=sys.stderr)
+                    tap_failed.append(err)
             if poll_s is not None and time.monotonic() >= next_poll:
                 next_poll = time.monotonic() + poll_s
                 status = fetch_status(url)
@@ -702,10 +715,16 @@ def print_realtime(r: dict[str, Any], steps: int) -> None:
             f"{_median(lag):.1f} / {max(lag):.1f} | |"
         )
     missed = max((p.get("missed_replies", 0) or 0 for p in polls), default=None)
+    if not polls:
+        missed = None
     print(f"| requests without an answer (supervisor `missed_replies`) | {_f(missed, 'd')} | 0 |")
     print(
         f"| wall incl. start-up (start-up) | {r['wall_s']:.1f} s ({_f(startup_s(r))} s) | |\n"
         f"| CPU ours / others (cores) | {r['cpu_ours']:.2f} / {r['cpu_others']:.2f} | |"
+    )
+    print(
+        "\n(a learner gets UTD = 1 update per executed step of its role once past its warm-up: "
+        "its updates/s cannot exceed the control rate)"
     )
     print(f"\nCPU during the loop, ms per executed step (cores): {cpu_line(r)}")
     print(f"\n{len(polls)} /api/status polls")

@@ -129,7 +129,7 @@ class Bus:
         def on_sample(sample: Any) -> None:
             inbox.put((tag, str(sample.key_expr), sample.payload.to_bytes()))
 
-        self._entities.append(self.session.declare_subscriber(key, on_sample))
+        self._entities.append(self.session.declare_subscriber(key, _direct(on_sample)))
         return inbox
 
     def subscribe_latest(self, key: str) -> Callable[[], bytes | None]:
@@ -150,35 +150,29 @@ class Bus:
             q = Query(query)
             inbox.put((tag, q.key, q))
 
-        self._entities.append(self.session.declare_queryable(key, on_query))
+        self._entities.append(self.session.declare_queryable(key, _direct(on_query)))
 
     def request(
         self, key: str, payload: bytes, timeout: float, stop: threading.Event | None = None
     ) -> bytes | None:
         """One query round trip: the first good reply's bytes, or None (no answer in time, or
         `stop` was set while waiting: a long lockstep wait must not delay a clean exit)."""
-        replies = self.session.get(key, payload=payload, timeout=timeout)
-        if stop is None:
-            for reply in replies:
-                if reply.ok is not None:
-                    return reply.ok.payload.to_bytes()
-                _log_reply_error(self.name, key, reply.err)
-            return None
-        pause = 2e-5
+        replies: queue.SimpleQueue = queue.SimpleQueue()
+        done = lambda: replies.put(None)  # noqa: E731  the end of the replies
+        handler = zenoh.handlers.Callback(replies.put, drop=done, indirect=False)
+        self.session.get(key, handler, payload=payload, timeout=timeout)
         while True:
             try:
-                reply = replies.try_recv()
-            except zenoh.ZError:  # closed: every queryable answered, or the timeout passed
-                return None
-            if reply is None:
-                if stop.is_set():
+                reply = replies.get(timeout=0.05)  # wakes at once on a reply; checks `stop`
+            except queue.Empty:
+                if stop is not None and stop.is_set():
                     return None
-                time.sleep(pause)
-                pause = min(pause * 2, 1e-3)  # fast for quick answers, cheap for long waits
-            elif reply.ok is not None:
+                continue
+            if reply is None:  # the query is finished: every queryable answered, or timeout
+                return None
+            if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
-            else:
-                _log_reply_error(self.name, key, reply.err)
+            _log_reply_error(self.name, key, reply.err)
 
     def watch_alive(self, key: str, on_change: Callable[[str, bool], None]) -> None:
         """Liveliness of every process matching `key` (with history: the ones already up)."""
@@ -186,7 +180,7 @@ class Bus:
         def on_sample(sample: Any) -> None:
             on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-        sub = self.session.liveliness().declare_subscriber(key, on_sample, history=True)
+        sub = self.session.liveliness().declare_subscriber(key, _direct(on_sample), history=True)
         self._entities.append(sub)
 
     def close(self) -> None:
@@ -206,6 +200,12 @@ class Bus:
 
     def __exit__(self, *_: Any) -> None:
         self.close()
+
+
+def _direct(callback: Callable[[Any], None]) -> Any:
+    """Run a callback on Zenoh's own thread (no hand-off to a Python thread: ~0.1–0.25 ms less
+    per hop, measured); ours only enqueue, so they never stall the session."""
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def _log_reply_error(name: str, key: str, err: Any) -> None:

@@ -194,11 +194,13 @@ class Beat:
         self._robot, self._name, self._digest = keys.robot, spec.name, spec.digest
         self._seq, self._last = 0, 0.0
 
-    def tick(self, stats: dict[str, Any], force: bool = False) -> None:
+    def tick(self, stats: dict[str, Any] | Any, force: bool = False) -> None:
+        """Publish if one is due; `stats` may be a function, called only then (cheap loops)."""
         now = time.monotonic()
         if not force and now - self._last < HEARTBEAT_S:
             return
         self._last = now
+        stats = stats() if callable(stats) else stats
         self._seq += 1
         msg = Heartbeat(self._robot, self._seq, self._name, os.getpid(), self._digest, stats)
         self._pub.put(encode(msg))

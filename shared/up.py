@@ -16,6 +16,7 @@ children (supervisor first: it holds the robot) within 10 s, exit 0.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
@@ -93,6 +94,10 @@ def plan(args: argparse.Namespace, out: Path) -> list[tuple[str, list[str]]]:
     if args.side in ("all", "learner"):
         for role in roles:
             extra = ["--device", args.device] if args.device else []
+            threads = args.learner_threads
+            if threads is None:  # realtime beside the robot: leave a core to the control path
+                threads = 1 if args.pacing == "realtime" and args.side == "all" else 0
+            extra += ["--threads", str(threads)]
             extra += ["--out", str(out)]
             children.append(
                 (f"learner-{role}", [*py, "services.learner", "--role", role, *bus, *flags, *extra])
@@ -136,7 +141,8 @@ class Children:
         return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
 
     def stop(self) -> None:
-        """SIGTERM the supervisor first (it holds the robot), then the rest; SIGKILL stragglers."""
+        """SIGTERM the supervisor first (it holds the robot), then the rest; at the deadline,
+        every straggler gets SIGUSR1 (its stacks into its log) and SIGKILL, all together."""
         order = sorted(self.procs, key=lambda n: (not n.startswith("supervisor"), n == "router"))
         deadline = time.monotonic() + STOP_WAIT_S
         for name in order:
@@ -146,13 +152,19 @@ class Children:
                 if name.startswith("supervisor"):
                     _wait(proc, min(4.0, deadline - time.monotonic()))
         for name in order:
-            proc = self.procs[name]
-            if not _wait(proc, deadline - time.monotonic()):
-                log.warning("%s did not stop in time: killed (its stacks: its log)", name)
-                proc.send_signal(signal.SIGUSR1)  # faulthandler: where it hangs, into its log
-                _wait(proc, 0.5)
-                proc.kill()
-                proc.wait(2.0)
+            _wait(self.procs[name], deadline - time.monotonic())
+        stragglers = [n for n in order if self.procs[n].poll() is None]
+        for name in stragglers:
+            log.warning("%s did not stop in time: killed (its stacks: its log)", name)
+            with contextlib.suppress(OSError):
+                self.procs[name].send_signal(signal.SIGUSR1)  # faulthandler → its log
+        if stragglers:
+            time.sleep(0.3)
+        for name in stragglers:
+            with contextlib.suppress(OSError):
+                self.procs[name].kill()
+        for name in stragglers:
+            _wait(self.procs[name], 1.0)
 
 
 def _wait(proc: subprocess.Popen, seconds: float) -> bool:
@@ -292,6 +304,14 @@ def add_up(sub: argparse._SubParsersAction) -> None:
         help="the router to connect to (e.g. tcp/gpu-host:7447)",
     )
     p.add_argument("--device", default=None, help="the learners' device (their config: auto)")
+    p.add_argument(
+        "--learner-threads",
+        type=int,
+        default=None,
+        metavar="N",
+        help="torch threads per learner (0: torch's default; default 1 for realtime "
+        "with --side all, where the robot's control path shares the cores)",
+    )
     p.set_defaults(func=cmd_up)
     r = sub.add_parser("router", help="a Zenoh router (a Python session; no zenohd needed)")
     r.add_argument(

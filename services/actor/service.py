@@ -116,9 +116,12 @@ def serve(args: Any) -> int:
             if raw is not None and (msg := decoder(raw, Weights, source="weights")) is not None:
                 actor.load(msg)
 
-        raw = bus.request(keys.weights(args.role), b"", timeout=2.0)  # a late joiner catches up
-        if raw is not None and (msg := decoder(raw, Weights, source="weights")) is not None:
-            actor.load(msg)
+        def fetch_weights() -> None:  # a late joiner (or a lost publication) catches up
+            raw = bus.request(keys.weights(args.role), b"", timeout=2.0, stop=stop)
+            if raw is not None and (msg := decoder(raw, Weights, source="weights")) is not None:
+                actor.load(msg)
+
+        fetch_weights()
         log.info("serving %s actions (weights version %d)", args.role, actor.version)
         while not stop.is_set():
             stats = {
@@ -133,22 +136,26 @@ def serve(args: Any) -> int:
                 tag, key, query = inbox.get(timeout=0.05)
             except queue.Empty:
                 continue
-            kind = ActRequest if tag == "act" else ScoreRequest
+            kind, reply_type = (
+                (ActRequest, ActReply) if tag == "act" else (ScoreRequest, ScoreReply)
+            )
             req = decoder(query.payload, kind, source=key)
             if req is None:
-                query.reply(encode(ActReply(args.robot, -1, None, actor.version, "malformed")))
+                query.reply(encode(reply_type(args.robot, -1, None, actor.version, "malformed")))
                 continue
-            deadline = time.monotonic() + VERSION_WAIT_S
+            deadline, asked = time.monotonic() + VERSION_WAIT_S, time.monotonic()
+            poll_weights()  # lockstep: the learner published them just before its ack
             while actor.version < req.min_version and time.monotonic() < deadline:
                 if stop.is_set():
                     break
-                time.sleep(0.0005)
+                time.sleep(0.0002)
                 poll_weights()
+                if time.monotonic() - asked > 1.0:  # a lost publication: ask the learner
+                    asked = time.monotonic()
+                    fetch_weights()
             if actor.version < req.min_version:
                 error = f"weights version {actor.version} < requested {req.min_version}"
-                reply = (ActReply if tag == "act" else ScoreReply)(
-                    args.robot, req.seq, None, actor.version, error
-                )
+                reply = reply_type(args.robot, req.seq, None, actor.version, error)
             else:
                 reply = actor.act(req) if tag == "act" else actor.score(req)
             query.reply(encode(reply))

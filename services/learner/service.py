@@ -35,12 +35,25 @@ from shared.service import (
 )
 from shared.srrl.digest import replay_digest, weights_digest
 from shared.srrl.loop import run_seeds
-from shared.srrl.trainer import learn_step, ready_to_learn, update_once
+from shared.srrl.trainer import ready_to_learn, update_once
 from shared.wire import Decoder, Examples, LearnerAck, Transitions, Weights, encode
 
 log = logging.getLogger("srrl.learner")
 
-PUBLISH_EVERY_S = 0.05  # realtime: weights at most 20 times a second (the control rate)
+PUBLISH_EVERY_S = 0.05
+# Lockstep: the next step's transitions come a few ms after the last ack. Waiting for them
+# without sleeping keeps the caches and the CPU warm (an update after an idle gap was measured
+# 30–50 % slower); past SPIN_S the learner blocks as usual. The control path needs one core.
+SPIN_S = 0.03
+
+
+def _spin_get(inbox: queue.SimpleQueue, until: float) -> tuple:
+    while time.monotonic() < until:
+        try:
+            return inbox.get_nowait()
+        except queue.Empty:
+            time.sleep(0)
+    raise queue.Empty  # realtime: weights at most 20 times a second (the control rate)
 
 
 class Learner:
@@ -61,6 +74,7 @@ class Learner:
         self.budget = 0  # updates granted and not yet done (realtime)
         self.received = 0
         self.duplicates = 0
+        self.missing = 0
         self.policy_lag: list[int] = []  # updates between the acting weights and now
 
     @property
@@ -68,16 +82,34 @@ class Learner:
         return self.agent.updates
 
     def set_examples(self, msg: Examples) -> None:
+        if msg.observations.shape[1:] != (self.agent.obs_dim,) or msg.observations.shape[0] == 0:
+            raise ValueError(f"S* of shape {msg.observations.shape}, obs_dim {self.agent.obs_dim}")
         if self.examples is None:  # S* is drawn once per run; a resend changes nothing
             self.examples = ExampleBuffer(msg.observations, self._examples_seed)
 
-    def receive(self, msg: Transitions, lockstep: bool) -> int:
-        """Store the rows; lockstep: do the step's updates now. Returns updates done."""
+    def check(self, msg: Transitions) -> None:
+        """Everything a message must be before any row of it is stored (all or nothing)."""
         if msg.role != self.role:
             raise ValueError(f"transitions for role {msg.role!r} reached the {self.role} learner")
-        if msg.seq <= self.last_seq.get(msg.robot, -1):
+        n, d, a = msg.obs.shape[0], self.agent.obs_dim, self.agent.act_dim
+        shapes = {"obs": (n, d), "next_obs": (n, d), "action": (n, a)}
+        for name, want in shapes.items():
+            if getattr(msg, name).shape != want:
+                raise ValueError(f"{name} has shape {getattr(msg, name).shape}, expected {want}")
+        for name in ("reward", "done", "cost", "policy_version"):
+            if getattr(msg, name).shape != (n,):
+                raise ValueError(f"{name} has {getattr(msg, name).shape[0]} rows, expected {n}")
+        if n == 0 or n > 16:
+            raise ValueError(f"{n} rows in one message (one step makes 1 or 2)")
+
+    def receive(self, msg: Transitions, lockstep: bool, stop: Any = None) -> int:
+        """Store the rows; lockstep: do the step's updates now. Returns updates done."""
+        self.check(msg)
+        last = self.last_seq.get(msg.robot, 0)
+        if msg.seq <= last:
             self.duplicates += 1
             return 0
+        self.missing += msg.seq - last - 1  # realtime: published while this learner was away
         self.last_seq[msg.robot] = msg.seq
         for i in range(msg.obs.shape[0]):
             b = (msg.obs[i], msg.action[i], msg.reward[i], msg.next_obs[i], msg.done[i])
@@ -90,8 +122,14 @@ class Learner:
             return 0
         if self.agent.config.agent == "ebsac" and self.examples is None:
             raise ValueError("EBSAC learner has no success examples yet: send Examples first")
-        if lockstep:
-            return learn_step(self.agent, self.buffer, msg.role_steps, self.examples)
+        if lockstep:  # as learn_step (the in-process trainer), and a shutdown may cut it short
+            if not ready_to_learn(self.agent, self.buffer, msg.role_steps):
+                return 0
+            for _ in range(self.agent.config.utd):
+                if stop is not None and stop.is_set():
+                    break
+                update_once(self.agent, self.buffer, self.examples)
+            return self.agent.config.utd
         if ready_to_learn(self.agent, self.buffer, msg.role_steps):
             self.budget += self.agent.config.utd
         return 0
@@ -122,6 +160,7 @@ def write_final(learner: Learner, out: Path) -> None:
         "replay_size": len(learner.buffer),
         "received": learner.received,
         "duplicates": learner.duplicates,
+        "missing": learner.missing,
         "replay_digest": replay_digest(learner.buffer.state_dict()),
         "weights_digest": weights_digest(learner.agent.state_dict()["nets"]),
     }
@@ -175,6 +214,7 @@ def serve(args: Any) -> int:
             learner.agent.config.utd,
         )
         published, published_at = learner.version, 0.0
+        busy_at = 0.0  # lockstep: the last transitions handled (spin a moment after them)
         rate = (time.monotonic(), learner.version, 0.0)  # for updates/s
         while not stop.is_set():
             now = time.monotonic()
@@ -190,6 +230,7 @@ def serve(args: Any) -> int:
                     "received": learner.received,
                     "budget": learner.budget,
                     "duplicates": learner.duplicates,
+                    "missing": learner.missing,
                     "dropped": decoder.total,
                     "policy_lag_updates": sum(lag) / len(lag) if lag else 0.0,
                     "policy_lag_steps": sum(lag) / len(lag) / learner.agent.config.utd
@@ -199,7 +240,12 @@ def serve(args: Any) -> int:
                 }
             )
             try:
-                tag, key, item = inbox.get(timeout=0 if learner.budget > 0 else 0.05)
+                if learner.budget > 0:
+                    tag, key, item = inbox.get_nowait()
+                elif lockstep and time.monotonic() - busy_at < SPIN_S:
+                    tag, key, item = _spin_get(inbox, busy_at + SPIN_S)  # stay warm: next step
+                else:
+                    tag, key, item = inbox.get(timeout=0.05)
             except queue.Empty:
                 tag = None
             if tag is None:
@@ -209,17 +255,25 @@ def serve(args: Any) -> int:
                 item.reply(learner.weights(args.robot))
             elif tag == "examples":
                 msg = decoder(item.payload, Examples, source=key)
-                if msg is not None:
+                if msg is None:  # every query is answered: the asker must not wait in vain
+                    item.reply(learner.ack(args.robot, -1, "malformed examples"))
+                    continue
+                try:
                     learner.set_examples(msg)
                     item.reply(learner.ack(msg.robot, msg.seq))
+                except ValueError as err:
+                    log.error("success examples refused: %s", err)
+                    item.reply(learner.ack(msg.robot, msg.seq, str(err)))
             else:
                 raw = item.payload if tag == "query" else item
                 msg = decoder(raw, Transitions, source=key)
                 if msg is None:
+                    if tag == "query":
+                        item.reply(learner.ack(args.robot, -1, "malformed transitions"))
                     continue
                 error = None
                 try:
-                    learner.receive(msg, lockstep)
+                    learner.receive(msg, lockstep, stop)
                 except ValueError as err:
                     error = str(err)
                     log.error("transitions %d refused: %s", msg.seq, err)
@@ -228,6 +282,7 @@ def serve(args: Any) -> int:
                     published = learner.version
                 if tag == "query":
                     item.reply(learner.ack(msg.robot, msg.seq, error))
+                busy_at = time.monotonic()
             due = time.monotonic() - published_at >= PUBLISH_EVERY_S or learner.budget == 0
             if not lockstep and learner.version != published and due:
                 weights_pub.put(learner.weights(args.robot))

@@ -82,6 +82,8 @@ class SimRobot:
         self.steps = 0
 
     def handle(self, cmd: Command) -> bytes:
+        if cmd.kind == "start":  # a (re)started supervisor numbers its commands from 1 again
+            self.last_seq = -1
         if cmd.seq <= self.last_seq and self.last_reply is not None:
             return self.last_reply  # a resend: never execute a command twice
         reward, terminated, examples = 0.0, False, None
@@ -168,15 +170,17 @@ def serve(args: Any) -> int:
         beat = Beat(bus, keys, spec)
         log.info("robot %s ready (%s pacing, dt %.3f s)", args.robot, spec.pacing, dt)
         last_obs_at = None  # when the newest Observation of a step went out
+        tick_at = None  # realtime: the control tick the last step was applied on
         latency: list[float] = []  # ms from an Observation to the next step command, at the robot
         while not stop.is_set():
-            stats = {
-                "steps": robot.steps,
-                "deadman": robot.deadman,
-                "dropped": decoder.total,
-                **latency_stats(latency[-2000:]),
-            }
-            beat.tick(stats)
+            beat.tick(
+                lambda: {
+                    "steps": robot.steps,
+                    "deadman": robot.deadman,
+                    "dropped": decoder.total,
+                    **latency_stats(latency[-2000:]),
+                }
+            )
             try:
                 _, key, raw = inbox.get(timeout=min(deadline, 0.1) if realtime else 0.1)
             except queue.Empty:
@@ -198,13 +202,21 @@ def serve(args: Any) -> int:
                 continue
             if cmd.kind == "step" and last_obs_at is not None:
                 latency.append((time.monotonic() - last_obs_at) * 1e3)  # obs out → command in
-            if realtime and cmd.kind == "step" and last_obs_at is not None:
-                wait = last_obs_at + dt - time.monotonic()  # applied on the next control tick
-                if wait > 0:
-                    time.sleep(wait)
+            if realtime and cmd.kind == "step":  # applied on the next tick of a fixed 1/dt grid
+                if tick_at is None:
+                    tick_at = time.monotonic()
+                else:
+                    tick_at += dt
+                    wait = tick_at - time.monotonic()
+                    if wait > 0:
+                        time.sleep(wait)
+                    elif wait < -dt:  # more than a period late (the robot was stopped): re-grid
+                        tick_at = time.monotonic()
+            elif cmd.kind != "step":
+                tick_at = None
             try:
                 reply = robot.handle(cmd)
-            except (ValueError, RuntimeError) as err:  # the supervisor resends, then holds
+            except (ValueError, RuntimeError) as err:  # no reply: the supervisor resends
                 log.error("command %d (%s) refused: %s", cmd.seq, cmd.kind, err)
                 continue
             if not pub.matching:

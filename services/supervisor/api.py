@@ -159,9 +159,11 @@ def make_app(board: StatusBoard, op: Operator, metrics: Metrics | None = None) -
         return AckOut(changed=changed, message=message, hard_reset=HardResetOut(**hr.public()))
 
     @app.post("/api/stop")
-    def stop(body: StopIn, authorization: str | None = Header(None)) -> StopOut:
+    def stop(body: StopIn | None = None, authorization: str | None = Header(None)) -> StopOut:
+        """Hold the robot now. No token and no body needed (`curl -X POST …/api/stop`)."""
         who = (op.tokens.who(authorization) if authorization else None) or "anonymous"
-        return StopOut(stopped=True, **op.stop(body.reason, who))
+        reason = body.reason if body is not None else "stop requested"
+        return StopOut(stopped=True, **op.stop(reason, who))
 
     @app.post("/api/resume", responses={**errors, 409: {"model": Message}})
     def resume(authorization: str | None = Header(None)) -> StopOut:

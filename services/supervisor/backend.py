@@ -78,11 +78,19 @@ class RemoteBackend:
         self.latency_total = 0
         self._obs_at: float | None = None
         self.missed = 0  # requests that got no answer
+        self.lost_transitions = 0  # realtime: published while no learner was subscribed
+        self.req_seq = 0  # actor requests
+        self.started = False
+        self._deferred: list[tuple[str, Transitions, int]] = []
+        self.may_move: Any = lambda: True  # the operator's gate: False while Stop holds the robot
         self.deadman = 0
 
     # --- the robot ---------------------------------------------------------------------------
     def command(self, kind: str, timeout: float, **fields: Any) -> Observation:
-        """Send a command and wait for the robot's Observation of it (resent until answered)."""
+        """Send a command and wait for the robot's Observation of it (resent until answered:
+        the robot executes each seq at most once, so a resend never moves it twice)."""
+        if kind == "step" and not self.may_move():  # Stop pressed since the decision began
+            raise NoReply("held by the operator")
         self.cmd_seq += 1
         raw = encode(Command(self.keys.robot, self.cmd_seq, kind, **fields))
         if not self.cmd_pub.matching and not self.cmd_pub.wait_matching(timeout, self.stop):
@@ -95,6 +103,7 @@ class RemoteBackend:
         tries = 0
         while True:
             self.cmd_pub.put(raw)
+            self.send_deferred()  # realtime: the last step's transitions, off the critical path
             obs = self._wait_obs(self.cmd_seq, timeout)
             if obs is not None:
                 self._obs_at = time.monotonic()
@@ -131,12 +140,23 @@ class RemoteBackend:
         return 5.0 if self.lockstep else max(0.5, 4 * self.dt)
 
     def start_robot(self, seed: int, n_examples: int) -> Observation:
-        return self.command("start", self.robot_timeout, seed=seed, n_examples=n_examples)
+        obs = self.command("start", self.robot_timeout, seed=seed, n_examples=n_examples)
+        self.started = True
+        return obs
 
-    def hold(self) -> None:
-        """Zero command: the robot stops and stays (sent when a reply is missing)."""
-        with contextlib.suppress(NoReply):
-            self.command("hold", self.robot_timeout)
+    def hold(self) -> Observation | None:
+        """Zero command: the robot stops and stays; its answer is the state it holds in."""
+        with contextlib.suppress(NoReply, Stopped):
+            return self.command("hold", self.robot_timeout)
+        return None
+
+    def hold_now(self) -> None:
+        """A hold that waits for nothing (on the way out, even after a crash or a stop)."""
+        if not self.started:
+            return
+        self.cmd_seq += 1
+        with contextlib.suppress(Exception):
+            self.cmd_pub.put(encode(Command(self.keys.robot, self.cmd_seq, "hold")))
 
     def reset_robot(self) -> tuple[np.ndarray, dict[str, Any]]:
         obs = self.command("reset", self.robot_timeout)
@@ -149,6 +169,7 @@ class RemoteBackend:
 
     # --- the actors ----------------------------------------------------------------------------
     def _ask(self, key: str, msg: Any, reply_type: type, what: str) -> Any:
+        """One actor query; anything but a fitting answer raises NoReply (never guessed)."""
         timeout = 60.0 if self.lockstep else 2 * self.dt
         raw = self.bus.request(key, encode(msg), timeout=timeout, stop=self.stop)
         if raw is None and self.stop.is_set():
@@ -158,13 +179,20 @@ class RemoteBackend:
             self.missed += 1
             why = "no answer" if reply is None else reply.error
             raise NoReply(f"{what}: {why}")
+        if reply.seq != msg.seq or reply.robot != self.keys.robot:
+            self.missed += 1
+            raise NoReply(f"{what}: answered request {reply.seq}, not {msg.seq}")
+        if reply.version < msg.min_version:
+            self.missed += 1
+            raise NoReply(f"{what}: weights {reply.version} older than {msg.min_version}")
         return reply
 
     def act(self, role: Role, obs: np.ndarray) -> np.ndarray:
         r = role.value
+        self.req_seq += 1
         req = ActRequest(
             self.keys.robot,
-            self.cmd_seq,
+            self.req_seq,
             r,
             np.asarray(obs, np.float32),
             self.expected[r] if self.lockstep else 0,
@@ -176,14 +204,17 @@ class RemoteBackend:
         return np.clip(reply.action, -1.0, 1.0).astype(np.float32)
 
     def score(self, obs: np.ndarray, action: np.ndarray) -> float:
+        self.req_seq += 1
         req = ScoreRequest(
             self.keys.robot,
-            self.cmd_seq,
+            self.req_seq,
             np.asarray(obs, np.float32),
             np.asarray(action, np.float32),
             self.expected["reset"] if self.lockstep else 0,
         )
         reply: ScoreReply = self._ask(self.keys.score(), req, ScoreReply, "reset actor score")
+        if reply.score is None:
+            raise NoReply("reset actor sent no score")
         return float(reply.score)
 
     # --- the learners --------------------------------------------------------------------------
@@ -223,13 +254,12 @@ class RemoteBackend:
             role_steps or 0,
             self.lockstep,
         )
-        raw = encode(msg)
-        if not self.lockstep:
-            pub = self.tr_pub[role]
-            if not pub.matching and not pub.wait_matching(5.0, self.stop):
-                log.warning("no %s learner subscribed: transitions %d are lost", role, msg.seq)
-            pub.put(raw)
+        if not self.lockstep:  # sent right after the next command: the robot does not wait
+            self._deferred.append((role, msg, len(ts)))
+            if not self.started or len(self._deferred) > 4:
+                self.send_deferred()
             return
+        raw = encode(msg)
         while True:  # lockstep: the learner answers after the step's updates
             if self.stop.is_set():
                 raise Stopped()
@@ -244,6 +274,21 @@ class RemoteBackend:
             raise RuntimeError(f"{role} learner refused transitions {msg.seq}: {ack.error}")
         self.expected[role] = ack.weights_version
         self.board.learner_ack(role, ack)
+
+    def send_deferred(self) -> None:
+        """Realtime: publish the transitions held back (BLOCK: none is dropped on the way)."""
+        while self._deferred:
+            role, msg, n = self._deferred.pop(0)
+            pub = self.tr_pub[role]  # realtime never waits for a learner: the robot's loop goes on
+            if not pub.matching:
+                self.lost_transitions += n
+                if self.lost_transitions == n or self.lost_transitions % 1000 < n:
+                    log.warning(
+                        "no %s learner subscribed: %d transitions lost so far",
+                        role,
+                        self.lost_transitions,
+                    )
+            pub.put(encode(msg))
 
     def send_examples(self, observations: np.ndarray) -> None:
         msg = Examples(self.keys.robot, 1, np.asarray(observations, np.float32))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -26,6 +27,7 @@ from .operator import Operator
 from .status import StatusBoard
 
 log = logging.getLogger("srrl.supervisor")
+PUBLISH_S = 0.1  # the board's counters and percentiles: at most 10 times a second
 
 
 class Control:
@@ -50,15 +52,20 @@ class Control:
             stop,
         )
         self._latency_seen = 0
+        self._published_at = 0.0
+        self._hard_resets_seen = loop.machine.counters.hard_resets  # entries already created
+        backend.may_move = lambda: op.stopped is None  # checked before every step command
 
     def run(self, max_steps: int) -> None:
         loop, c = self.loop, self.loop.machine.counters
         while loop.steps < max_steps and not self.stop.is_set():
-            if self.op.stopped is not None:
-                self.backend.hold()
-                log.info("stopped by %s: %s", self.op.stopped["by"], self.op.stopped["reason"])
+            stopped = self.op.stopped
+            if stopped is not None:
+                log.info("stopped by %s: %s", stopped["by"], stopped["reason"])
+                held = self.backend.hold()
                 if not self.op.wait_released(None, self.stop, self.publish):
                     break
+                self._resume_from(held)
                 log.info("resumed")
                 continue
             if loop.machine.role is Role.HOLD and not self._hard_reset():
@@ -68,19 +75,28 @@ class Control:
                 loop.step()
             except NoReply as err:  # fail safe: stop the robot, ask again next period
                 log.warning("%s: holding the robot", err)
-                self.backend.hold()
+                self._resume_from(self.backend.hold())
             except Stopped:
                 break
             if loop.steps != before:
                 self.lines.after_step(loop.steps, self.board.total_updates(), max_steps)
-                self.board.record(loop.steps, c.snapshot())
+                self.board.record(loop.steps, c.snapshot)  # called only when a point is due
             self.publish()
         if self.stop.is_set():
             log.info("stopped at step %d", loop.steps)
 
+    def _resume_from(self, held: Any) -> None:
+        """Go on from the state the robot reports after a hold (it may have changed: a real
+        robot brakes; a person may have moved it), unless a hard reset will report it anyway."""
+        if held is not None and self.loop.machine.role is not Role.HOLD:
+            self.loop.obs, self.loop.info = np.array(held.obs), held.info
+
     def _hard_reset(self) -> bool:
         """The machine asked for a hard reset: hold, wait for the human; False on shutdown."""
         c = self.loop.machine.counters
+        if c.hard_resets == self._hard_resets_seen:
+            return True  # acknowledged already; the robot's report failed: ask it again
+        self._hard_resets_seen = c.hard_resets
         cause = next(e[1] for e in reversed(c.log) if e[0] == "hard_reset")
         hr = self.op.request_hard_reset(cause, self.loop.steps)
         if hr.state != "done":
@@ -90,7 +106,7 @@ class Control:
                 hr.id,
                 cause,
             )
-        self.publish()
+        self.publish(force=True)
         if not self.op.wait_released(hr, self.stop, self.publish):
             return False
         self.lines.metrics.write(
@@ -104,24 +120,30 @@ class Control:
         )
         return True
 
-    def publish(self) -> None:
-        """The status board, the latency histogram and the heartbeat, after every decision."""
+    def publish(self, force: bool = False) -> None:
+        """The status board, the latency histogram and the heartbeat, after every decision:
+        steps and mode at once, the rest (counters, percentiles) at most 10 times a second."""
         loop, b, c = self.loop, self.backend, self.loop.machine.counters
         fresh = min(b.latency_total - self._latency_seen, len(b.latency_ms))
         for ms in b.latency_ms[len(b.latency_ms) - fresh :]:
             self.prom.latency.observe(ms / 1e3)
         self._latency_seen = b.latency_total
+        self.board.update_loop(steps=loop.steps, mode=loop.machine.role.value)
+        now = time.monotonic()
+        if not force and now - self._published_at < PUBLISH_S:
+            return
+        self._published_at = now
         lat = b.latency_ms[-1000:]
+        p50, p99 = np.percentile(lat, [50, 99]) if lat else (None, None)
         self.board.update_loop(
-            steps=loop.steps,
-            mode=loop.machine.role.value,
             hard_resets=c.hard_resets,
             hard_resets_by_cause=dict(c.hard_resets_by_cause),
             counters=c.snapshot(),
             missed_replies=b.missed,
+            lost_transitions=b.lost_transitions,
             deadman=b.deadman,
-            latency_ms_p50=float(np.percentile(lat, 50)) if lat else None,
-            latency_ms_p99=float(np.percentile(lat, 99)) if lat else None,
+            latency_ms_p50=None if p50 is None else float(p50),
+            latency_ms_p99=None if p99 is None else float(p99),
         )
         dropped = sum(d.total for d in self.decoders)
         self.board.set_dropped({"supervisor": dropped} if dropped else {})

@@ -91,6 +91,9 @@ def pump(bus_queue: queue.SimpleQueue, board: StatusBoard, decoder: Decoder, sto
         if tag == "alive":
             board.on_alive(key.rsplit("/", 1)[-1], value)
         elif (msg := decoder(value, Heartbeat, source=key)) is not None:
+            if msg.service != Keys.service_of(key):  # a heartbeat speaks for its own key only
+                decoder.dropped["wrong_key"] += 1
+                continue
             board.on_heartbeat(msg)
 
 
@@ -133,7 +136,7 @@ def serve(args: Any) -> int:
     http = HttpServer(make_app(board, op, prom), args.http_host, args.http_port)
     bus = open_bus(args, spec.name, keys)
     pump_stop = threading.Event()
-    metrics = None
+    metrics, backend = None, None
     try:
         bus_queue: queue.SimpleQueue = queue.SimpleQueue()
         bus.subscribe(keys.heartbeats(), bus_queue, "beat")
@@ -168,6 +171,7 @@ def serve(args: Any) -> int:
             loop, backend, board, op, beat, lines, prom, (decoder, pump_decoder), stop
         )
         control.run(args.max_steps)
+        backend.send_deferred()  # realtime: the last step's transitions too
         write_trajectories(out, loop)
         o = op.snapshot()
         summary = {
@@ -179,7 +183,6 @@ def serve(args: Any) -> int:
         }
         metrics.write("operator", loop.steps, held_s=o["held_s"], stopped_s=o["stopped_s"])
         (out / "summary.json").write_text(json.dumps(summary, indent=1))
-        backend.hold()
         log.info(
             "done: %d steps, %d hard resets, %.1f s held for a human",
             loop.steps,
@@ -189,6 +192,8 @@ def serve(args: Any) -> int:
     except Stopped:
         log.info("stopped before the run began")
     finally:
+        if backend is not None:
+            backend.hold_now()  # on every way out, a crash included: the robot stays put
         if metrics is not None:
             metrics.close()
         pump_stop.set()

@@ -8,6 +8,8 @@ heartbeat is fresh (a frozen process keeps its token until the lease ends).
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import threading
 import time
 from typing import Any
@@ -53,9 +55,18 @@ class StatusBoard:
                 e["down_since"] = time.time()
 
     def on_heartbeat(self, msg: Heartbeat) -> None:
+        """A heartbeat's stats are shown and summed: only finite numbers are kept (any client
+        of the bus can publish one, so its values are not trusted to be numbers)."""
+        stats = {
+            k: v
+            for k, v in msg.stats.items()
+            if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        }
+        msg = dataclasses.replace(msg, stats=stats)
         with self._lock:
             e = self._entry(msg.service)
             e.update(
+                beat_wall=time.time(),
                 beat_at=time.monotonic(),
                 pid=msg.pid,
                 digest=msg.config_digest,
@@ -75,13 +86,14 @@ class StatusBoard:
         with self._lock:
             self._loop.update(values)
 
-    def record(self, step: int, counters: dict[str, Any]) -> None:
+    def record(self, step: int, counters: Any) -> None:
         """A point of the plots over training (every `stride` steps; the stride doubles when
         the series are full, so a run of any length fits)."""
         with self._lock:
             if step - self._last_step < self._stride:
                 return
             self._last_step = step
+            counters = counters() if callable(counters) else counters
             h = self._history
             h["step"].append(step)
             for k in SERIES:
@@ -135,13 +147,16 @@ class StatusBoard:
             services = {}
             for name, e in sorted(self._services.items()):
                 age = None if e["beat_at"] is None else time.monotonic() - e["beat_at"]
+                down = e["down_since"]
+                if not self._alive(e) and down is None:
+                    down = e.get("beat_wall")  # stuck or gone: since its last heartbeat
                 services[name] = {
                     "alive": self._alive(e),
                     "liveliness": e["token"],
                     "heartbeat_age_s": age,
                     "pid": e["pid"],
                     "config_matches": e["digest"] in (None, "", self.digest),
-                    "down_since": e["down_since"],
+                    "down_since": down,
                 }
             for name in self.required:
                 services.setdefault(name, {"alive": False, "liveliness": False})

@@ -52,7 +52,13 @@ def stop(proc: subprocess.Popen, timeout: float = 15.0) -> int:
 
 
 def kill_group(proc: subprocess.Popen) -> None:
-    """Cleanup for `finally`: whatever is left of the child and its children goes."""
+    """Cleanup for `finally`: SIGTERM first (`srrl up` then stops its own children, which live in
+    sessions of their own), SIGKILL for whatever is left of the child's group."""
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGTERM)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=12)
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(proc.pid, signal.SIGKILL)
 

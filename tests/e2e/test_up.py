@@ -39,7 +39,7 @@ def test_srrl_up_demo_runs_learns_and_exits_cleanly(tmp_path):
     finally:
         kill_group(proc)
     assert answers > 0, "/api/status never answered during the run"
-    assert seen_alive >= SERVICES - {"supervisor-r0"}, f"never seen alive: {SERVICES - seen_alive}"
+    assert seen_alive >= SERVICES, f"never seen alive: {SERVICES - seen_alive}"
     assert max(versions) > min(versions), "the forward actor's weights version never rose"
     for role in ("forward", "reset"):
         learner = json.loads((out / f"learner-{role}.json").read_text())
@@ -76,40 +76,46 @@ def test_two_hosts_router_learner_side_robot_side(tmp_path):
             tmp_path / "learner.log",
         )
         procs.append(learners)
-        robot = start(
-            [
-                SRRL,
-                "up",
-                "--side",
-                "robot",
-                "--connect",
-                endpoint,
-                *run,
-                "--auto-ack",
-                "--max-steps",
-                "250",
-                "--out",
-                str(tmp_path / "robot"),
-                "--http-port",
-                str(free_port()),
-            ],
-            tmp_path / "robot.log",
-        )
+        port = free_port()
+        robot_cmd = [
+            SRRL,
+            "up",
+            "--side",
+            "robot",
+            "--connect",
+            endpoint,
+            *run,
+            "--auto-ack",
+            "--max-steps",
+            "100000",
+            "--out",
+            str(tmp_path / "robot"),
+            "--http-port",
+            str(port),
+        ]
+        robot = start(robot_cmd, tmp_path / "robot.log")
         procs.append(robot)
-        assert robot.wait(timeout=180) == 0, (tmp_path / "robot.log").read_text()[-3000:]
-        assert learners.poll() is None, (
-            "the learning side died: " + (tmp_path / "learner.log").read_text()[-2000:]
-        )
-        t0 = time.monotonic()
-        assert stop(learners) == 0
-        assert stop(router) == 0
-        assert time.monotonic() - t0 < 20
+        status = f"http://127.0.0.1:{port}/api/status"
+        deadline = time.monotonic() + 150
+
+        def forward_updates() -> int:
+            return (get_json(status) or {}).get("learner", {}).get("forward", {}).get("updates", 0)
+
+        while forward_updates() < 20:  # the run trains across the two "hosts"
+            assert robot.poll() is None, (tmp_path / "robot.log").read_text()[-3000:]
+            assert time.monotonic() < deadline, "the two-host run did not train"
+            time.sleep(0.3)
+        assert learners.poll() is None, (tmp_path / "learner.log").read_text()[-2000:]
+        for side in (robot, learners, router):  # SIGTERM stops each cleanly, within 10 s
+            t0 = time.monotonic()
+            assert stop(side, timeout=10) == 0
+            assert time.monotonic() - t0 < 10
     finally:
         for p in procs:
             kill_group(p)
     trained = json.loads((tmp_path / "learning" / "learner-forward.json").read_text())
     assert trained["updates"] > 0 and trained["replay_size"] > 0
-    assert json.loads((tmp_path / "robot" / "summary.json").read_text())["steps"] == 250
+    assert json.loads((tmp_path / "robot" / "summary.json").read_text())["steps"] > 0
 
 
 @pytest.mark.timeout(60)
@@ -139,17 +145,19 @@ def test_sigterm_stops_every_process_within_10_s_exit_0(tmp_path):
         url = f"http://127.0.0.1:{port}/api/status"
         deadline = time.monotonic() + 120
         while (get_json(url) or {}).get("steps", 0) < 50:
-            assert proc.poll() is None and time.monotonic() < deadline, "the run did not start"
+            why = (tmp_path / "up.log").read_text()[-2000:]
+            assert proc.poll() is None and time.monotonic() < deadline, f"no run: {why}"
             time.sleep(0.2)
         t0 = time.monotonic()
-        assert stop(proc, timeout=10.0) == 0
+        assert stop(proc, timeout=10.0) == 0, (tmp_path / "up.log").read_text()[-2000:]
         assert time.monotonic() - t0 < 10.0
     finally:
         kill_group(proc)
     log = (tmp_path / "up.log").read_text()
     assert "did not stop in time" not in log, log[-2000:]
     for name in ("supervisor-r0", "sim-r0", "learner-forward", "actor-reset-r0"):
-        assert "stopped" in (out / "logs" / f"{name}.log").read_text(), name
+        text = (out / "logs" / f"{name}.log").read_text()
+        assert "stopped" in text, f"{name}: {text[-1500:]}"
 
 
 @pytest.mark.timeout(120)

@@ -33,10 +33,24 @@ async function post(path, body, needsToken) {
   const headers = { "Content-Type": "application/json" };
   if (tokenBox.value) headers.Authorization = `Bearer ${tokenBox.value.trim()}`;
   if (needsToken && !tokenBox.value) { say("Enter the operator token first.", true); tokenBox.focus(); return null; }
-  const r = await fetch(path, { method: "POST", headers, body: body ? JSON.stringify(body) : undefined });
+  let r;
+  try {
+    r = await fetch(path, { method: "POST", headers, body: body ? JSON.stringify(body) : undefined });
+  } catch (e) {
+    say("The supervisor cannot be reached: the request was NOT delivered.", true);
+    return null;
+  }
   const data = await r.json().catch(() => ({}));
-  if (!r.ok) say(`${r.status}: ${data.detail || r.statusText}`, true);
+  const detail = Array.isArray(data.detail) ? data.detail.map((d) => d.msg).join("; ") : data.detail;
+  if (!r.ok) say(`${r.status}: ${detail || r.statusText}`, true);
   return r.ok ? data : null;
+}
+
+function cell(tag, text, cls) {
+  const el = document.createElement(tag);
+  el.textContent = text;
+  if (cls) el.className = cls;
+  return el;
 }
 
 async function ack(id) {
@@ -78,7 +92,9 @@ function render(s) {
   lastPending = ids;
   $("pending").replaceChildren(...pending.map((p) => {
     const li = document.createElement("li");
-    li.innerHTML = `<span><b>${p.id}</b> · ${p.cause.replace(/_/g, " ")} · step ${p.step} · ${ago(p.requested_at)}</span>`;
+    const label = cell("span", ` · ${String(p.cause).replace(/_/g, " ")} · step ${p.step} · ${ago(p.requested_at)}`);
+    label.prepend(cell("b", p.id));
+    li.append(label);
     const b = document.createElement("button");
     b.textContent = "Hard reset done"; b.dataset.id = p.id; b.addEventListener("click", () => ack(p.id));
     li.append(b);
@@ -96,14 +112,14 @@ function render(s) {
     ["stopped", `${fmt(s.stopped_s, 1)} s`], ["deadman stops", s.deadman],
   ];
   $("counters").replaceChildren(...rows.map(([k, v]) => {
-    const d = document.createElement("div"); d.innerHTML = `<dt>${k}</dt><dd>${fmt(v)}</dd>`; return d;
+    const d = document.createElement("div"); d.append(cell("dt", k), cell("dd", fmt(v))); return d;
   }));
   const body = $("learners").querySelector("tbody");
   body.replaceChildren(...["forward", "reset"].filter((r) => (s.learner || {})[r] || (s.actors || {})[r]).map((r) => {
     const l = (s.learner || {})[r] || {}, a = (s.actors || {})[r] || {};
     const tr = document.createElement("tr");
-    tr.innerHTML = `<td>${r}</td><td>${fmt(l.updates)}</td><td>${fmt(l.updates_per_s, 1)}</td><td>${fmt(l.weights_version)}</td>` +
-      `<td>${fmt(a.weights_version)}</td><td>${fmt(l.policy_lag_steps, 1)} steps</td><td>${fmt(l.replay_size)}</td>`;
+    tr.append(cell("td", r), cell("td", fmt(l.updates)), cell("td", fmt(l.updates_per_s, 1)), cell("td", fmt(l.weights_version)),
+      cell("td", fmt(a.weights_version)), cell("td", `${fmt(l.policy_lag_steps, 1)} steps`), cell("td", fmt(l.replay_size)));
     return tr;
   }));
   $("services").replaceChildren(...Object.entries(s.services || {}).map(([name, v]) => {
@@ -157,7 +173,13 @@ function connect() {
   const es = new EventSource("/api/events");
   es.onopen = () => { $("conn").textContent = "live"; $("conn").className = "conn"; };
   es.onmessage = (e) => { render(JSON.parse(e.data)); $("conn").textContent = `live · ${new Date().toLocaleTimeString()}`; };
-  es.onerror = () => { $("conn").textContent = "connection lost – reconnecting…"; $("conn").className = "conn down"; };
+  es.onerror = () => {
+    // What the page showed is no longer known to be true: say so, loudly.
+    $("conn").textContent = "connection lost – reconnecting…"; $("conn").className = "conn down";
+    $("mode").textContent = "unknown"; $("mode").className = "mode held";
+    $("reason").textContent = "no contact with the supervisor";
+    document.title = `? SRRL – no contact`;
+  };
 }
 connect();
 history();
