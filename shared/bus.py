@@ -121,15 +121,23 @@ class Bus:
         return Publisher(pub)
 
     def subscribe(
-        self, key: str, inbox: queue.SimpleQueue | None = None, tag: Any = None
+        self,
+        key: str,
+        inbox: queue.SimpleQueue | None = None,
+        tag: Any = None,
+        control: bool = False,
     ) -> queue.SimpleQueue:
-        """Every sample on `key` goes into `inbox` as (tag, key, payload bytes)."""
+        """Every sample on `key` goes into `inbox` as (tag, key, payload bytes). `control`:
+        the callback runs on Zenoh's own thread (lower latency: the robot's commands and
+        observations); otherwise Zenoh hands it to a Python thread, which keeps its receive
+        path free for bursts (transitions: 27 000/s against 15 000/s measured)."""
         inbox = queue.SimpleQueue() if inbox is None else inbox
 
         def on_sample(sample: Any) -> None:
             inbox.put((tag, str(sample.key_expr), sample.payload.to_bytes()))
 
-        self._entities.append(self.session.declare_subscriber(key, _direct(on_sample)))
+        handler = _direct(on_sample) if control else on_sample
+        self._entities.append(self.session.declare_subscriber(key, handler))
         return inbox
 
     def subscribe_latest(self, key: str) -> Callable[[], bytes | None]:
@@ -180,7 +188,7 @@ class Bus:
         def on_sample(sample: Any) -> None:
             on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-        sub = self.session.liveliness().declare_subscriber(key, _direct(on_sample), history=True)
+        sub = self.session.liveliness().declare_subscriber(key, on_sample, history=True)
         self._entities.append(sub)
 
     def close(self) -> None:
@@ -204,7 +212,7 @@ class Bus:
 
 def _direct(callback: Callable[[Any], None]) -> Any:
     """Run a callback on Zenoh's own thread (no hand-off to a Python thread: ~0.1–0.25 ms less
-    per hop, measured); ours only enqueue, so they never stall the session."""
+    per query round trip, measured); ours only enqueue. For queries and control traffic."""
     return zenoh.handlers.Callback(callback, indirect=False)
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import faulthandler
+import gc
 import hashlib
 import json
 import logging
@@ -164,6 +165,15 @@ def setup_logging(level: str, name: str) -> None:
         format=f"%(asctime)s {name} %(levelname)s %(message)s",
         datefmt="%H:%M:%S",
     )
+
+
+def quiet_gc() -> None:
+    """For the processes on the robot's control path (sim, actors, supervisor): what start-up
+    allocated is moved out of the collector's sight, and young collections run less often, so a
+    full collection does not land in the middle of a control period."""
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(20_000, 50, 100)
 
 
 def install_stop() -> threading.Event:

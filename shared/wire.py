@@ -86,15 +86,21 @@ def _encode_value(value: Any) -> Any:
     return value
 
 
+_LITTLE = {name: np.dtype(name).newbyteorder("<") for name in DTYPES}
+
+
 def _array(name: str, raw: Any, spec: Arr) -> np.ndarray:
-    if not isinstance(raw, dict) or set(raw) != {"dtype", "shape", "data"}:
+    # Written for speed (one Transitions message holds 9 arrays): plain type checks, one
+    # dtype lookup, one finiteness pass per float array.
+    if type(raw) is not dict or len(raw) != 3:
         raise WireError("bad_array", f"{name}: expected {{dtype, shape, data}}")
-    dtype, shape, data = raw["dtype"], raw["shape"], raw["data"]
+    try:
+        dtype, shape, data = raw["dtype"], raw["shape"], raw["data"]
+    except KeyError:
+        raise WireError("bad_array", f"{name}: expected {{dtype, shape, data}}") from None
     if dtype != spec.dtype:
         raise WireError("bad_dtype", f"{name}: dtype {dtype!r}, expected {spec.dtype}")
-    if not isinstance(shape, list) or not all(
-        isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape
-    ):
+    if type(shape) is not list or any(type(n) is not int or n < 0 for n in shape):
         raise WireError("bad_shape", f"{name}: shape {shape!r}")
     if spec.rank is not None and len(shape) != spec.rank:
         raise WireError("bad_shape", f"{name}: rank {len(shape)}, expected {spec.rank}")
@@ -103,12 +109,13 @@ def _array(name: str, raw: Any, spec: Arr) -> np.ndarray:
     count = math.prod(shape)
     if count > MAX_ARRAY_ELEMENTS or max(shape, default=0) > MAX_ARRAY_ELEMENTS:
         raise WireError("oversize", f"{name}: shape {shape}")
-    if not isinstance(data, bytes):
+    if type(data) is not bytes:
         raise WireError("bad_array", f"{name}: data is {type(data).__name__}, not bytes")
-    if len(data) != count * np.dtype(dtype).itemsize:
+    little = _LITTLE[dtype]
+    if len(data) != count * little.itemsize:
         raise WireError("bad_shape", f"{name}: {len(data)} bytes do not hold shape {shape}")
-    arr = np.frombuffer(data, dtype=np.dtype(dtype).newbyteorder("<")).reshape(shape)
-    if spec.finite and arr.dtype.kind == "f" and not np.isfinite(arr).all():
+    arr = np.frombuffer(data, dtype=little).reshape(shape)
+    if spec.finite and little.kind == "f" and count and not np.isfinite(arr).all():
         raise WireError("not_finite", f"{name}: NaN or inf")
     return arr
 

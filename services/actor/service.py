@@ -26,6 +26,7 @@ from shared.service import (
     install_stop,
     main_guard,
     open_bus,
+    quiet_gc,
     resolve_run,
     service_parser,
     setup_logging,
@@ -123,6 +124,7 @@ def serve(args: Any) -> int:
 
         fetch_weights()
         log.info("serving %s actions (weights version %d)", args.role, actor.version)
+        quiet_gc()
         while not stop.is_set():
             stats = {
                 "weights_version": actor.version,

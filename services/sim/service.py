@@ -27,6 +27,7 @@ from shared.service import (
     install_stop,
     main_guard,
     open_bus,
+    quiet_gc,
     resolve_run,
     service_parser,
     setup_logging,
@@ -165,10 +166,11 @@ def serve(args: Any) -> int:
     robot = SimRobot(args.robot, env, amap)
     bus = open_bus(args, spec.name, keys)
     try:
-        inbox = bus.subscribe(keys.cmd())
+        inbox = bus.subscribe(keys.cmd(), control=True)
         pub = bus.publisher(keys.obs(), "control")
         beat = Beat(bus, keys, spec)
         log.info("robot %s ready (%s pacing, dt %.3f s)", args.robot, spec.pacing, dt)
+        quiet_gc()
         last_obs_at = None  # when the newest Observation of a step went out
         tick_at = None  # realtime: the control tick the last step was applied on
         latency: list[float] = []  # ms from an Observation to the next step command, at the robot

@@ -30,6 +30,7 @@ from shared.service import (
     install_stop,
     main_guard,
     open_bus,
+    quiet_gc,
     resolve_run,
     service_parser,
     setup_logging,
@@ -167,6 +168,7 @@ def serve(args: Any) -> int:
         metrics = files.MetricsWriter(out)
         lines = StepLines(metrics, run, loop.machine.counters)
         log.info("running %d steps (%s pacing)", args.max_steps, spec.pacing)
+        quiet_gc()
         control = Control(
             loop, backend, board, op, beat, lines, prom, (decoder, pump_decoder), stop
         )
