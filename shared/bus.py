@@ -136,8 +136,7 @@ class Bus:
         def on_sample(sample: Any) -> None:
             inbox.put((tag, str(sample.key_expr), sample.payload.to_bytes()))
 
-        handler = _direct(on_sample) if control else on_sample
-        self._entities.append(self.session.declare_subscriber(key, handler))
+        self._entities.append(self.session.declare_subscriber(key, _direct(on_sample)))
         return inbox
 
     def subscribe_latest(self, key: str) -> Callable[[], bytes | None]:
@@ -188,7 +187,7 @@ class Bus:
         def on_sample(sample: Any) -> None:
             on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
-        sub = self.session.liveliness().declare_subscriber(key, on_sample, history=True)
+        sub = self.session.liveliness().declare_subscriber(key, _direct(on_sample), history=True)
         self._entities.append(sub)
 
     def close(self) -> None:
@@ -212,7 +211,7 @@ class Bus:
 
 def _direct(callback: Callable[[Any], None]) -> Any:
     """Run a callback on Zenoh's own thread (no hand-off to a Python thread: ~0.1–0.25 ms less
-    per query round trip, measured); ours only enqueue. For queries and control traffic."""
+    per query round trip, measured); ours only enqueue, so they never stall the session."""
     return zenoh.handlers.Callback(callback, indirect=False)
 
 

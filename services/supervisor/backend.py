@@ -64,7 +64,7 @@ class RemoteBackend:
         self.bus, self.keys, self.stop, self.decoder, self.board = bus, keys, stop, decoder, board
         self.lockstep = pacing == "lockstep"
         self.dt = dt
-        self.obs_inbox = bus.subscribe(keys.obs(), control=True)
+        self.obs_inbox = bus.subscribe(keys.obs())
         self.cmd_pub = bus.publisher(keys.cmd(), "control")
         self.tr_pub = {r: bus.publisher(keys.transitions(r), "data") for r in ("forward", "reset")}
         self.cmd_seq = 0
