@@ -6,6 +6,12 @@
     reply = bus.request(keys.act("forward"), encode(msg), timeout=1.0)   # bytes or None
     bus.close()                                             # on every exit path
 
+Inboxes are `queue.Queue`, never `queue.SimpleQueue`: CPython 3.11's SimpleQueue.get(timeout)
+blocks for ever when a signal interrupts it near the end of its timeout (the remaining time goes
+negative and is taken as "no timeout"): a service's main loop then never sees its SIGTERM (seen
+in CI: a learner killed at the deadline, its final file lost). Queue waits on a lock that handles
+signals correctly.
+
 Sessions come from `session_config` alone: peers on loopback (multicast scouting off, endpoints
 pinned, gossip meshes peers that connect to one pinned endpoint), or clients of a router across
 machines. Transitions and control use BLOCK congestion control (DROP loses up to 30 % of a burst);
@@ -123,15 +129,15 @@ class Bus:
     def subscribe(
         self,
         key: str,
-        inbox: queue.SimpleQueue | None = None,
+        inbox: queue.Queue | None = None,
         tag: Any = None,
         control: bool = False,
-    ) -> queue.SimpleQueue:
+    ) -> queue.Queue:
         """Every sample on `key` goes into `inbox` as (tag, key, payload bytes). `control`:
         the callback runs on Zenoh's own thread (lower latency: the robot's commands and
         observations); otherwise Zenoh hands it to a Python thread, which keeps its receive
         path free for bursts (transitions: 27 000/s against 15 000/s measured)."""
-        inbox = queue.SimpleQueue() if inbox is None else inbox
+        inbox = queue.Queue() if inbox is None else inbox
 
         def on_sample(sample: Any) -> None:
             inbox.put((tag, str(sample.key_expr), sample.payload.to_bytes()))
@@ -150,7 +156,7 @@ class Bus:
 
         return latest
 
-    def queryable(self, key: str, inbox: queue.SimpleQueue, tag: Any = None) -> None:
+    def queryable(self, key: str, inbox: queue.Queue, tag: Any = None) -> None:
         """Every query on `key` goes into `inbox` as (tag, key, Query)."""
 
         def on_query(query: Any) -> None:
@@ -164,7 +170,7 @@ class Bus:
     ) -> bytes | None:
         """One query round trip: the first good reply's bytes, or None (no answer in time, or
         `stop` was set while waiting: a long lockstep wait must not delay a clean exit)."""
-        replies: queue.SimpleQueue = queue.SimpleQueue()
+        replies: queue.Queue = queue.Queue()
         done = lambda: replies.put(None)  # noqa: E731  the end of the replies
         handler = zenoh.handlers.Callback(replies.put, drop=done, indirect=False)
         self.session.get(key, handler, payload=payload, timeout=timeout)

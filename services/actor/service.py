@@ -105,7 +105,7 @@ def serve(args: Any) -> int:
     keys, stop, decoder = Keys(args.robot, args.prefix), install_stop(), Decoder()
     bus = open_bus(args, spec.name, keys)
     try:
-        inbox: queue.SimpleQueue = queue.SimpleQueue()
+        inbox: queue.Queue = queue.Queue()
         latest = bus.subscribe_latest(keys.weights(args.role))
         bus.queryable(keys.act(args.role), inbox, "act")
         if args.role == "reset":

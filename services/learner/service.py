@@ -47,7 +47,7 @@ PUBLISH_EVERY_S = 0.05
 SPIN_S = 0.03
 
 
-def _spin_get(inbox: queue.SimpleQueue, until: float) -> tuple:
+def _spin_get(inbox: queue.Queue, until: float) -> tuple:
     while time.monotonic() < until:
         try:
             return inbox.get_nowait()
@@ -199,7 +199,7 @@ def serve(args: Any) -> int:
     keys, stop, decoder = Keys(args.robot, args.prefix), install_stop(), Decoder()
     bus = open_bus(args, spec.name, keys)
     try:
-        inbox: queue.SimpleQueue = queue.SimpleQueue()
+        inbox: queue.Queue = queue.Queue()
         bus.subscribe(keys.transitions(args.role), inbox, "pub")
         bus.queryable(keys.transitions(args.role), inbox, "query")
         bus.queryable(keys.examples(args.role), inbox, "examples")

@@ -82,7 +82,7 @@ def required_services(robot: str, with_reset: bool) -> list[str]:
     return names + ([f"actor-reset-{robot}", "learner-reset"] if with_reset else [])
 
 
-def pump(bus_queue: queue.SimpleQueue, board: StatusBoard, decoder: Decoder, stop: Any) -> None:
+def pump(bus_queue: queue.Queue, board: StatusBoard, decoder: Decoder, stop: Any) -> None:
     """Heartbeats and liveliness changes → the board (off the control loop's thread)."""
     while not stop.is_set():
         try:
@@ -139,7 +139,7 @@ def serve(args: Any) -> int:
     pump_stop = threading.Event()
     metrics, backend = None, None
     try:
-        bus_queue: queue.SimpleQueue = queue.SimpleQueue()
+        bus_queue: queue.Queue = queue.Queue()
         bus.subscribe(keys.heartbeats(), bus_queue, "beat")
         bus.watch_alive(keys.alive_all(), lambda key, alive: bus_queue.put(("alive", key, alive)))
         threading.Thread(
