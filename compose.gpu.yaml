@@ -38,6 +38,7 @@ services:
     <<: *gpu
     command: [
       "srrl-learner", "--role", "forward", "--device", "${SRRL_DEVICE:-cuda}",
+      "--checkpoint-dir", "/app/runs/${SRRL_RUN:-run}/checkpoints",
       "--robot", "${SRRL_ROBOT:-r0}", "--mode", "client",
       "--connect", "${SRRL_ZENOH:?set SRRL_ZENOH to the robot host's router (tcp/HOST:7447)}",
       "--pacing", "${SRRL_PACING:-realtime}", "--profile", "${SRRL_PROFILE:-paper}",
@@ -48,6 +49,7 @@ services:
     <<: *gpu
     command: [
       "srrl-learner", "--role", "reset", "--device", "${SRRL_DEVICE:-cuda}",
+      "--checkpoint-dir", "/app/runs/${SRRL_RUN:-run}/checkpoints",
       "--robot", "${SRRL_ROBOT:-r0}", "--mode", "client",
       "--connect", "${SRRL_ZENOH:?set SRRL_ZENOH to the robot host's router (tcp/HOST:7447)}",
       "--pacing", "${SRRL_PACING:-realtime}", "--profile", "${SRRL_PROFILE:-paper}",

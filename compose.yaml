@@ -125,6 +125,7 @@ services:
     command: [
       "srrl-learner", "--role", "forward", "--device", "${SRRL_DEVICE:-auto}",
       "--out", "/app/runs/${SRRL_RUN:-run}",
+      "--checkpoint-dir", "/app/runs/${SRRL_RUN:-run}/checkpoints",
       "--robot", "${SRRL_ROBOT:-r0}",
       "--mode", "client", "--connect", "${SRRL_ZENOH:-tcp/zenoh:7447}",
       "--pacing", "${SRRL_PACING:-realtime}", "--profile", "${SRRL_PROFILE:-paper}",
@@ -137,6 +138,7 @@ services:
     command: [
       "srrl-learner", "--role", "reset", "--device", "${SRRL_DEVICE:-auto}",
       "--out", "/app/runs/${SRRL_RUN:-run}",
+      "--checkpoint-dir", "/app/runs/${SRRL_RUN:-run}/checkpoints",
       "--robot", "${SRRL_ROBOT:-r0}",
       "--mode", "client", "--connect", "${SRRL_ZENOH:-tcp/zenoh:7447}",
       "--pacing", "${SRRL_PACING:-realtime}", "--profile", "${SRRL_PROFILE:-paper}",

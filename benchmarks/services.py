@@ -230,7 +230,10 @@ def up_args(pacing: str, steps: int, out: Path, port: int, sets: list[str], seed
     args += ["--seed", "0"] if seed else []
     for pair in sets:
         args += ["--set", pair]
-    return args
+    return args + UP_FLAGS
+
+
+UP_FLAGS: list[str] = []  # --up-flag: extra `srrl up` flags for every services run
 
 
 def run_services(
@@ -584,6 +587,17 @@ def print_lockstep(runs: dict[str, dict[str, Any]], steps: int) -> None:
             f"| **services / in-process** | **{b / a:.2f}** (goal ≥ 0.7) | | | "
             f"{inp['wall_s'] / srv['wall_s']:.2f} (wall) | | |"
         )
+    ratios = []
+    for i in range(1, 1 + sum(k.startswith("services") and "_" not in k for k in runs)):
+        suffix = "" if i == 1 else f"#{i}"
+        a, b = loop_rate(runs[f"inprocess{suffix}"]), loop_rate(runs[f"services{suffix}"])
+        if a and b:
+            ratios.append((a, b))
+    if len(ratios) > 1:
+        print("\npairs (in-process → services loop steps/s, ratio), run alternately:")
+        for i, (a, b) in enumerate(ratios, 1):
+            print(f"- pair {i}: {a:.1f} → {b:.1f}: {b / a:.2f}")
+        print(f"- **median ratio {_median([b / a for a, b in ratios]):.2f}** (goal ≥ 0.7)")
     keys = ("executed_steps", "hard_resets", "forward_episodes", "forward_return_mean_last100")
     same = all(inp["summary"].get(k) == srv["summary"].get(k) for k in keys)
     print(f"\nsame run (steps, hard resets, episodes, mean return): {'yes' if same else 'NO'}")
@@ -765,11 +779,15 @@ def machine_line() -> str:
 
 
 # --- main ----------------------------------------------------------------------------------------
-def lockstep(work: Path, steps: int, breakdown: bool) -> dict[str, dict[str, Any]]:
+def lockstep(work: Path, steps: int, breakdown: bool, pairs: int) -> dict[str, dict[str, Any]]:
     runs = {
         "inprocess": run_inprocess("in-process", work / "inprocess", steps, []),
         "services": run_services("services", work / "services", steps, []),
     }
+    for i in range(2, pairs + 1):  # alternating: this VM's speed drifts by ±30 % within minutes
+        name = f"#{i}"
+        runs[f"inprocess{name}"] = run_inprocess(f"in-process {name}", work / f"ip-{i}", steps, [])
+        runs[f"services{name}"] = run_services(f"services {name}", work / f"srv-{i}", steps, [])
     if breakdown:
         runs["inprocess_profiled"] = run_inprocess(
             "in-process, profiled", work / "inprocess-profiled", steps, [], profiled=True
@@ -803,6 +821,19 @@ def main() -> int:
         action="store_true",
         help="lockstep: skip the profiled/tapped and no-update runs",
     )
+    parser.add_argument(
+        "--pairs",
+        type=int,
+        default=1,
+        help="lockstep: K in-process/services pairs, alternating; the median ratio (1)",
+    )
+    parser.add_argument(
+        "--up-flag",
+        action="append",
+        default=[],
+        metavar="FLAG",
+        help="an extra `srrl up` flag for the services runs (repeatable: --up-flag=--x)",
+    )
     parser.add_argument("--poll-s", type=float, default=3.0, help="realtime /api/status poll (3)")
     parser.add_argument(
         "--idle-wait",
@@ -815,11 +846,12 @@ def main() -> int:
     )
     args = parser.parse_args()
     IDLE["wait_s"] = args.idle_wait
+    UP_FLAGS.extend(args.up_flag)
     work = args.work or Path(tempfile.mkdtemp(prefix="srrl-bench-services-"))
     work.mkdir(parents=True, exist_ok=True)
     runs: dict[str, dict[str, Any]] = {}
     if args.only in (None, "lockstep"):
-        runs.update(lockstep(work, args.steps, not args.no_breakdown))
+        runs.update(lockstep(work, args.steps, not args.no_breakdown, args.pairs))
     if args.only in (None, "realtime"):
         m = args.realtime_steps
         runs["realtime"] = run_services(

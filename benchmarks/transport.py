@@ -55,9 +55,9 @@ def echo(endpoint: str, prefix: str, ready: Any, level: int) -> None:
     keys = topics(prefix)
     bus = Bus("bench-echo", session_config("peer", connect=[endpoint]))
     try:
-        inbox: queue.SimpleQueue = queue.SimpleQueue()
+        inbox: queue.Queue = queue.Queue()
         for tag in ("transitions", "ping", "weights", "stop"):
-            bus.subscribe(keys[tag], inbox, tag=tag)
+            bus.subscribe(keys[tag], inbox, tag=tag, control=tag in ("ping", "stop"))
         bus.queryable(keys["act"], inbox, tag="act")
         pong = bus.publisher(keys["pong"], "control")
         report = bus.publisher(keys["report"], "control")
@@ -99,16 +99,14 @@ def transitions_message(seq: int, obs: np.ndarray) -> Transitions:
     )  # fmt: skip
 
 
-def get(inbox: queue.SimpleQueue, timeout: float) -> bytes:
+def get(inbox: queue.Queue, timeout: float) -> bytes:
     try:
         return inbox.get(timeout=timeout)[2]
     except queue.Empty:
         raise TimeoutError(f"no answer from the echo process in {timeout} s") from None
 
 
-def bench_transitions(
-    pub, reports: queue.SimpleQueue, n: int, pre_encoded: bool
-) -> dict[str, float]:
+def bench_transitions(pub, reports: queue.Queue, n: int, pre_encoded: bool) -> dict[str, float]:
     """n messages as fast as `put` takes them, each encoded at send time (what the supervisor
     does) or cycled from 100 encoded beforehand (the transport and the receiver's decode only)."""
     obs = np.random.default_rng(0).uniform(-1, 1, OBS_DIM).astype(np.float32)
@@ -139,7 +137,7 @@ def bench_codec(n: int = 2_000) -> tuple[float, float]:
     return (t1 - t0) / n / 1e3, (t2 - t1) / n / 1e3
 
 
-def bench_latency(pub, pongs: queue.SimpleQueue, n: int) -> np.ndarray:
+def bench_latency(pub, pongs: queue.Queue, n: int) -> np.ndarray:
     one_way = []
     for i in range(n + 50):  # the first 50 warm up
         t0 = time.perf_counter_ns()
@@ -166,7 +164,7 @@ def actor_tensors(role: str, profile: str) -> dict[str, np.ndarray]:
     }
 
 
-def bench_weights(pub, reports: queue.SimpleQueue, role: str, profile: str, reps: int) -> dict:
+def bench_weights(pub, reports: queue.Queue, role: str, profile: str, reps: int) -> dict:
     tensors = actor_tensors(role, profile)
     encode_ms, push_ms, size = [], [], 0
     for seq in range(reps + 1):  # the first warms up
@@ -244,7 +242,8 @@ def main() -> None:
     child = ctx.Process(target=echo, args=(endpoint, prefix, ready, logging.getLogger().level))
     bus = Bus("bench-main", session_config("peer", listen=[endpoint]))
     try:
-        pongs, reports = bus.subscribe(keys["pong"]), bus.subscribe(keys["report"])
+        pongs = bus.subscribe(keys["pong"], control=True)
+        reports = bus.subscribe(keys["report"], control=True)
         pubs = {tag: bus.publisher(keys[tag], kind) for tag, kind in
                 [("transitions", "data"), ("ping", "control"), ("weights", "weights"),
                  ("stop", "control")]}  # fmt: skip

@@ -50,9 +50,15 @@ _CLASSES = {  # what each kind of traffic needs (SPEC §4)
 
 
 def session_config(
-    mode: Mode, listen: list[str] | None = None, connect: list[str] | None = None
+    mode: Mode,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    tls: dict[str, Any] | None = None,
+    access_control: dict[str, Any] | None = None,
 ) -> zenoh.Config:
-    """The one way a session is configured: `mode`, pinned endpoints, no multicast scouting."""
+    """The one way a session is configured: `mode`, pinned endpoints, no multicast scouting;
+    `tls`: `transport/link/tls` (shared/tls.py, endpoints tls/HOST:PORT); `access_control`: the
+    router's ACL."""
     if mode not in ("peer", "client", "router"):
         raise ValueError(f"zenoh mode must be peer, client or router, got {mode!r}")
     for endpoint in [*(listen or []), *(connect or [])]:
@@ -67,6 +73,13 @@ def session_config(
     config.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
     if mode != "client":  # keep trying the pinned endpoint while the other side starts
         config.insert_json5("connect/timeout_ms", "-1")
+    if tls is not None:
+        plain = [e for e in [*(listen or []), *(connect or [])] if not e.startswith("tls/")]
+        if plain:
+            raise ValueError(f"with TLS every endpoint must be tls/HOST:PORT, not {plain[0]}")
+        config.insert_json5("transport/link/tls", json.dumps(tls))
+    if access_control is not None:
+        config.insert_json5("access_control", json.dumps(access_control))
     return config
 
 
@@ -106,6 +119,39 @@ class Query:
             self._query.drop()  # finalises the query: the asker stops waiting for more
 
 
+class Pending:
+    """A query in flight: `wait` gives the first good reply's bytes, or None."""
+
+    def __init__(self, name: str, key: str):
+        self.name, self.key = name, key
+        self.replies: queue.Queue = queue.Queue()
+        self._answer: bytes | None = None
+        self._finished = False
+
+    def done(self) -> None:
+        self.replies.put(None)  # the end of the replies: every queryable answered, or timeout
+
+    def wait(
+        self, stop: threading.Event | None = None, give_up: Callable[[], bool] | None = None
+    ) -> bytes | None:
+        """Wakes at once on a reply; checks `stop` and `give_up` (the answerer is gone) every
+        50 ms and returns None when either says so."""
+        while not self._finished:
+            try:
+                reply = self.replies.get(timeout=0.05)
+            except queue.Empty:
+                if (stop is not None and stop.is_set()) or (give_up is not None and give_up()):
+                    return None
+                continue
+            if reply is None:
+                self._finished = True
+            elif reply.ok is not None:
+                self._answer, self._finished = reply.ok.payload.to_bytes(), True
+            else:
+                _log_reply_error(self.name, self.key, reply.err)
+        return self._answer
+
+
 class Bus:
     """One process's session: publishers, inboxes, queryables, requests, liveliness, heartbeat."""
 
@@ -142,19 +188,42 @@ class Bus:
         def on_sample(sample: Any) -> None:
             inbox.put((tag, str(sample.key_expr), sample.payload.to_bytes()))
 
-        self._entities.append(self.session.declare_subscriber(key, _direct(on_sample)))
+        handler = zenoh.handlers.Callback(on_sample, indirect=not control)
+        self._entities.append(self.session.declare_subscriber(key, handler))
         return inbox
 
-    def subscribe_latest(self, key: str) -> Callable[[], bytes | None]:
-        """A ring of 1 (weights): returns a function giving the newest payload or None."""
-        sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
-        self._entities.append(sub)
+    def subscribe_latest(
+        self, key: str, wake: queue.Queue | None = None, tag: Any = None
+    ) -> Callable[[], bytes | None]:
+        """A ring of 1 (weights): returns a function giving the newest payload not yet taken,
+        or None. With `wake`, each arrival also puts (tag, key, None) there, so that the main
+        loop takes the weights at once (lockstep: before the action request that needs them)."""
+        if wake is None:
+            sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
+            self._entities.append(sub)
 
-        def latest() -> bytes | None:
-            sample = sub.try_recv()
-            return None if sample is None else sample.payload.to_bytes()
+            def latest() -> bytes | None:
+                sample = sub.try_recv()
+                return None if sample is None else sample.payload.to_bytes()
 
-        return latest
+            return latest
+        slot: list[bytes | None] = [None]
+        lock = threading.Lock()
+
+        def on_sample(sample: Any) -> None:
+            raw = sample.payload.to_bytes()
+            with lock:
+                slot[0] = raw  # latest wins: an older copy not yet taken is dropped
+            wake.put((tag, key, None))
+
+        self._entities.append(self.session.declare_subscriber(key, _direct(on_sample)))
+
+        def take() -> bytes | None:
+            with lock:
+                raw, slot[0] = slot[0], None
+            return raw
+
+        return take
 
     def queryable(self, key: str, inbox: queue.Queue, tag: Any = None) -> None:
         """Every query on `key` goes into `inbox` as (tag, key, Query)."""
@@ -170,22 +239,15 @@ class Bus:
     ) -> bytes | None:
         """One query round trip: the first good reply's bytes, or None (no answer in time, or
         `stop` was set while waiting: a long lockstep wait must not delay a clean exit)."""
-        replies: queue.Queue = queue.Queue()
-        done = lambda: replies.put(None)  # noqa: E731  the end of the replies
-        handler = zenoh.handlers.Callback(replies.put, drop=done, indirect=False)
+        return self.ask(key, payload, timeout).wait(stop)
+
+    def ask(self, key: str, payload: bytes, timeout: float) -> Pending:
+        """Send a query now, collect its answer later (`Pending.wait`): the asker works on
+        meanwhile (lockstep: the supervisor's bookkeeping while the learner updates)."""
+        pending = Pending(self.name, key)
+        handler = zenoh.handlers.Callback(pending.replies.put, drop=pending.done, indirect=False)
         self.session.get(key, handler, payload=payload, timeout=timeout)
-        while True:
-            try:
-                reply = replies.get(timeout=0.05)  # wakes at once on a reply; checks `stop`
-            except queue.Empty:
-                if stop is not None and stop.is_set():
-                    return None
-                continue
-            if reply is None:  # the query is finished: every queryable answered, or timeout
-                return None
-            if reply.ok is not None:
-                return reply.ok.payload.to_bytes()
-            _log_reply_error(self.name, key, reply.err)
+        return pending
 
     def watch_alive(self, key: str, on_change: Callable[[str, bool], None]) -> None:
         """Liveliness of every process matching `key` (with history: the ones already up)."""
@@ -227,9 +289,14 @@ def _log_reply_error(name: str, key: str, err: Any) -> None:
     log.log(level, "%s: error reply on %s: %s", name, key, text)
 
 
-def run_router(listen: list[str], stop: threading.Event) -> None:
+def run_router(
+    listen: list[str],
+    stop: threading.Event,
+    tls: dict[str, Any] | None = None,
+    access_control: dict[str, Any] | None = None,
+) -> None:
     """A Python session in router mode (no zenohd binary is needed): routes for clients."""
-    bus = Bus("router", session_config("router", listen=listen))
+    bus = Bus("router", session_config("router", listen, None, tls, access_control))
     try:
         log.info("zenoh router listening on %s", ", ".join(listen))
         while not stop.wait(0.5):

@@ -334,6 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .up import add_up
 
     add_up(sub)
+    from .inspect import add_inspect
+
+    add_inspect(sub)
     return parser
 
 

@@ -21,6 +21,7 @@ import os
 import signal
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 from .bus import Bus, session_config
@@ -67,6 +68,13 @@ def add_bus_args(p: argparse.ArgumentParser) -> None:
         default=[],
         metavar="ENDPOINT",
         help="endpoint to connect to: a peer or the router (repeatable)",
+    )
+    g.add_argument(
+        "--tls",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="mutual TLS with the certificates of `srrl certs DIR` (endpoints tls/HOST:PORT)",
     )
 
 
@@ -191,7 +199,10 @@ def install_stop() -> threading.Event:
 
 def open_bus(args: argparse.Namespace, name: str, keys: Keys) -> Bus:
     """The process's session from its flags; its liveliness token says it is up."""
-    config = session_config(args.mode, listen=args.listen, connect=args.connect)
+    from .tls import kind_of, link_config
+
+    tls = None if args.tls is None else link_config(args.tls, kind_of(name))
+    config = session_config(args.mode, args.listen, args.connect, tls)
     return Bus(name, config, alive_key=keys.alive(name))
 
 

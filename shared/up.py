@@ -36,6 +36,7 @@ log = logging.getLogger("srrl.up")
 
 STOP_WAIT_S = 8.0
 PROGRESS_S = 2.0
+HEALTHY_S = 60.0  # a child up this long before it dies starts a new series of restarts
 
 
 def free_port() -> int:
@@ -81,16 +82,19 @@ def plan(args: argparse.Namespace, out: Path) -> list[tuple[str, list[str]]]:
     py, flags, children = [sys.executable, "-m"], run_flags(args), []
     with_reset = args.framework == "srrl"
     roles = ["forward", "reset"] if with_reset else ["forward"]
+    tls = ["--tls", str(args.tls)] if args.tls else []
     if args.listen:
-        children.append(("router", [*py, "shared.cli", "router", "--listen", args.listen]))
+        children.append(("router", [*py, "shared.cli", "router", "--listen", args.listen, *tls]))
         bus = ["--mode", "client", "--connect", local_endpoint(args.listen)]
         hub = bus
     elif args.connect:
         bus = hub = ["--mode", "client", "--connect", args.connect]
     else:  # one machine: peers meshed through the supervisor's pinned loopback endpoint
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
-        bus = ["--mode", "peer", "--connect", endpoint, "--listen", "tcp/127.0.0.1:0"]
+        here = "tls/localhost" if args.tls else "tcp/127.0.0.1"  # TLS checks the name
+        endpoint = f"{here}:{free_port()}"
+        bus = ["--mode", "peer", "--connect", endpoint, "--listen", f"{here}:0"]
         hub = ["--mode", "peer", "--listen", endpoint]
+    bus, hub = [*bus, *tls], [*hub, *tls]
     if args.side in ("all", "learner"):
         for role in roles:
             extra = ["--device", args.device] if args.device else []
@@ -98,7 +102,8 @@ def plan(args: argparse.Namespace, out: Path) -> list[tuple[str, list[str]]]:
             if threads is None:  # realtime beside the robot: leave a core to the control path
                 threads = 1 if args.pacing == "realtime" and args.side == "all" else 0
             extra += ["--threads", str(threads)]
-            extra += ["--out", str(out)]
+            extra += ["--out", str(out), "--checkpoint-dir", str(out / "checkpoints")]
+            extra += ["--checkpoint-every", str(args.checkpoint_every)]
             children.append(
                 (f"learner-{role}", [*py, "services.learner", "--role", role, *bus, *flags, *extra])
             )
@@ -124,6 +129,10 @@ class Children:
     def __init__(self, log_dir: Path):
         self.log_dir = log_dir
         self.procs: dict[str, subprocess.Popen] = {}
+        self.commands: dict[str, list[str]] = {}
+        self.restarts: dict[str, int] = {}  # per child: how often it was restarted
+        self.due: dict[str, float] = {}  # dead children: when they are started again
+        self.started_at: dict[str, float] = {}
 
     def start(self, name: str, command: list[str]) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -135,10 +144,42 @@ class Children:
                 stdin=subprocess.DEVNULL,
                 start_new_session=True,  # our signals reach them in the order we choose
             )
+        self.started_at[name] = time.monotonic()
         log.info("started %s (pid %d)", name, self.procs[name].pid)
 
     def dead(self) -> list[tuple[str, int]]:
-        return [(n, p.returncode) for n, p in self.procs.items() if p.poll() is not None]
+        return [
+            (n, p.returncode)
+            for n, p in self.procs.items()
+            if p.poll() is not None and n not in self.due
+        ]
+
+    def restart_or_give_up(self, dead: list[tuple[str, int]], max_restarts: int) -> bool:
+        """Restart each dead child after its backoff (as compose's `restart:`); False when
+        one has died more than `max_restarts` times. Called every 0.2 s by `srrl up`."""
+        now = time.monotonic()
+        for name, rc in dead:
+            if now - self.started_at.get(name, now) > HEALTHY_S:
+                self.restarts[name] = 0  # it ran well for a while: a new series of restarts
+            n = self.restarts.get(name, 0)
+            log_file = self.log_dir / f"{name}.log"
+            if rc == 2:  # a usage or configuration error (a bad checkpoint): a restart won't help
+                log.error("%s refused to start (exit 2, see %s): not restarted", name, log_file)
+                return False
+            if n >= max_restarts:
+                log.error("%s exited with %d, %d restarts already: giving up", name, rc, n)
+                return False
+            wait = min(30.0, 2.0**n)
+            log.warning(
+                "%s exited with %d (see %s): restart #%d in %.0f s", name, rc, log_file, n + 1, wait
+            )
+            self.due[name] = now + wait
+        for name, at in list(self.due.items()):
+            if now >= at:
+                del self.due[name]
+                self.restarts[name] = self.restarts.get(name, 0) + 1
+                self.start(name, self.commands[name])
+        return True
 
     def stop(self) -> None:
         """SIGTERM the supervisor first (it holds the robot), then the rest; at the deadline,
@@ -233,6 +274,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     try:
         for name, command in plan(args, out):
             children.start(name, command)
+            children.commands[name] = command
         if args.side != "learner":
             log.info("status: %s   (logs: %s)", url, out / "logs")
         last = 0.0
@@ -243,9 +285,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 code = sup[0][1]
                 log.info("the supervisor finished (exit %d)", code)
                 break
-            if dead:
-                name, rc = dead[0]
-                log.error("%s exited with %d (see %s)", name, rc, out / "logs" / f"{name}.log")
+            if not children.restart_or_give_up(dead, args.max_restarts):
                 code = 1
                 break
             if args.side != "learner" and time.monotonic() - last >= PROGRESS_S:
@@ -261,11 +301,26 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 def cmd_router(args: argparse.Namespace) -> int:
     from .bus import run_router
+    from .tls import access_control, link_config
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    run_router(args.listen or ["tcp/0.0.0.0:7447"], stop)
+    tls = acl = None
+    if args.tls is not None:
+        tls = link_config(args.tls, "router")
+        acl = None if args.no_acl else access_control()
+    default = "tls/0.0.0.0:7447" if tls else "tcp/0.0.0.0:7447"
+    run_router(args.listen or [default], stop, tls, acl)
+    return 0
+
+
+def cmd_certs(args: argparse.Namespace) -> int:
+    from .tls import make_certs
+
+    folder = make_certs(args.folder, args.host)
+    log.info("certificates in %s: ca.pem, and <kind>.pem/.key for each process kind", folder)
+    log.info("copy the folder to every host, without ca.key; pass --tls %s", folder)
     return 0
 
 
@@ -305,6 +360,27 @@ def add_up(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--device", default=None, help="the learners' device (their config: auto)")
     p.add_argument(
+        "--tls",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="mutual TLS (and the router's access control) with `srrl certs DIR`'s files",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="the learners checkpoint every S seconds and at exit into OUT/checkpoints (60)",
+    )
+    p.add_argument(
+        "--max-restarts",
+        type=int,
+        default=10,
+        metavar="N",
+        help="a child that dies is restarted (backoff 1, 2, 4 … 30 s), at most N times (10)",
+    )
+    p.add_argument(
         "--learner-threads",
         type=int,
         default=None,
@@ -319,6 +395,19 @@ def add_up(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="endpoint(s) to listen on (tcp/0.0.0.0:7447)",
+        help="endpoint(s) to listen on (tcp/0.0.0.0:7447; tls/0.0.0.0:7447 with --tls)",
+    )
+    r.add_argument("--tls", type=Path, default=None, metavar="DIR", help="`srrl certs` folder")
+    r.add_argument(
+        "--no-acl", action="store_true", help="with --tls: no access control (not advised)"
     )
     r.set_defaults(func=cmd_router)
+    c = sub.add_parser("certs", help="make a CA and TLS certificates for every process kind")
+    c.add_argument("folder", type=Path, metavar="DIR", help="where to write them")
+    c.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        help="a name or IP the router is reached by (repeatable; localhost is always in)",
+    )
+    c.set_defaults(func=cmd_certs)

@@ -286,9 +286,14 @@ class Examples(Message):
     weights_version=Num(int),
     replay_size=Num(int),
     error=Num(str, optional=True),
+    last_seq=Num(int, optional=True),
+    checkpoint_seq=Num(int, optional=True),
 )
 class LearnerAck(Message):
-    """Learner → supervisor: transitions (or examples) `seq` are stored and their updates done."""
+    """Learner → supervisor: transitions (or examples) `seq` are stored and their updates done.
+    `last_seq`: the newest transitions seq it holds from this robot; `checkpoint_seq`: the newest
+    in its newest checkpoint (the supervisor's outbox may forget up to there). The error "gap"
+    says `seq` does not follow `last_seq` (a restart from a checkpoint): resend from there."""
 
     robot: str
     seq: int
@@ -297,6 +302,8 @@ class LearnerAck(Message):
     weights_version: int
     replay_size: int
     error: str | None = None
+    last_seq: int | None = None
+    checkpoint_seq: int | None = None
 
 
 @_message(

@@ -106,7 +106,7 @@ def serve(args: Any) -> int:
     bus = open_bus(args, spec.name, keys)
     try:
         inbox: queue.Queue = queue.Queue()
-        latest = bus.subscribe_latest(keys.weights(args.role))
+        latest = bus.subscribe_latest(keys.weights(args.role), inbox, "weights")
         bus.queryable(keys.act(args.role), inbox, "act")
         if args.role == "reset":
             bus.queryable(keys.score(), inbox, "score")
@@ -137,6 +137,8 @@ def serve(args: Any) -> int:
             try:
                 tag, key, query = inbox.get(timeout=0.05)
             except queue.Empty:
+                continue
+            if tag == "weights":  # taken at the top of the loop, as soon as they arrive
                 continue
             kind, reply_type = (
                 (ActRequest, ActReply) if tag == "act" else (ScoreRequest, ScoreReply)

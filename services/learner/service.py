@@ -20,9 +20,8 @@ from typing import Any
 
 import torch
 
+from shared import checkpoint
 from shared.keys import Keys
-from shared.rl.agents import make_agent
-from shared.rl.replay import ExampleBuffer, ReplayBuffer
 from shared.service import (
     Beat,
     env_dims,
@@ -34,121 +33,13 @@ from shared.service import (
     setup_logging,
 )
 from shared.srrl.digest import replay_digest, weights_digest
-from shared.srrl.loop import run_seeds
-from shared.srrl.trainer import ready_to_learn, update_once
-from shared.wire import Decoder, Examples, LearnerAck, Transitions, Weights, encode
+from shared.wire import Decoder, Examples, Transitions
+
+from .learner import Gap, Learner
 
 log = logging.getLogger("srrl.learner")
 
-PUBLISH_EVERY_S = 0.05
-# Lockstep: the next step's transitions come a few ms after the last ack. Waiting for them
-# without sleeping keeps the caches and the CPU warm (an update after an idle gap was measured
-# 30–50 % slower); past SPIN_S the learner blocks as usual. The control path needs one core.
-SPIN_S = 0.03
-
-
-def _spin_get(inbox: queue.Queue, until: float) -> tuple:
-    while time.monotonic() < until:
-        try:
-            return inbox.get_nowait()
-        except queue.Empty:
-            time.sleep(0)
-    raise queue.Empty  # realtime: weights at most 20 times a second (the control rate)
-
-
-class Learner:
-    """Replay, agent, update budget; the service feeds it messages."""
-
-    def __init__(self, spec: Any, role: str, obs_dim: int, act_dim: int, device: str | None):
-        cfg = spec.agent(role)
-        if device is not None:
-            cfg = cfg.model_copy(update={"device": device})
-        seeds = run_seeds(spec.run.seed)
-        reset = role == "reset"
-        self.agent = make_agent(cfg, obs_dim, act_dim, spec.run.seed + int(reset))
-        self.buffer = ReplayBuffer(cfg.replay_size, obs_dim, act_dim, seeds[3 if reset else 2])
-        self.examples: ExampleBuffer | None = None
-        self._examples_seed = seeds[5]
-        self.role, self.spec = role, spec
-        self.last_seq: dict[str, int] = {}  # per robot
-        self.budget = 0  # updates granted and not yet done (realtime)
-        self.received = 0
-        self.duplicates = 0
-        self.missing = 0
-        self.policy_lag: list[int] = []  # updates between the acting weights and now
-
-    @property
-    def version(self) -> int:
-        return self.agent.updates
-
-    def set_examples(self, msg: Examples) -> None:
-        if msg.observations.shape[1:] != (self.agent.obs_dim,) or msg.observations.shape[0] == 0:
-            raise ValueError(f"S* of shape {msg.observations.shape}, obs_dim {self.agent.obs_dim}")
-        if self.examples is None:  # S* is drawn once per run; a resend changes nothing
-            self.examples = ExampleBuffer(msg.observations, self._examples_seed)
-
-    def check(self, msg: Transitions) -> None:
-        """Everything a message must be before any row of it is stored (all or nothing)."""
-        if msg.role != self.role:
-            raise ValueError(f"transitions for role {msg.role!r} reached the {self.role} learner")
-        n, d, a = msg.obs.shape[0], self.agent.obs_dim, self.agent.act_dim
-        shapes = {"obs": (n, d), "next_obs": (n, d), "action": (n, a)}
-        for name, want in shapes.items():
-            if getattr(msg, name).shape != want:
-                raise ValueError(f"{name} has shape {getattr(msg, name).shape}, expected {want}")
-        for name in ("reward", "done", "cost", "policy_version"):
-            if getattr(msg, name).shape != (n,):
-                raise ValueError(f"{name} has {getattr(msg, name).shape[0]} rows, expected {n}")
-        if n == 0 or n > 16:
-            raise ValueError(f"{n} rows in one message (one step makes 1 or 2)")
-
-    def receive(self, msg: Transitions, lockstep: bool, stop: Any = None) -> int:
-        """Store the rows; lockstep: do the step's updates now. Returns updates done."""
-        self.check(msg)
-        last = self.last_seq.get(msg.robot, 0)
-        if msg.seq <= last:
-            self.duplicates += 1
-            return 0
-        self.missing += msg.seq - last - 1  # realtime: published while this learner was away
-        self.last_seq[msg.robot] = msg.seq
-        for i in range(msg.obs.shape[0]):
-            b = (msg.obs[i], msg.action[i], msg.reward[i], msg.next_obs[i], msg.done[i])
-            self.buffer.add(*b, msg.cost[i])
-            if msg.policy_version[i] >= 0:
-                self.policy_lag.append(self.version - int(msg.policy_version[i]))
-        self.policy_lag = self.policy_lag[-1000:]
-        self.received += msg.obs.shape[0]
-        if not msg.train:
-            return 0
-        if self.agent.config.agent == "ebsac" and self.examples is None:
-            raise ValueError("EBSAC learner has no success examples yet: send Examples first")
-        if lockstep:  # as learn_step (the in-process trainer), and a shutdown may cut it short
-            if not ready_to_learn(self.agent, self.buffer, msg.role_steps):
-                return 0
-            for _ in range(self.agent.config.utd):
-                if stop is not None and stop.is_set():
-                    break
-                update_once(self.agent, self.buffer, self.examples)
-            return self.agent.config.utd
-        if ready_to_learn(self.agent, self.buffer, msg.role_steps):
-            self.budget += self.agent.config.utd
-        return 0
-
-    def update(self) -> None:
-        """One of the granted updates (realtime)."""
-        update_once(self.agent, self.buffer, self.examples)
-        self.budget -= 1
-
-    def weights(self, robot: str) -> bytes:
-        arrays = self.agent.policy_arrays(with_critic_target=self.role == "reset")
-        return encode(
-            Weights(robot, self.version, self.role, self.version, arrays, self.spec.digest)
-        )
-
-    def ack(self, robot: str, seq: int, error: str | None = None) -> bytes:
-        return encode(
-            LearnerAck(robot, seq, self.role, self.version, self.version, len(self.buffer), error)
-        )
+PUBLISH_EVERY_S = 0.05  # realtime: weights at most 20 times a second (the control rate)
 
 
 def write_final(learner: Learner, out: Path) -> None:
@@ -161,6 +52,8 @@ def write_final(learner: Learner, out: Path) -> None:
         "received": learner.received,
         "duplicates": learner.duplicates,
         "missing": learner.missing,
+        "gaps": learner.gaps,
+        "last_seq": learner.last_seq,
         "replay_digest": replay_digest(learner.buffer.state_dict()),
         "weights_digest": weights_digest(learner.agent.state_dict()["nets"]),
     }
@@ -168,6 +61,48 @@ def write_final(learner: Learner, out: Path) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(summary, indent=1))
     tmp.replace(path)
+
+
+class Checkpoints:
+    """DIR/learner-<role>.ckpt: written every `every` seconds and at exit, read at start."""
+
+    def __init__(self, learner: Learner, folder: Path | None, every: float):
+        self.learner, self.every = learner, every
+        self.path = None if folder is None else Path(folder) / f"learner-{learner.role}.ckpt"
+        self.at, self.written, self.failures = time.monotonic(), 0, 0
+        learner.durable = self.path is not None
+
+    def resume(self) -> None:
+        if self.path is None or not self.path.exists():
+            return
+        try:
+            self.learner.load_state_dict(checkpoint.load(self.path, "learner"))
+        except (checkpoint.CheckpointError, KeyError, TypeError) as err:
+            raise ValueError(f"cannot resume: {err}") from None
+        self.learner.checkpoint_seq = dict(self.learner.last_seq)
+        log.info(
+            "resumed from %s: %d updates, replay %d rows, last seqs %s",
+            self.path,
+            self.learner.version,
+            len(self.learner.buffer),
+            self.learner.last_seq,
+        )
+
+    def due(self) -> bool:
+        return self.path is not None and time.monotonic() - self.at >= self.every
+
+    def write(self) -> None:
+        if self.path is None:
+            return
+        self.at = time.monotonic()
+        try:
+            checkpoint.save(self.path, "learner", self.learner.state_dict())
+        except OSError as err:  # a full disk: the previous checkpoint stays; training goes on
+            self.failures += 1
+            log.error("checkpoint %s not written (the previous one stays): %s", self.path, err)
+            return
+        self.written += 1
+        self.learner.checkpoint_seq = dict(self.learner.last_seq)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -179,6 +114,19 @@ def main(argv: list[str] | None = None) -> int:
         type=Path,
         default=None,
         help="folder for learner-<role>.json at exit (updates, replay/weights digests)",
+    )
+    p.add_argument(
+        "--checkpoint-dir",
+        type=Path,
+        default=None,
+        help="keep DIR/learner-<role>.ckpt (periodic and at exit) and resume from it at start",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="seconds between checkpoints (60)",
     )
     args = p.parse_args(argv)
     return main_guard(lambda: serve(args), "learner")
@@ -196,6 +144,8 @@ def serve(args: Any) -> int:
     env.close()
     learner = Learner(spec, args.role, obs_dim, act_dim, args.device)
     lockstep = spec.pacing == "lockstep"
+    ckpt = Checkpoints(learner, args.checkpoint_dir, args.checkpoint_every)
+    ckpt.resume()  # a restart goes on from the newest complete checkpoint; garbage: no start
     keys, stop, decoder = Keys(args.robot, args.prefix), install_stop(), Decoder()
     bus = open_bus(args, spec.name, keys)
     try:
@@ -213,8 +163,9 @@ def serve(args: Any) -> int:
             learner.agent.config.agent,
             learner.agent.config.utd,
         )
-        published, published_at = learner.version, 0.0
-        busy_at = 0.0  # lockstep: the last transitions handled (spin a moment after them)
+        published, published_at = learner.version, 0.0  # what spend adds goes out next ack
+        if lockstep:
+            learner.spend(stop)  # updates a shutdown cut short, before anything new is stored
         rate = (time.monotonic(), learner.version, 0.0)  # for updates/s
         while not stop.is_set():
             now = time.monotonic()
@@ -231,6 +182,12 @@ def serve(args: Any) -> int:
                     "budget": learner.budget,
                     "duplicates": learner.duplicates,
                     "missing": learner.missing,
+                    "gaps": learner.gaps,
+                    "gap": int(learner.gap),
+                    "last_seq": learner.last_seq.get(args.robot, 0),
+                    "checkpoint_seq": learner.confirmable(args.robot),
+                    "checkpoints": ckpt.written,
+                    "checkpoint_failures": ckpt.failures,
                     "dropped": decoder.total,
                     "policy_lag_updates": sum(lag) / len(lag) if lag else 0.0,
                     "policy_lag_steps": sum(lag) / len(lag) / learner.agent.config.utd
@@ -242,8 +199,6 @@ def serve(args: Any) -> int:
             try:
                 if learner.budget > 0:
                     tag, key, item = inbox.get_nowait()
-                elif lockstep and time.monotonic() - busy_at < SPIN_S:
-                    tag, key, item = _spin_get(inbox, busy_at + SPIN_S)  # stay warm: next step
                 else:
                     tag, key, item = inbox.get(timeout=0.05)
             except queue.Empty:
@@ -260,6 +215,7 @@ def serve(args: Any) -> int:
                     continue
                 try:
                     learner.set_examples(msg)
+                    ckpt.write()  # S* is sent once: a restart must find it in the checkpoint
                     item.reply(learner.ack(msg.robot, msg.seq))
                 except ValueError as err:
                     log.error("success examples refused: %s", err)
@@ -274,19 +230,26 @@ def serve(args: Any) -> int:
                 error = None
                 try:
                     learner.receive(msg, lockstep, stop)
+                except Gap as err:  # lockstep after a restart: the supervisor resends
+                    error = str(err)
+                    log.warning("transitions %d refused: %s", msg.seq, err)
                 except ValueError as err:
                     error = str(err)
                     log.error("transitions %d refused: %s", msg.seq, err)
+                if lockstep and learner.budget > 0:  # a shutdown cut the updates short: no
+                    continue  # ack (the supervisor resends; after the restart they are done)
                 if lockstep and learner.version != published:  # before the ack: the actor
                     weights_pub.put(learner.weights(msg.robot))  # waits for this version
                     published = learner.version
                 if tag == "query":
                     item.reply(learner.ack(msg.robot, msg.seq, error))
-                busy_at = time.monotonic()
+            if ckpt.due() and not (lockstep and learner.budget > 0):
+                ckpt.write()  # lockstep: after an ack, nobody waits; realtime: budget and all
             due = time.monotonic() - published_at >= PUBLISH_EVERY_S or learner.budget == 0
             if not lockstep and learner.version != published and due:
                 weights_pub.put(learner.weights(args.robot))
                 published, published_at = learner.version, time.monotonic()
+        ckpt.write()  # a clean stop (not after a crash: its state may be half updated)
     finally:
         bus.close()
         if args.out is not None:

@@ -166,7 +166,7 @@ def serve(args: Any) -> int:
     robot = SimRobot(args.robot, env, amap)
     bus = open_bus(args, spec.name, keys)
     try:
-        inbox = bus.subscribe(keys.cmd())
+        inbox = bus.subscribe(keys.cmd(), control=True)
         pub = bus.publisher(keys.obs(), "control")
         beat = Beat(bus, keys, spec)
         log.info("robot %s ready (%s pacing, dt %.3f s)", args.robot, spec.pacing, dt)

@@ -3,10 +3,11 @@
 The loop (shared/srrl/loop.py) calls it exactly as it calls the in-process trainer: reset_robot,
 step_robot, act, score, store, learn, flush. Commands carry a sequence number and are resent
 until the robot answers that number (the robot never executes one twice). Lockstep: transitions
-go as queries and the learner answers after its L updates with its weights version; the next
-action request asks the actor for at least that version. Realtime: transitions are published
-(BLOCK) and nobody waits for the learner. No answer from an actor raises `NoReply`: the
-supervisor then stops the robot (fail safe), it never guesses an action.
+go as queries and the learner answers after its L updates with its weights version; the
+supervisor does its bookkeeping meanwhile and waits for that answer (`settle`) only before the
+next action or score request, which asks the actor for at least that version. Realtime:
+transitions are published (BLOCK) and nobody waits for the learner. No answer from an actor
+raises `NoReply`: the supervisor then stops the robot (fail safe), it never guesses an action.
 """
 
 from __future__ import annotations
@@ -37,15 +38,15 @@ from shared.wire import (
     encode,
 )
 
+from .delivery import Delivery, Stopped
+
+__all__ = ["NoReply", "RemoteBackend", "Stopped"]
+
 log = logging.getLogger("srrl.supervisor")
 
 
 class NoReply(RuntimeError):
     """A process did not answer in time: the robot must be stopped, not guessed for."""
-
-
-class Stopped(RuntimeError):
-    """The supervisor was asked to stop while waiting."""
 
 
 class RemoteBackend:
@@ -59,17 +60,19 @@ class RemoteBackend:
         stop: threading.Event,
         decoder: Decoder,
         board: Any,
+        outbox_dir: Any = None,
     ):
         self.act_dim = act_dim
         self.bus, self.keys, self.stop, self.decoder, self.board = bus, keys, stop, decoder, board
         self.lockstep = pacing == "lockstep"
         self.dt = dt
-        self.obs_inbox = bus.subscribe(keys.obs())
+        self.obs_inbox = bus.subscribe(keys.obs(), control=True)
         self.cmd_pub = bus.publisher(keys.cmd(), "control")
-        self.tr_pub = {r: bus.publisher(keys.transitions(r), "data") for r in ("forward", "reset")}
+        self.delivery = Delivery(bus, keys, self.lockstep, stop, decoder, board, outbox_dir)
+        self.expected = self.delivery.expected  # weights versions the actors must hold
         self.cmd_seq = 0
-        self.seq = {"forward": 0, "reset": 0}
-        self.expected = {"forward": 0, "reset": 0}  # weights versions the actors must hold
+        self.sim_name, self.sim_pid = f"sim-{keys.robot}", None
+        self._start: tuple[int, int] = (0, 0)
         self.pending: dict[str, list[tuple[Transition, float, int]]] = {"forward": [], "reset": []}
         self.train: dict[str, int | None] = {"forward": None, "reset": None}
         self.acted_version = -1  # the weights behind this step's action; -1: warm-up
@@ -77,11 +80,10 @@ class RemoteBackend:
         self.latency_ms: list[float] = []  # observation received → next command sent
         self.latency_total = 0
         self._obs_at: float | None = None
-        self.missed = 0  # requests that got no answer
-        self.lost_transitions = 0  # realtime: published while no learner was subscribed
+        self._missed = 0  # requests that got no answer
         self.req_seq = 0  # actor requests
         self.started = False
-        self._deferred: list[tuple[str, Transitions, int]] = []
+        self._executed = False  # the next row stored is the step just executed (not a bridge)
         self.may_move: Any = lambda: True  # the operator's gate: False while Stop holds the robot
         self.deadman = 0
 
@@ -103,14 +105,16 @@ class RemoteBackend:
         tries = 0
         while True:
             self.cmd_pub.put(raw)
-            self.send_deferred()  # realtime: the last step's transitions, off the critical path
+            self.delivery.send_deferred()  # realtime: the last step's transitions, off the path
             obs = self._wait_obs(self.cmd_seq, timeout)
             if obs is not None:
                 self._obs_at = time.monotonic()
                 self.deadman = obs.deadman
                 return obs
             tries += 1
-            self.missed += 1
+            self._missed += 1
+            if not self.board.token(self.sim_name):  # the driver is gone: hold, wait for it
+                raise NoReply(f"{self.sim_name} is gone")
             log.warning(
                 "robot did not answer command %d (%s) in %.1f s: resending (#%d)",
                 self.cmd_seq,
@@ -141,8 +145,23 @@ class RemoteBackend:
 
     def start_robot(self, seed: int, n_examples: int) -> Observation:
         obs = self.command("start", self.robot_timeout, seed=seed, n_examples=n_examples)
-        self.started = True
+        self.started, self._start = True, (seed, n_examples)
+        self.sim_pid = self.board.pid(self.sim_name)
         return obs
+
+    def robot_restarted(self) -> bool:
+        """The robot's driver (the sim) is a new process since `start`: it must be started."""
+        return self.started and self.board.pid(self.sim_name) != self.sim_pid
+
+    def restart_robot(self) -> Observation | None:
+        """Start a restarted driver again (a sim begins a new episode: as if the robot had been
+        moved); its answer is the state to go on from."""
+        with contextlib.suppress(NoReply, Stopped):
+            seed, _ = self._start
+            obs = self.command("start", self.robot_timeout, seed=seed, n_examples=0)
+            self.sim_pid = self.board.pid(self.sim_name)
+            return obs
+        return None
 
     def hold(self) -> Observation | None:
         """Zero command: the robot stops and stays; its answer is the state it holds in."""
@@ -165,29 +184,33 @@ class RemoteBackend:
     def step_robot(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
         a = np.asarray(action, np.float32)
         obs = self.command("step", self.robot_timeout, action=a)
+        self._executed = True
         return np.array(obs.obs), obs.reward, obs.terminated, obs.info
 
     # --- the actors ----------------------------------------------------------------------------
-    def _ask(self, key: str, msg: Any, reply_type: type, what: str) -> Any:
-        """One actor query; anything but a fitting answer raises NoReply (never guessed)."""
+    def _ask(self, key: str, msg: Any, reply_type: type, what: str, actor: str) -> Any:
+        """One actor query; anything but a fitting answer raises NoReply (never guessed).
+        A lockstep wait ends early when the actor's liveliness token goes (it was killed)."""
         timeout = 60.0 if self.lockstep else 2 * self.dt
-        raw = self.bus.request(key, encode(msg), timeout=timeout, stop=self.stop)
+        gone = lambda: not self.board.token(actor)  # noqa: E731
+        raw = self.bus.ask(key, encode(msg), timeout=timeout).wait(self.stop, give_up=gone)
         if raw is None and self.stop.is_set():
             raise Stopped()
         reply = None if raw is None else self.decoder(raw, reply_type, source=key)
         if reply is None or reply.error is not None:
-            self.missed += 1
+            self._missed += 1
             why = "no answer" if reply is None else reply.error
             raise NoReply(f"{what}: {why}")
         if reply.seq != msg.seq or reply.robot != self.keys.robot:
-            self.missed += 1
+            self._missed += 1
             raise NoReply(f"{what}: answered request {reply.seq}, not {msg.seq}")
         if reply.version < msg.min_version:
-            self.missed += 1
+            self._missed += 1
             raise NoReply(f"{what}: weights {reply.version} older than {msg.min_version}")
         return reply
 
     def act(self, role: Role, obs: np.ndarray) -> np.ndarray:
+        self.settle()
         r = role.value
         self.req_seq += 1
         req = ActRequest(
@@ -197,13 +220,15 @@ class RemoteBackend:
             np.asarray(obs, np.float32),
             self.expected[r] if self.lockstep else 0,
         )
-        reply: ActReply = self._ask(self.keys.act(r), req, ActReply, f"{r} actor")
+        actor = f"actor-{r}-{self.keys.robot}"
+        reply: ActReply = self._ask(self.keys.act(r), req, ActReply, f"{r} actor", actor)
         if reply.action is None or reply.action.shape != (self.act_dim,):
             raise NoReply(f"{r} actor sent no action")
         self.acted_version = self.versions[r] = reply.version
         return np.clip(reply.action, -1.0, 1.0).astype(np.float32)
 
     def score(self, obs: np.ndarray, action: np.ndarray) -> float:
+        self.settle()
         self.req_seq += 1
         req = ScoreRequest(
             self.keys.robot,
@@ -212,7 +237,8 @@ class RemoteBackend:
             np.asarray(action, np.float32),
             self.expected["reset"] if self.lockstep else 0,
         )
-        reply: ScoreReply = self._ask(self.keys.score(), req, ScoreReply, "reset actor score")
+        actor = f"actor-reset-{self.keys.robot}"
+        reply: ScoreReply = self._ask(self.keys.score(), req, ScoreReply, "reset score", actor)
         if reply.score is None:
             raise NoReply("reset actor sent no score")
         return float(reply.score)
@@ -220,8 +246,8 @@ class RemoteBackend:
     # --- the learners --------------------------------------------------------------------------
     def store(self, t: Transition, cost: float) -> None:
         # The executed row comes first and carries the version that acted; bridging rows -1.
-        self.pending[Role(t.role).value].append((t, cost, self.acted_version))
-        self.acted_version = -1
+        self.pending[Role(t.role).value].append((t, cost, self.acted_version, self._executed))
+        self.acted_version, self._executed = -1, False
 
     def learn(self, role: Role, role_steps: int) -> None:
         self.train[role.value] = role_steps
@@ -237,58 +263,38 @@ class RemoteBackend:
             self.acted_version = -1
 
     def _deliver(self, role: str, rows: list, role_steps: int | None) -> None:
-        self.seq[role] += 1
-        ts = [t for t, _, _ in rows]
+        ts = [t for t, _, _, _ in rows]
         msg = Transitions(
             self.keys.robot,
-            self.seq[role],
+            self.delivery.next_seq(role),
             np.stack([np.asarray(t.obs, np.float32) for t in ts]),
             np.stack([np.asarray(t.action, np.float32) for t in ts]),
             np.array([t.reward for t in ts], np.float32),
             np.stack([np.asarray(t.next_obs, np.float32) for t in ts]),
             np.array([float(t.done) for t in ts], np.float32),
-            np.array([c for _, c, _ in rows], np.float32),
-            np.array([v for _, _, v in rows], np.int64),
+            np.array([c for _, c, _, _ in rows], np.float32),
+            np.array([v for _, _, v, _ in rows], np.int64),
             role,
             role_steps is not None,
             role_steps or 0,
             self.lockstep,
         )
-        if not self.lockstep:  # sent right after the next command: the robot does not wait
-            self._deferred.append((role, msg, len(ts)))
-            if not self.started or len(self._deferred) > 4:
-                self.send_deferred()
-            return
-        raw = encode(msg)
-        while True:  # lockstep: the learner answers after the step's updates
-            if self.stop.is_set():
-                raise Stopped()
-            answer = self.bus.request(self.keys.transitions(role), raw, 600.0, self.stop)
-            ack = None if answer is None else self.decoder(answer, LearnerAck, source=role)
-            if ack is not None and ack.seq == msg.seq:
-                break
-            self.missed += 1
-            log.warning("%s learner did not acknowledge transitions %d: resending", role, msg.seq)
-            time.sleep(0.5)
-        if ack.error is not None:
-            raise RuntimeError(f"{role} learner refused transitions {msg.seq}: {ack.error}")
-        self.expected[role] = ack.weights_version
-        self.board.learner_ack(role, ack)
+        bridges = sum(not executed for *_, executed in rows)
+        self.delivery.send(role, msg, bridges, flush_now=not self.started)
+
+    def settle(self) -> None:
+        self.delivery.settle()
 
     def send_deferred(self) -> None:
-        """Realtime: publish the transitions held back (BLOCK: none is dropped on the way)."""
-        while self._deferred:
-            role, msg, n = self._deferred.pop(0)
-            pub = self.tr_pub[role]  # realtime never waits for a learner: the robot's loop goes on
-            if not pub.matching:
-                self.lost_transitions += n
-                if self.lost_transitions == n or self.lost_transitions % 1000 < n:
-                    log.warning(
-                        "no %s learner subscribed: %d transitions lost so far",
-                        role,
-                        self.lost_transitions,
-                    )
-            pub.put(encode(msg))
+        self.delivery.send_deferred()
+
+    @property
+    def missed(self) -> int:
+        return self._missed + self.delivery.missed
+
+    @property
+    def unsent_transitions(self) -> int:
+        return self.delivery.unsent()
 
     def send_examples(self, observations: np.ndarray) -> None:
         msg = Examples(self.keys.robot, 1, np.asarray(observations, np.float32))

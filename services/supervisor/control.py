@@ -76,6 +76,8 @@ class Control:
             except NoReply as err:  # fail safe: stop the robot, ask again next period
                 log.warning("%s: holding the robot", err)
                 self._resume_from(self.backend.hold())
+                if not self._wait_back():
+                    break
             except Stopped:
                 break
             if loop.steps != before:
@@ -84,6 +86,34 @@ class Control:
             self.publish()
         if self.stop.is_set():
             log.info("stopped at step %d", loop.steps)
+
+    def _wait_back(self) -> bool:
+        """After a failed request the robot is held: go on once every process is alive again
+        (a killed actor or sim restarted by `srrl up` or compose), at once if all are; the
+        request is then made again. False on shutdown."""
+        said = False
+        while missing := self._needed_missing():
+            if not said:
+                log.warning("holding the robot until %s are back", ", ".join(missing))
+                said = True
+            self.publish()
+            if self.stop.wait(0.1):
+                return False
+        if said:
+            log.info("every process is back: going on")
+            if self.backend.robot_restarted():
+                log.warning("the robot's driver was restarted: starting it again")
+                self._resume_from(self.backend.restart_robot())
+            else:
+                self._resume_from(self.backend.hold())  # its state now (it may have moved)
+        return True
+
+    def _needed_missing(self) -> list[str]:
+        """Who is needed and not alive; in realtime the robot does not wait for a learner."""
+        missing = self.board.missing()
+        if self.board.pacing == "realtime":
+            missing = [n for n in missing if not n.startswith("learner-")]
+        return missing
 
     def _resume_from(self, held: Any) -> None:
         """Go on from the state the robot reports after a hold (it may have changed: a real
@@ -140,7 +170,7 @@ class Control:
             hard_resets_by_cause=dict(c.hard_resets_by_cause),
             counters=c.snapshot(),
             missed_replies=b.missed,
-            lost_transitions=b.lost_transitions,
+            unsent_transitions=b.unsent_transitions,
             deadman=b.deadman,
             latency_ms_p50=None if p50 is None else float(p50),
             latency_ms_p99=None if p99 is None else float(p99),

@@ -47,6 +47,8 @@ from .operator import AUDIT_FILE, AuditLog, Operator, Tokens
 from .status import StatusBoard
 
 log = logging.getLogger("srrl.supervisor")
+OUTBOX_DIR = "outbox"
+DRAIN_S = 10.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -148,7 +150,9 @@ def serve(args: Any) -> int:
         http.start()
         log.info("operator page: %s/  (status: %s/api/status)", http.url, http.url)
         beat = Beat(bus, keys, spec)
-        backend = RemoteBackend(bus, keys, spec.pacing, dt, act_dim, stop, decoder, board)
+        backend = RemoteBackend(
+            bus, keys, spec.pacing, dt, act_dim, stop, decoder, board, out / OUTBOX_DIR
+        )
         ready_stop = threading.Event()
         threading.Thread(target=_beat_while, args=(beat, ready_stop), daemon=True).start()
         try:
@@ -173,7 +177,10 @@ def serve(args: Any) -> int:
             loop, backend, board, op, beat, lines, prom, (decoder, pump_decoder), stop
         )
         control.run(args.max_steps)
-        backend.send_deferred()  # realtime: the last step's transitions too
+        if not stop.is_set() and spec.pacing == "lockstep":
+            backend.settle()  # lockstep: the learners' last updates are done before the summary
+        elif not stop.is_set():
+            backend.delivery.drain(DRAIN_S)  # realtime: the learners hold the last transitions
         write_trajectories(out, loop)
         o = op.snapshot()
         summary = {
@@ -196,6 +203,7 @@ def serve(args: Any) -> int:
     finally:
         if backend is not None:
             backend.hold_now()  # on every way out, a crash included: the robot stays put
+            backend.delivery.close()
         if metrics is not None:
             metrics.close()
         pump_stop.set()

@@ -115,6 +115,21 @@ class StatusBoard:
         fresh = e["beat_at"] is not None and time.monotonic() - e["beat_at"] < STALE_S
         return bool(e["token"] and fresh)
 
+    def alive(self, name: str) -> bool:
+        """Its liveliness token is there and its heartbeat fresh."""
+        with self._lock:
+            return self._alive(self._entry(name))
+
+    def pid(self, name: str) -> int | None:
+        """The pid its last heartbeat named (a new one: the process was restarted)."""
+        with self._lock:
+            return self._entry(name)["pid"]
+
+    def token(self, name: str) -> bool:
+        """Its liveliness token is there (gone within milliseconds when a process dies)."""
+        with self._lock:
+            return bool(self._entry(name)["token"])
+
     def missing(self) -> list[str]:
         """Required services not (yet) alive."""
         with self._lock:

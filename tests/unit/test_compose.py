@@ -22,11 +22,13 @@ LEARNERS = ("learner-forward", "learner-reset")
 COMMON = {
     "--robot", "--prefix", "--mode", "--listen", "--connect", "--pacing", "--profile",
     "--framework", "--forward", "--reset", "--seed", "--set", "--env", "--env-set", "--log-level",
+    "--tls",
 }  # fmt: skip
 FLAGS = {
     "srrl-sim": COMMON | {"--deadline-periods", "--out"},
     "srrl-actor": COMMON | {"--role", "--threads"},
-    "srrl-learner": COMMON | {"--role", "--device", "--threads", "--out"},
+    "srrl-learner": COMMON
+    | {"--role", "--device", "--threads", "--out", "--checkpoint-dir", "--checkpoint-every"},
     "srrl-supervisor": COMMON
     | {"--max-steps", "--out", "--http-host", "--http-port", "--auto-ack", "--wait-services"},
     "srrl up": COMMON,

@@ -1,0 +1,111 @@
+"""Soak: `srrl up --pacing realtime --profile small` for a long time, a learner killed (SIGKILL)
+every few minutes and restarted by `srrl up`; memory of every process sampled meanwhile.
+
+Run: `python benchmarks/soak.py [--minutes 30] [--kill-every 180] [--out DIR]`.
+Printed: per process its resident memory (first minute → last minute, max; a leak shows as a
+rising line), the faults injected, and `srrl inspect`'s verdict over the whole run (transitions
+executed, in the replays, lost, duplicated), missed deadlines (the sim's deadman count) and the
+robot's obs→command latency. Memory samples go to OUT/soak-memory.csv.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks.services import _service_name, free_port, srrl_command
+
+
+def rss_mb(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def children_of(pid: int) -> dict[int, str]:
+    out = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and (name := _service_name(int(stat.parent.name))):
+            out[int(stat.parent.name)] = name
+    return out
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--minutes", type=float, default=30.0)
+    p.add_argument("--kill-every", type=float, default=180.0, help="seconds between kills (180)")
+    p.add_argument("--out", type=Path, default=None)
+    args = p.parse_args()
+    work = args.out or Path(tempfile.mkdtemp(prefix="srrl-soak-"))
+    run, steps = work / "run", int(args.minutes * 60 * 20)
+    cmd = [*srrl_command(), "up", "--pacing", "realtime", "--profile", "small", "--auto-ack"]
+    cmd += ["--max-steps", str(steps), "--out", str(run), "--http-port", str(free_port())]
+    cmd += ["--checkpoint-every", "30", "--max-restarts", "1000"]
+    print(f"soak: {' '.join(cmd)}", file=sys.stderr)
+    log = open(work / "up.log", "wb")  # noqa: SIM115
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    samples: list[tuple[float, str, float]] = []
+    kills: list[tuple[float, str]] = []
+    t0, next_kill, victim_role = time.monotonic(), time.monotonic() + args.kill_every, "forward"
+    try:
+        while proc.poll() is None:
+            now = time.monotonic()
+            kids = children_of(proc.pid)
+            for pid, name in kids.items():
+                if (mb := rss_mb(pid)) is not None:
+                    samples.append((now - t0, name, mb))
+            if now >= next_kill:
+                name = f"learner-{victim_role}"
+                victim = next((pid for pid, n in kids.items() if n == name), None)
+                if victim is not None:
+                    os.kill(victim, signal.SIGKILL)
+                    kills.append((now - t0, f"learner-{victim_role}"))
+                    victim_role = "reset" if victim_role == "forward" else "forward"
+                next_kill = now + args.kill_every
+            time.sleep(10.0)
+    except KeyboardInterrupt:
+        proc.send_signal(signal.SIGTERM)
+    rc = proc.wait()
+    with open(work / "soak-memory.csv", "w") as f:
+        f.write("t_s,process,rss_mb\n")
+        f.writelines(f"{t:.0f},{n},{mb:.1f}\n" for t, n, mb in samples)
+    inspect = subprocess.run(
+        [*srrl_command(), "inspect", str(run), "--json"], capture_output=True, text=True
+    )
+    sim = json.loads((run / "sim-r0.json").read_text()) if (run / "sim-r0.json").exists() else {}
+    print(f"\nsoak: {args.minutes:.0f} min realtime, exit {rc}, run {run}")
+    print(f"faults: {len(kills)} SIGKILLs at {', '.join(f'{t:.0f} s {n}' for t, n in kills)}")
+    print("\n| process | RSS first minute MB | RSS last minute MB | max MB |\n|---|---:|---:|---:|")
+    end = max((t for t, _, _ in samples), default=0.0)
+    for name in sorted({n for _, n, _ in samples}):
+        mine = [(t, mb) for t, n, mb in samples if n == name]
+        first = [mb for t, mb in mine if t < 60] or [mine[0][1]]
+        last = [mb for t, mb in mine if t > end - 60] or [mine[-1][1]]
+        print(
+            f"| {name} | {sum(first) / len(first):.0f} | {sum(last) / len(last):.0f} | "
+            f"{max(mb for _, mb in mine):.0f} |"
+        )
+    print(f"\nsrrl inspect (exit {inspect.returncode}):\n{inspect.stdout}")
+    lat = {k: v for k, v in sim.items() if k.startswith("latency")}
+    print(f"sim: steps {sim.get('steps')}, missed deadlines (deadman) {sim.get('deadman')}, {lat}")
+    return 0 if rc == 0 and inspect.returncode == 0 else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,101 @@
+"""The supervisor's outbox: every transitions message it sends, kept until the learner holds it
+in a checkpoint, so that a learner restarted from that checkpoint gets the rest again.
+
+    box = Outbox(run_dir / "outbox", "forward")
+    box.append(seq, raw, rows=1, bridges=0)   # before the message goes out
+    box.since(last_seq)                       # [(seq, raw), …] to resend, in order
+    box.confirm(checkpoint_seq)               # the learner's checkpoint holds up to here
+
+On disk, per role: `<role>.bin`, the messages not yet confirmed (records: u32 length, u64 seq,
+bytes), appended and rewritten without the confirmed ones once they are most of the file; and
+`<role>.idx`, one line "seq rows bridges" per message sent, never shortened: what `srrl inspect`
+(shared/inspect.py) counts the run's executed steps and bridging rows from. fsync policy: every
+append is flushed to the operating system at once (a crash or `kill -9` of the supervisor loses
+nothing); the files are fsynced at most once a second and at close, so a power loss can lose the
+last second.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import time
+from collections import OrderedDict
+from pathlib import Path
+
+_HEAD = struct.Struct("<IQ")
+FSYNC_EVERY_S = 1.0
+
+
+class Outbox:
+    def __init__(self, folder: Path, role: str):
+        self.folder, self.role = Path(folder), role
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.pending: OrderedDict[int, bytes] = OrderedDict()
+        self.confirmed = 0
+        self.last = 0
+        self._bin = open(self.folder / f"{role}.bin", "ab")  # noqa: SIM115  closed in close()
+        self._idx = open(self.folder / f"{role}.idx", "a")  # noqa: SIM115
+        self._synced_at = time.monotonic()
+        self._dropped_bytes = 0
+        self._size = self._bin.tell()
+
+    def append(self, seq: int, raw: bytes, rows: int, bridges: int, keep: bool = True) -> None:
+        """Record a message sent (`keep`: hold it for a resend; else the index line only)."""
+        if seq <= self.last:
+            raise ValueError(f"outbox {self.role}: seq {seq} after {self.last}")
+        self.last = seq
+        if keep:
+            self.pending[seq] = raw
+            self._bin.write(_HEAD.pack(len(raw), seq) + raw)
+            self._bin.flush()
+            self._size += _HEAD.size + len(raw)
+        self._idx.write(f"{seq} {rows} {bridges}\n")
+        self._idx.flush()
+        if time.monotonic() - self._synced_at >= FSYNC_EVERY_S:
+            self.sync()
+
+    def since(self, last_seq: int) -> list[tuple[int, bytes]]:
+        """Every message after `last_seq`, in order (what a restarted learner lacks)."""
+        if last_seq < self.confirmed:
+            raise LookupError(
+                f"outbox {self.role}: the learner is back at seq {last_seq}, but seqs up to "
+                f"{self.confirmed} were confirmed as checkpointed and are gone from the outbox"
+            )
+        return [(s, raw) for s, raw in self.pending.items() if s > last_seq]
+
+    def confirm(self, checkpoint_seq: int) -> None:
+        """The learner's newest checkpoint holds every seq ≤ `checkpoint_seq`: forget them."""
+        while self.pending and next(iter(self.pending)) <= checkpoint_seq:
+            _, raw = self.pending.popitem(last=False)
+            self._dropped_bytes += _HEAD.size + len(raw)
+        self.confirmed = max(self.confirmed, checkpoint_seq)
+        if self._dropped_bytes > 1 << 20 and self._dropped_bytes > self._size // 2:
+            self._compact()
+
+    def _compact(self) -> None:
+        """Rewrite `<role>.bin` with the pending messages only (tmp, fsync, rename)."""
+        path = self.folder / f"{self.role}.bin"
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as f:
+            for seq, raw in self.pending.items():
+                f.write(_HEAD.pack(len(raw), seq) + raw)
+            f.flush()
+            os.fsync(f.fileno())
+        self._bin.close()
+        os.replace(tmp, path)
+        self._bin = open(path, "ab")  # noqa: SIM115
+        self._size, self._dropped_bytes = self._bin.tell(), 0
+
+    def sync(self) -> None:
+        for f in (self._bin, self._idx):
+            f.flush()
+            os.fsync(f.fileno())
+        self._synced_at = time.monotonic()
+
+    def close(self) -> None:
+        if self._bin.closed:
+            return
+        self.sync()
+        self._bin.close()
+        self._idx.close()

@@ -1,0 +1,87 @@
+"""The supervisor's outbox (services/supervisor/outbox.py) and `srrl inspect`."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from services.supervisor.outbox import Outbox
+from shared import checkpoint
+from shared.cli import main
+from shared.inspect import inspect_run, read_index
+
+
+def test_outbox_keeps_until_confirmed_and_resends_in_order(tmp_path):
+    box = Outbox(tmp_path, "forward")
+    for seq in range(1, 6):
+        box.append(seq, f"m{seq}".encode(), rows=1 + (seq == 3), bridges=int(seq == 3))
+    assert [s for s, _ in box.since(2)] == [3, 4, 5]
+    box.confirm(3)
+    assert [s for s, _ in box.since(3)] == [4, 5]
+    with pytest.raises(LookupError, match="confirmed"):
+        box.since(1)  # the learner lost what its checkpoint was said to hold
+    with pytest.raises(ValueError):
+        box.append(5, b"again", 1, 0)
+    box.close()
+    assert read_index(tmp_path / "forward.idx") == [
+        (1, 1, 0), (2, 1, 0), (3, 2, 1), (4, 1, 0), (5, 1, 0)
+    ]  # fmt: skip
+
+
+def test_outbox_file_is_compacted_without_losing_pending(tmp_path):
+    box = Outbox(tmp_path, "reset")
+    big = b"x" * 200_000
+    for seq in range(1, 21):
+        box.append(seq, big + bytes([seq]), 1, 0)
+    box.confirm(15)
+    assert (tmp_path / "reset.bin").stat().st_size < 6 * 200_100
+    assert [r[-1] for _, r in box.since(15)] == [16, 17, 18, 19, 20]
+    box.close()
+
+
+def test_index_skips_a_torn_last_line(tmp_path):
+    (tmp_path / "forward.idx").write_text("1 1 0\n2 2 1\n3 1")
+    assert read_index(tmp_path / "forward.idx") == [(1, 1, 0), (2, 2, 1)]
+
+
+def fake_run(tmp_path, sent: int, held: int, stored_rows: int, skipped: int = 0):
+    (tmp_path / "outbox").mkdir()
+    (tmp_path / "outbox" / "forward.idx").write_text(
+        "".join(f"{s} 1 0\n" for s in range(1, sent + 1))
+    )
+    state = {
+        "last_seq": {"r0": held},
+        "counts": {"received": stored_rows, "duplicates": 2, "missing": skipped, "gaps": 0},
+        "buffer": {"size": stored_rows},
+        "agent": {"updates": 40},
+    }
+    checkpoint.save(tmp_path / "checkpoints" / "learner-forward.ckpt", "learner", state)
+
+
+def test_inspect_a_whole_run(tmp_path, capsys):
+    fake_run(tmp_path, sent=10, held=10, stored_rows=10)
+    r = inspect_run(tmp_path)["roles"]["forward"]
+    assert (r["executed"], r["bridges"], r["replay_rows"]) == (10, 0, 10)
+    assert (r["missing"], r["duplicates"], r["weights_version"]) == (0, 0, 40)
+    assert main(["inspect", str(tmp_path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["ok"] and out["roles"]["forward"]["replay_rows"] == 10
+
+
+@pytest.mark.parametrize(
+    "held, stored, skipped, missing, dups",
+    [(8, 8, 0, 2, 0), (10, 12, 0, 0, 2), (10, 7, 3, 3, 0)],
+)
+def test_inspect_finds_lost_and_doubled_rows(tmp_path, held, stored, skipped, missing, dups):
+    fake_run(tmp_path, sent=10, held=held, stored_rows=stored, skipped=skipped)
+    r = inspect_run(tmp_path)["roles"]["forward"]
+    assert (r["missing"], r["duplicates"]) == (missing, dups)
+    assert main(["inspect", str(tmp_path)]) == 1
+
+
+def test_inspect_refuses_an_empty_folder_and_a_broken_checkpoint(tmp_path):
+    assert main(["inspect", str(tmp_path)]) == 2
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "learner-forward.ckpt").write_bytes(b"broken")
+    assert main(["inspect", str(tmp_path)]) == 2
