@@ -61,6 +61,7 @@ class Delivery:
         self.next_out = {r: 1 for r in ROLES}  # realtime: the next seq to publish
         self._rewound_at = {r: 0.0 for r in ROLES}
         self._last_seen = {r: (0, time.monotonic()) for r in ROLES}  # learner's last_seq, since
+        self._behind_since: dict[str, float | None] = {r: None for r in ROLES}
         self._inflight: list[tuple[str, int, bytes, Any]] = []  # lockstep: not yet acked
 
     def next_seq(self, role: str) -> int:
@@ -158,12 +159,18 @@ class Delivery:
             box, pub = self.outbox[role], self.pubs[role]
             if self.next_out[role] > box.last or not pub.matching:
                 continue
-            batch = [(s, r) for s, r in box.since(self.next_out[role] - 1)][:CATCH_UP]
-            for seq, raw in batch:
+            first = self.next_out[role]
+            for seq in range(first, min(box.last, first + CATCH_UP - 1) + 1):
+                try:
+                    raw = box.get(seq)
+                except LookupError as err:  # cannot happen: confirms stop below next_out
+                    log.error("%s", err)
+                    self.next_out[role] = seq + 1
+                    continue
                 pub.put(raw)
                 self.next_out[role] = seq + 1
-            if len(batch) > 1:
-                self.resent += len(batch) - 1
+            if self.next_out[role] - first > 1:
+                self.resent += self.next_out[role] - first - 1
 
     def _follow_learner(self, role: str) -> None:
         """Confirm what its checkpoint holds; go back when it reports a gap, or when it has
@@ -176,7 +183,12 @@ class Delivery:
         if last != self._last_seen[role][0]:
             self._last_seen[role] = (last, now)
         behind = last + 1 < self.next_out[role]
-        stalled = behind and now - self._last_seen[role][1] > STALL_S
+        if not behind:
+            self._behind_since[role] = None
+        elif self._behind_since[role] is None:
+            self._behind_since[role] = now  # the clock starts when it falls behind
+        since = max(self._last_seen[role][1], self._behind_since[role] or now)
+        stalled = behind and now - since > STALL_S
         if not (behind and (stats.get("gap") or stalled)):
             return
         if now - self._rewound_at[role] < REWIND_GUARD_S or "last_seq" not in stats:

@@ -11,15 +11,15 @@ bytes), appended and rewritten without the confirmed ones once they are most of 
 `<role>.idx`, one line "seq rows bridges" per message sent, never shortened: what `srrl inspect`
 (shared/inspect.py) counts the run's executed steps and bridging rows from. fsync policy: every
 append is flushed to the operating system at once (a crash or `kill -9` of the supervisor loses
-nothing); the files are fsynced at most once a second and at close, so a power loss can lose the
-last second.
+nothing); a background thread fsyncs the files once a second (never the control loop: an fsync
+can take tens of ms) and `close` does at the end, so a power loss can lose the last second.
 """
 
 from __future__ import annotations
 
 import os
 import struct
-import time
+import threading
 from collections import OrderedDict
 from pathlib import Path
 
@@ -36,24 +36,33 @@ class Outbox:
         self.last = 0
         self._bin = open(self.folder / f"{role}.bin", "ab")  # noqa: SIM115  closed in close()
         self._idx = open(self.folder / f"{role}.idx", "a")  # noqa: SIM115
-        self._synced_at = time.monotonic()
         self._dropped_bytes = 0
         self._size = self._bin.tell()
+        self._lock = threading.Lock()  # the files against the sync thread
+        self._closing = threading.Event()
+        self._syncer = threading.Thread(target=self._sync_loop, name=f"outbox-{role}", daemon=True)
+        self._syncer.start()
 
     def append(self, seq: int, raw: bytes, rows: int, bridges: int, keep: bool = True) -> None:
         """Record a message sent (`keep`: hold it for a resend; else the index line only)."""
         if seq <= self.last:
             raise ValueError(f"outbox {self.role}: seq {seq} after {self.last}")
         self.last = seq
-        if keep:
-            self.pending[seq] = raw
-            self._bin.write(_HEAD.pack(len(raw), seq) + raw)
-            self._bin.flush()
-            self._size += _HEAD.size + len(raw)
-        self._idx.write(f"{seq} {rows} {bridges}\n")
-        self._idx.flush()
-        if time.monotonic() - self._synced_at >= FSYNC_EVERY_S:
-            self.sync()
+        with self._lock:
+            if keep:
+                self.pending[seq] = raw
+                self._bin.write(_HEAD.pack(len(raw), seq) + raw)
+                self._bin.flush()
+                self._size += _HEAD.size + len(raw)
+            self._idx.write(f"{seq} {rows} {bridges}\n")
+            self._idx.flush()
+
+    def get(self, seq: int) -> bytes:
+        """The message `seq` (LookupError when it was confirmed and forgotten, or never sent)."""
+        raw = self.pending.get(seq)
+        if raw is None:
+            raise LookupError(f"outbox {self.role}: seq {seq} not held (≤ {self.confirmed} gone)")
+        return raw
 
     def since(self, last_seq: int) -> list[tuple[int, bytes]]:
         """Every message after `last_seq`, in order (what a restarted learner lacks)."""
@@ -82,20 +91,33 @@ class Outbox:
                 f.write(_HEAD.pack(len(raw), seq) + raw)
             f.flush()
             os.fsync(f.fileno())
-        self._bin.close()
-        os.replace(tmp, path)
-        self._bin = open(path, "ab")  # noqa: SIM115
-        self._size, self._dropped_bytes = self._bin.tell(), 0
+        with self._lock:
+            self._bin.close()
+            os.replace(tmp, path)
+            self._bin = open(path, "ab")  # noqa: SIM115
+            self._size, self._dropped_bytes = self._bin.tell(), 0
 
     def sync(self) -> None:
-        for f in (self._bin, self._idx):
-            f.flush()
-            os.fsync(f.fileno())
-        self._synced_at = time.monotonic()
+        with self._lock:
+            if self._bin.closed:
+                return
+            fds = [os.dup(f.fileno()) for f in (self._bin, self._idx)]
+        for fd in fds:  # outside the lock: the control loop goes on appending meanwhile
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+
+    def _sync_loop(self) -> None:
+        while not self._closing.wait(FSYNC_EVERY_S):
+            self.sync()
 
     def close(self) -> None:
-        if self._bin.closed:
+        if self._closing.is_set():
             return
+        self._closing.set()
+        self._syncer.join(5.0)
         self.sync()
-        self._bin.close()
-        self._idx.close()
+        with self._lock:
+            self._bin.close()
+            self._idx.close()
