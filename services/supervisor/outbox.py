@@ -7,7 +7,8 @@ in a checkpoint, so that a learner restarted from that checkpoint gets the rest 
     box.confirm(checkpoint_seq)               # the learner's checkpoint holds up to here
 
 On disk, per role: `<role>.bin`, the messages not yet confirmed (records: u32 length, u64 seq,
-bytes), appended and rewritten without the confirmed ones once they are most of the file; and
+bytes), appended, and rewritten by the sync thread without the confirmed ones once they are most
+of the file; and
 `<role>.idx`, one line "seq rows bridges" per message sent, never shortened: what `srrl inspect`
 (shared/inspect.py) counts the run's executed steps and bridging rows from. fsync policy: every
 append is flushed to the operating system at once (a crash or `kill -9` of the supervisor loses
@@ -38,7 +39,8 @@ class Outbox:
         self._idx = open(self.folder / f"{role}.idx", "a")  # noqa: SIM115
         self._dropped_bytes = 0
         self._size = self._bin.tell()
-        self._lock = threading.Lock()  # the files against the sync thread
+        self._lock = threading.Lock()  # the files and `pending` against the sync thread
+        self._compact_due = False
         self._closing = threading.Event()
         self._syncer = threading.Thread(target=self._sync_loop, name=f"outbox-{role}", daemon=True)
         self._syncer.start()
@@ -74,28 +76,45 @@ class Outbox:
         return [(s, raw) for s, raw in self.pending.items() if s > last_seq]
 
     def confirm(self, checkpoint_seq: int) -> None:
-        """The learner's newest checkpoint holds every seq ≤ `checkpoint_seq`: forget them."""
-        while self.pending and next(iter(self.pending)) <= checkpoint_seq:
-            _, raw = self.pending.popitem(last=False)
-            self._dropped_bytes += _HEAD.size + len(raw)
-        self.confirmed = max(self.confirmed, checkpoint_seq)
-        if self._dropped_bytes > 1 << 20 and self._dropped_bytes > self._size // 2:
-            self._compact()
+        """The learner's newest checkpoint holds every seq ≤ `checkpoint_seq`: forget them
+        (the file is rewritten without them later, by the sync thread)."""
+        with self._lock:
+            while self.pending and next(iter(self.pending)) <= checkpoint_seq:
+                _, raw = self.pending.popitem(last=False)
+                self._dropped_bytes += _HEAD.size + len(raw)
+            self.confirmed = max(self.confirmed, checkpoint_seq)
+            if self._dropped_bytes > 1 << 20 and self._dropped_bytes > self._size // 2:
+                self._compact_due = True
 
     def _compact(self) -> None:
-        """Rewrite `<role>.bin` with the pending messages only (tmp, fsync, rename)."""
+        """Rewrite `<role>.bin` with the pending messages only (tmp, fsync, rename). The bulk
+        is written outside the lock; only what was appended meanwhile is written under it."""
+        with self._lock:
+            items = list(self.pending.items())
+            self._compact_due = False
         path = self.folder / f"{self.role}.bin"
         tmp = path.with_name(path.name + ".tmp")
         with open(tmp, "wb") as f:
-            for seq, raw in self.pending.items():
+            for seq, raw in items:
                 f.write(_HEAD.pack(len(raw), seq) + raw)
             f.flush()
             os.fsync(f.fileno())
+        newest = items[-1][0] if items else 0
         with self._lock:
+            if self._bin.closed:
+                tmp.unlink(missing_ok=True)
+                return
+            with open(tmp, "ab") as f:
+                for seq, raw in self.pending.items():
+                    if seq > newest:
+                        f.write(_HEAD.pack(len(raw), seq) + raw)
             self._bin.close()
             os.replace(tmp, path)
             self._bin = open(path, "ab")  # noqa: SIM115
-            self._size, self._dropped_bytes = self._bin.tell(), 0
+            self._size = self._bin.tell()
+            self._dropped_bytes = sum(
+                _HEAD.size + len(raw) for seq, raw in items if seq not in self.pending
+            )
 
     def sync(self) -> None:
         with self._lock:
@@ -110,6 +129,8 @@ class Outbox:
 
     def _sync_loop(self) -> None:
         while not self._closing.wait(FSYNC_EVERY_S):
+            if self._compact_due:
+                self._compact()
             self.sync()
 
     def close(self) -> None:

@@ -180,6 +180,7 @@ def serve(args: Any) -> int:
         if not stop.is_set() and spec.pacing == "lockstep":
             backend.settle()  # lockstep: the learners' last updates are done before the summary
         elif not stop.is_set():
+            backend.hold()  # the run is over: the robot stops on purpose (no deadman)
             backend.delivery.drain(DRAIN_S)  # realtime: the learners hold the last transitions
         write_trajectories(out, loop)
         o = op.snapshot()

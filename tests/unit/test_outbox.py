@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 
@@ -34,10 +35,16 @@ def test_outbox_file_is_compacted_without_losing_pending(tmp_path):
     big = b"x" * 200_000
     for seq in range(1, 21):
         box.append(seq, big + bytes([seq]), 1, 0)
-    box.confirm(15)
-    assert (tmp_path / "reset.bin").stat().st_size < 6 * 200_100
-    assert [r[-1] for _, r in box.since(15)] == [16, 17, 18, 19, 20]
+    box.confirm(15)  # the sync thread rewrites the file (within a second or two)
+    deadline = time.monotonic() + 10
+    while (tmp_path / "reset.bin").stat().st_size > 6 * 200_100 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    box.append(21, big + bytes([21]), 1, 0)
+    assert (tmp_path / "reset.bin").stat().st_size < 7 * 200_100
+    assert [r[-1] for _, r in box.since(15)] == [16, 17, 18, 19, 20, 21]
     box.close()
+    data = (tmp_path / "reset.bin").read_bytes()
+    assert data.count(big) == 6  # what the file holds: the pending ones, once each
 
 
 def test_index_skips_a_torn_last_line(tmp_path):
