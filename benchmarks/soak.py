@@ -53,6 +53,7 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args()
     work = args.out or Path(tempfile.mkdtemp(prefix="srrl-soak-"))
+    work.mkdir(parents=True, exist_ok=True)
     run, steps = work / "run", int(args.minutes * 60 * 20)
     cmd = [*srrl_command(), "up", "--pacing", "realtime", "--profile", "small", "--auto-ack"]
     cmd += ["--max-steps", str(steps), "--out", str(run), "--http-port", str(free_port())]

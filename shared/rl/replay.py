@@ -200,7 +200,8 @@ class ReplayBuffer:
         rng.bit_generator.state = d["rng_state"]  # raises ValueError on a foreign generator state
         for f, v in rows.items():
             self._data[f][:size] = v
-            self._data[f][size:] = 0.0
+            if self._size > size:  # rows a smaller state does not hold; beyond: still untouched
+                self._data[f][size : self._size] = 0.0  # (zeroing all would commit every page)
         self._ptr, self._size, self._rng = ptr, size, rng
 
 
