@@ -136,6 +136,7 @@ class Children:
 
     def start(self, name: str, command: list[str]) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.commands[name] = command  # what a restart runs again
         with open(self.log_dir / f"{name}.log", "ab") as out:
             self.procs[name] = subprocess.Popen(
                 command,
@@ -274,7 +275,6 @@ def cmd_up(args: argparse.Namespace) -> int:
     try:
         for name, command in plan(args, out):
             children.start(name, command)
-            children.commands[name] = command
         if args.side != "learner":
             log.info("status: %s   (logs: %s)", url, out / "logs")
         last = 0.0

@@ -199,10 +199,14 @@ class Delivery:
             role,
             last + 1,
         )
-        try:
-            self.outbox[role].since(last)
-        except LookupError as err:
-            log.error("%s learner cannot be caught up: %s", role, err)
+        if last < self.outbox[role].confirmed:
+            log.error(
+                "%s learner cannot be caught up: it is back at seq %d, but the outbox forgot up "
+                "to %d (confirmed as checkpointed)",
+                role,
+                last,
+                self.outbox[role].confirmed,
+            )
             return
         self.next_out[role] = last + 1
 

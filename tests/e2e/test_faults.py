@@ -19,15 +19,21 @@ STEPS = 400
 RUN = ["--profile", "small", "--seed", "2", "--auto-ack", "--pacing", "lockstep"]
 
 
-def pid_of(out: Path, role: str) -> int | None:
-    """The pid of the learner of `role` that `srrl up` started for the run folder `out`."""
+def argvs() -> list[tuple[int, list[bytes]]]:
+    out = []
     for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
         try:
-            argv = cmdline.read_bytes().split(b"\0")
+            out.append((int(cmdline.parent.name), cmdline.read_bytes().split(b"\0")))
         except OSError:
             continue
+    return out
+
+
+def pid_of(out: Path, role: str) -> int | None:
+    """The pid of the learner of `role` that `srrl up` started for the run folder `out`."""
+    for pid, argv in argvs():
         if b"services.learner" in argv and role.encode() in argv and str(out).encode() in argv:
-            return int(cmdline.parent.name)
+            return pid
     return None
 
 
@@ -86,16 +92,6 @@ def test_sigkill_of_the_forward_learner_loses_and_doubles_nothing(tmp_path):
         assert a["replay_digest"] == b["replay_digest"], role
         assert a["weights_digest"] == b["weights_digest"], role
         assert a["updates"] == b["updates"], role
-
-
-def argvs() -> list[tuple[int, list[bytes]]]:
-    out = []
-    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
-        try:
-            out.append((int(cmdline.parent.name), cmdline.read_bytes().split(b"\0")))
-        except OSError:
-            continue
-    return out
 
 
 def actor_pid(out: Path, role: str) -> int | None:
