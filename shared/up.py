@@ -280,7 +280,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         last = 0.0
         while not stop.wait(0.2):
             dead = children.dead()
-            sup = [d for d in dead if d[0].startswith("supervisor")]
+            # The supervisor's exit ends the run when it finished (0) or refused its flags or
+            # its checkpoint (2); killed or crashed, it is restarted and resumes the run.
+            sup = [d for d in dead if d[0].startswith("supervisor") and d[1] in (0, 2)]
             if sup:
                 code = sup[0][1]
                 log.info("the supervisor finished (exit %d)", code)

@@ -178,6 +178,7 @@ def serve(args: Any) -> int:
             beat.tick(
                 lambda: {
                     "steps": robot.steps,
+                    "cmd_seq": robot.last_seq,  # a restarted supervisor numbers on from here
                     "deadman": robot.deadman,
                     "dropped": decoder.total,
                     **latency_stats(latency[-2000:]),

@@ -109,6 +109,14 @@ def make_app(board: StatusBoard, op: Operator, metrics: Metrics | None = None) -
             headers=getattr(exc, "headers", None),
         )
 
+    @app.middleware("http")
+    async def count_refused(request: Request, call_next: Any) -> Any:
+        response = await call_next(request)
+        if 400 <= response.status_code < 500:  # malformed, unauthorised, unknown: counted
+            board.count_refused(response.status_code)
+            log.info("refused %s %s: %d", request.method, request.url.path, response.status_code)
+        return response
+
     metrics = metrics or Metrics(lambda: status_of(board, op))
     closing = threading.Event()
     app.state.closing = closing

@@ -115,6 +115,8 @@ class RemoteBackend:
             self._missed += 1
             if not self.board.token(self.sim_name):  # the driver is gone: hold, wait for it
                 raise NoReply(f"{self.sim_name} is gone")
+            if kind != "start" and self.robot_restarted():  # back already: it needs `start`
+                raise NoReply(f"{self.sim_name} was restarted")
             log.warning(
                 "robot did not answer command %d (%s) in %.1f s: resending (#%d)",
                 self.cmd_seq,
@@ -186,6 +188,29 @@ class RemoteBackend:
         obs = self.command("step", self.robot_timeout, action=a)
         self._executed = True
         return np.array(obs.obs), obs.reward, obs.terminated, obs.info
+
+    # --- a supervisor's restart ---------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "cmd_seq": self.cmd_seq,
+            "req_seq": self.req_seq,
+            "start": list(self._start),
+            "sim_pid": self.sim_pid,
+            "versions": dict(self.versions),
+            "delivery": self.delivery.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any], robot_seq: int) -> None:
+        """Go on numbering where the snapshot (and the robot, `robot_seq`: the last command it
+        executed, from its heartbeat) left off: a command the robot holds as executed is never
+        sent again with new content."""
+        self.cmd_seq = max(int(state["cmd_seq"]), int(robot_seq))
+        self.req_seq = int(state["req_seq"])
+        self._start = tuple(int(v) for v in state["start"])
+        self.sim_pid = state["sim_pid"]
+        self.versions = {r: int(v) for r, v in state["versions"].items()}
+        self.started = True
+        self.delivery.load_state_dict(state["delivery"])
 
     # --- the actors ----------------------------------------------------------------------------
     def _ask(self, key: str, msg: Any, reply_type: type, what: str, actor: str) -> Any:

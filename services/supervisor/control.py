@@ -42,6 +42,7 @@ class Control:
         prom: Metrics,
         decoders: tuple[Decoder, ...],
         stop: threading.Event,
+        snaps: Any,
     ):
         self.loop, self.backend, self.board, self.op = loop, backend, board, op
         self.beat, self.lines, self.prom, self.decoders, self.stop = (
@@ -53,7 +54,8 @@ class Control:
         )
         self._latency_seen = 0
         self._published_at = 0.0
-        self._hard_resets_seen = loop.machine.counters.hard_resets  # entries already created
+        self.snaps = snaps  # the supervisor's checkpoint (snapshot.py)
+        self._hard_resets_seen = len(op.resets)  # entries created (after a restart: the audit's)
         backend.may_move = lambda: op.stopped is None  # checked before every step command
 
     def run(self, max_steps: int) -> None:
@@ -65,7 +67,7 @@ class Control:
                 held = self.backend.hold()
                 if not self.op.wait_released(None, self.stop, self.publish):
                     break
-                self._resume_from(held)
+                self.resume_from(held)
                 log.info("resumed")
                 continue
             if loop.machine.role is Role.HOLD and not self._hard_reset():
@@ -75,7 +77,7 @@ class Control:
                 loop.step()
             except NoReply as err:  # fail safe: stop the robot, ask again next period
                 log.warning("%s: holding the robot", err)
-                self._resume_from(self.backend.hold())
+                self.resume_from(self.backend.hold())
                 if not self._wait_back():
                     break
             except Stopped:
@@ -83,6 +85,7 @@ class Control:
             if loop.steps != before:
                 self.lines.after_step(loop.steps, self.board.total_updates(), max_steps)
                 self.board.record(loop.steps, c.snapshot)  # called only when a point is due
+                self.snaps.tick()
             self.publish()
         if self.stop.is_set():
             log.info("stopped at step %d", loop.steps)
@@ -101,11 +104,11 @@ class Control:
                 return False
         if said:
             log.info("every process is back: going on")
-            if self.backend.robot_restarted():
-                log.warning("the robot's driver was restarted: starting it again")
-                self._resume_from(self.backend.restart_robot())
-            else:
-                self._resume_from(self.backend.hold())  # its state now (it may have moved)
+        if self.backend.robot_restarted():  # (it may be back before its absence was seen)
+            log.warning("the robot's driver was restarted: starting it again")
+            self.resume_from(self.backend.restart_robot())
+        elif said:
+            self.resume_from(self.backend.hold())  # its state now (it may have moved)
         return True
 
     def _needed_missing(self) -> list[str]:
@@ -115,7 +118,7 @@ class Control:
             missing = [n for n in missing if not n.startswith("learner-")]
         return missing
 
-    def _resume_from(self, held: Any) -> None:
+    def resume_from(self, held: Any) -> None:
         """Go on from the state the robot reports after a hold (it may have changed: a real
         robot brakes; a person may have moved it), unless a hard reset will report it anyway."""
         if held is not None and self.loop.machine.role is not Role.HOLD:
@@ -125,10 +128,16 @@ class Control:
         """The machine asked for a hard reset: hold, wait for the human; False on shutdown."""
         c = self.loop.machine.counters
         if c.hard_resets == self._hard_resets_seen:
-            return True  # acknowledged already; the robot's report failed: ask it again
-        self._hard_resets_seen = c.hard_resets
-        cause = next(e[1] for e in reversed(c.log) if e[0] == "hard_reset")
-        hr = self.op.request_hard_reset(cause, self.loop.steps)
+            hr = self.op.last_request()  # requested before a restart of the supervisor?
+            if hr is None or hr.state == "done":
+                return True  # acknowledged already; the robot's report failed: ask it again
+            cause = hr.cause
+            log.warning("hard reset %s (%s) was requested before a restart", hr.id, cause)
+        else:
+            self._hard_resets_seen = c.hard_resets
+            cause = next(e[1] for e in reversed(c.log) if e[0] == "hard_reset")
+            self.snaps.now()  # HOLD on disk before the request: a restart cannot skip the human
+            hr = self.op.request_hard_reset(cause, self.loop.steps)
         if hr.state != "done":
             self.backend.hold()
             log.warning(
@@ -172,6 +181,7 @@ class Control:
             missed_replies=b.missed,
             unsent_transitions=b.unsent_transitions,
             deadman=b.deadman,
+            checkpoint_failures=self.snaps.failures,
             latency_ms_p50=None if p50 is None else float(p50),
             latency_ms_p99=None if p99 is None else float(p99),
         )

@@ -64,6 +64,19 @@ class Delivery:
         self._behind_since: dict[str, float | None] = {r: None for r in ROLES}
         self._inflight: list[tuple[str, int, bytes, Any]] = []  # lockstep: not yet acked
 
+    def state_dict(self) -> dict[str, Any]:
+        return {"seq": dict(self.seq), "expected": dict(self.expected)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """A restarted supervisor: number on from the outbox (it may hold messages sent after
+        the snapshot); realtime publishes again from the oldest message not confirmed (the
+        learner drops what it holds already)."""
+        for r in ROLES:
+            box = self.outbox[r]
+            self.seq[r] = max(int(state["seq"][r]), box.last)
+            self.expected[r] = int(state["expected"][r])
+            self.next_out[r] = next(iter(box.pending), box.last + 1)
+
     def next_seq(self, role: str) -> int:
         self.seq[role] += 1
         return self.seq[role]

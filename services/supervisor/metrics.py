@@ -63,12 +63,32 @@ class _StatusCollector(Collector):
         for source, n in ((s.get("dropped_messages") or {}).get("by_source") or {}).items():
             dropped.add_metric([source], n)
         yield dropped
+        refused = CounterMetricFamily(
+            "srrl_refused_requests", "HTTP requests refused (4xx), by code", labels=["code"]
+        )
+        for code, n in ((s.get("refused_requests") or {}).get("by_code") or {}).items():
+            refused.add_metric([code], n)
+        yield refused
+        failures = CounterMetricFamily(
+            "srrl_checkpoint_failures", "checkpoint writes that failed", labels=["service"]
+        )
+        failures.add_metric(["supervisor"], s.get("checkpoint_failures") or 0)
+        for role, ls in (s.get("learner") or {}).items():
+            failures.add_metric([f"learner-{role}"], ls.get("checkpoint_failures", 0))
+        yield failures
         alive = GaugeMetricFamily(
             "srrl_service_alive", "1 while a service is alive", labels=["service"]
         )
+        restarts = CounterMetricFamily(
+            "srrl_service_restarts",
+            "times a service came back as a new process",
+            labels=["service"],
+        )
         for name, svc in (s.get("services") or {}).items():
             alive.add_metric([name], 1.0 if svc.get("alive") else 0.0)
+            restarts.add_metric([name], svc.get("restarts", 0))
         yield alive
+        yield restarts
 
 
 class Metrics:

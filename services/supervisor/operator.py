@@ -84,9 +84,21 @@ class AuditLog:
     def __init__(self, path: Path | None, keep: int = 200):
         self.path = path
         self.recent: deque[dict[str, Any]] = deque(maxlen=keep)
-        if path is not None and path.exists():
-            for line in path.read_text().splitlines()[-keep:]:
-                self.recent.append(json.loads(line))
+        self.recent.extend(self.entries()[-keep:])
+
+    def entries(self) -> list[dict[str, Any]]:
+        """Every entry on disk (a line torn by a crash mid-write is left out: its action was
+        never confirmed)."""
+        out = []
+        if self.path is not None and self.path.exists():
+            for line in self.path.read_text().splitlines():
+                try:
+                    entry = json.loads(line)
+                except ValueError:
+                    continue
+                if isinstance(entry, dict):
+                    out.append(entry)
+        return out
 
     def append(self, **entry: Any) -> dict[str, Any]:
         if self.path is not None:
@@ -144,6 +156,36 @@ class Operator:
         self.held_s = 0.0  # total time held waiting for a human (hard resets)
         self.stopped_s = 0.0  # total time held by the Stop button
         self._stopped_mono = 0.0
+
+    def restore(self) -> int:
+        """A restarted supervisor: rebuild the hard resets (pending ones stay pending and still
+        need a token), the Stop and the time held from the audit log. Returns the entries read."""
+        entries = self.audit.entries()
+        with self._cond:
+            now, wall = self.clock(), self.wall()
+            for e in entries:
+                event = e.get("event")
+                if event == "hard_reset_requested" and e.get("robot") == self.robot:
+                    at = float(e["at"])
+                    self.resets[e["id"]] = HardReset(
+                        e["id"], self.robot, e["cause"], int(e["step"]), at,
+                        _requested_mono=now - max(0.0, wall - at),
+                    )  # fmt: skip
+                elif event == "hard_reset_acked" and e.get("id") in self.resets:
+                    hr = self.resets[e["id"]]
+                    hr.state, hr.acked_at, hr.acked_by = "done", e["at"], e["by"]
+                    hr.waited_s = float(e.get("waited_s") or 0.0)
+                    self.held_s += hr.waited_s
+                elif event == "stop":
+                    self.stopped = {"reason": e.get("reason"), "by": e.get("by"), "at": e["at"]}
+                    self._stopped_mono = now - max(0.0, wall - float(e["at"]))
+                elif event == "resume":
+                    self.stopped = None
+        return len(entries)
+
+    def last_request(self) -> HardReset | None:
+        with self._cond:
+            return next(reversed(self.resets.values()), None)
 
     # --- the control loop's side ----------------------------------------------------------------
     def request_hard_reset(self, cause: str, step: int) -> HardReset:

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from shared import checkpoint
 from shared.keys import Keys
 from shared.rl import run_files as files
 from shared.service import (
@@ -44,6 +45,7 @@ from .backend import RemoteBackend, Stopped
 from .control import Control
 from .metrics import Metrics
 from .operator import AUDIT_FILE, AuditLog, Operator, Tokens
+from .snapshot import Snapshots, restore, snapshot_path
 from .status import StatusBoard
 
 log = logging.getLogger("srrl.supervisor")
@@ -68,6 +70,13 @@ def main(argv: list[str] | None = None) -> int:
         type=Path,
         default=None,
         help="operator tokens, lines name:token (or env SRRL_OPERATOR_TOKEN)",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=100,
+        help="executed steps between the supervisor's checkpoints (100); 0: only at hard "
+        "resets and at the end. A supervisor started on a run folder that has one resumes it",
     )
     p.add_argument(
         "--wait-services",
@@ -123,11 +132,20 @@ def serve(args: Any) -> int:
     setup_logging(args.log_level, spec.name)
     run, reset = spec.run, spec.reset
     out = Path(args.out)
-    if (out / files.METRICS_FILE).exists():
-        raise ValueError(f"{out} already holds a run: pick another --out")
+    state = load_snapshot(out, args.robot, spec.digest)
     op = Operator(
         args.robot, Tokens.load(args.token_file), AuditLog(out / AUDIT_FILE), args.auto_ack
     )
+    if state is not None:
+        n = op.restore()
+        log.info(
+            "resuming %s from its checkpoint at step %d (%d audit entries, pending hard resets: "
+            "%s)",
+            out,
+            state["steps"],
+            n,
+            ", ".join(h["id"] for h in op.pending()) or "none",
+        )
     _, act_dim, _, env = env_dims(run)
     dt = float(env.unwrapped.cfg.dt) if hasattr(env.unwrapped, "cfg") else 0.05
     env.close()
@@ -140,6 +158,7 @@ def serve(args: Any) -> int:
     bus = open_bus(args, spec.name, keys)
     pump_stop = threading.Event()
     metrics, backend = None, None
+    snaps = Snapshots(out, args.robot)
     try:
         bus_queue: queue.Queue = queue.Queue()
         bus.subscribe(keys.heartbeats(), bus_queue, "beat")
@@ -162,21 +181,36 @@ def serve(args: Any) -> int:
         lnt = reset is not None and reset.agent == "lnt"
         loop = SRRLLoop(run, act_dim, spec.forward.warmup_steps, lnt, backend)
         ebsac = reset is not None and reset.agent == "ebsac"
-        first = backend.start_robot(run_seeds(run.seed)[0], reset.n_examples if ebsac else 0)
-        if ebsac:
-            backend.send_examples(first.examples)
-        loop.start(np.array(first.obs), first.info)
-        out.mkdir(parents=True, exist_ok=True)
-        config = {**config_dict(run, spec.forward, reset), "services": _services_section(args)}
-        (out / files.CONFIG_FILE).write_text(yaml.safe_dump(config, sort_keys=False))
-        metrics = files.MetricsWriter(out)
+        if state is None:
+            first = backend.start_robot(run_seeds(run.seed)[0], reset.n_examples if ebsac else 0)
+            examples = first.examples
+            if ebsac:
+                backend.send_examples(examples)
+            loop.start(np.array(first.obs), first.info)
+            out.mkdir(parents=True, exist_ok=True)
+            config = {**config_dict(run, spec.forward, reset), "services": _services_section(args)}
+            (out / files.CONFIG_FILE).write_text(yaml.safe_dump(config, sort_keys=False))
+            metrics = files.MetricsWriter(out)
+        else:
+            examples = state["examples"]
+            held = resume(backend, loop, state, board, stop, examples if ebsac else None)
+            metrics = files.MetricsWriter(out, state["steps"], 0, state["metrics_offset"])
         lines = StepLines(metrics, run, loop.machine.counters)
+        extra = lambda: {  # noqa: E731
+            "digest": spec.digest,
+            "metrics_offset": metrics.offset(),
+            "examples": examples,
+        }
+        snaps.bind(loop, backend, extra, args.checkpoint_every)
         log.info("running %d steps (%s pacing)", args.max_steps, spec.pacing)
         quiet_gc()
         control = Control(
-            loop, backend, board, op, beat, lines, prom, (decoder, pump_decoder), stop
+            loop, backend, board, op, beat, lines, prom, (decoder, pump_decoder), stop, snaps
         )
+        if state is not None:
+            control.resume_from(held)
         control.run(args.max_steps)
+        snaps.now()  # the end, or a SIGTERM: a restart goes on from exactly here
         if not stop.is_set() and spec.pacing == "lockstep":
             backend.settle()  # lockstep: the learners' last updates are done before the summary
         elif not stop.is_set():
@@ -184,8 +218,14 @@ def serve(args: Any) -> int:
             backend.delivery.drain(DRAIN_S)  # realtime: the learners hold the last transitions
         write_trajectories(out, loop)
         o = op.snapshot()
+        robot_steps = sum(box.executed for box in backend.delivery.outbox.values())
         summary = {
             "steps": loop.steps,
+            # Executed by the robot, per the outbox; more than `steps` when the supervisor was
+            # killed: the steps since its last checkpoint reached the learners but not the
+            # counters (snapshot.py).
+            "robot_steps": robot_steps,
+            "uncounted_steps": robot_steps - loop.steps,
             "updates": board.total_updates(),
             "held_s": o["held_s"],
             "stopped_s": o["stopped_s"],
@@ -205,12 +245,55 @@ def serve(args: Any) -> int:
         if backend is not None:
             backend.hold_now()  # on every way out, a crash included: the robot stays put
             backend.delivery.close()
+        snaps.close()
         if metrics is not None:
             metrics.close()
         pump_stop.set()
         http.stop()
         bus.close()
     return 0
+
+
+def load_snapshot(out: Path, robot: str, digest: str) -> dict[str, Any] | None:
+    """The run folder's supervisor checkpoint (None: a new run); refused when it does not fit."""
+    path = snapshot_path(out, robot)
+    if not path.exists():
+        if (out / files.METRICS_FILE).exists():
+            raise ValueError(
+                f"{out} already holds a run but no supervisor checkpoint ({path}): pick another "
+                "--out"
+            )
+        return None
+    state = checkpoint.load(path, "supervisor")  # CheckpointError (a ValueError): exit 2
+    if state.get("digest") != digest:
+        raise ValueError(
+            f"{path} belongs to a run of another configuration: start the supervisor with that "
+            "run's flags, or pick another --out"
+        )
+    return state
+
+
+def resume(backend: RemoteBackend, loop: SRRLLoop, state: dict, board: StatusBoard, stop: Any,
+           examples: Any) -> Any:  # fmt: skip
+    """Go on from a checkpoint: number commands after the robot's last one (its heartbeat says
+    which), restore the loop, send S* again (a learner that holds it ignores it), and ask the
+    robot where it is now — a sim restarted meanwhile is started again."""
+    sim = f"sim-{board.robot}"
+    while "cmd_seq" not in board.stats(sim):
+        if stop.wait(0.1):
+            raise Stopped()
+    backend.load_state_dict(state["backend"], int(board.stats(sim)["cmd_seq"]))
+    restore(loop, state)
+    later = sum(box.executed for box in backend.delivery.outbox.values()) - loop.steps
+    if later:
+        log.warning(
+            "%d steps executed after the checkpoint are in the outbox (the learners get them) "
+            "but not in the counters: summary.json's uncounted_steps",
+            later,
+        )
+    if examples is not None:
+        backend.send_examples(examples)
+    return backend.restart_robot() if backend.robot_restarted() else backend.hold()
 
 
 def _beat_while(beat: Beat, done: threading.Event) -> None:

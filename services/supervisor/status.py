@@ -30,6 +30,7 @@ class StatusBoard:
         self._loop: dict[str, Any] = {"steps": 0, "mode": "starting"}
         self._acks: dict[str, dict[str, Any]] = {}
         self._dropped: dict[str, int] = {}
+        self._refused: dict[str, int] = {}  # HTTP requests refused, by status code
         self._history: dict[str, list] = {"step": [], **{k: [] for k in SERIES}}
         self._stride, self._last_step = 1, -1
         self.started = time.time()
@@ -44,6 +45,7 @@ class StatusBoard:
                 "digest": None,
                 "stats": {},
                 "down_since": None,
+                "restarts": 0,  # a new pid in its heartbeats: the process was restarted
             },
         )
 
@@ -65,6 +67,8 @@ class StatusBoard:
         msg = dataclasses.replace(msg, stats=stats)
         with self._lock:
             e = self._entry(msg.service)
+            if e["pid"] is not None and e["pid"] != msg.pid:
+                e["restarts"] += 1
             e.update(
                 beat_wall=time.time(),
                 beat_at=time.monotonic(),
@@ -106,6 +110,10 @@ class StatusBoard:
     def history(self) -> dict[str, list]:
         with self._lock:
             return {k: list(v) for k, v in self._history.items()}
+
+    def count_refused(self, code: int) -> None:
+        with self._lock:
+            self._refused[str(code)] = self._refused.get(str(code), 0) + 1
 
     def set_dropped(self, dropped: dict[str, int]) -> None:
         with self._lock:
@@ -172,6 +180,7 @@ class StatusBoard:
                     "pid": e["pid"],
                     "config_matches": e["digest"] in (None, "", self.digest),
                     "down_since": down,
+                    "restarts": e["restarts"],
                 }
             for name in self.required:
                 services.setdefault(name, {"alive": False, "liveliness": False})
@@ -192,6 +201,7 @@ class StatusBoard:
                         ),
                         "policy_lag_updates": float(beat.get("policy_lag_updates", 0.0)),
                         "policy_lag_steps": float(beat.get("policy_lag_steps", 0.0)),
+                        "checkpoint_failures": int(beat.get("checkpoint_failures", 0)),
                     }
                 actor = self._services.get(f"actor-{role}-{self.robot}", {}).get("stats", {})
                 if actor:
@@ -202,7 +212,7 @@ class StatusBoard:
             for name, e in self._services.items():
                 if e["stats"].get("dropped"):
                     dropped[name] = int(e["stats"]["dropped"])
-            loop = dict(self._loop)
+            loop, refused = dict(self._loop), dict(self._refused)
             sim = dict(self._services.get(f"sim-{self.robot}", {}).get("stats", {}))
         return {
             "robot": self.robot,
@@ -215,4 +225,5 @@ class StatusBoard:
             "actors": actors,
             "sim": sim,
             "dropped_messages": {"total": sum(dropped.values()), "by_source": dropped},
+            "refused_requests": {"total": sum(refused.values()), "by_code": refused},
         }

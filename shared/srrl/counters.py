@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import StrEnum
 from typing import Any
 
@@ -104,6 +104,20 @@ class Counters:
         if cause in (HardResetCause.RESET_VIOLATION, HardResetCause.RESET_TIMEOUT):
             self.soft_reset_outcomes.append(False)
         self.log.append(("hard_reset", cause.value, self.executed_steps))
+
+    def state_dict(self) -> dict[str, Any]:
+        """Plain data (lists, dicts, numbers): the supervisor's checkpoint."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["soft_reset_outcomes"] = list(self.soft_reset_outcomes)
+        out["log"] = [list(e) for e in self.log]
+        return out
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for f in fields(self):
+            setattr(self, f.name, state[f.name])
+        self.soft_reset_outcomes = deque(state["soft_reset_outcomes"], maxlen=WINDOW)
+        self.log = [tuple(e) for e in state["log"]]
+        self.hard_resets_by_cause = {**_zero_causes(), **state["hard_resets_by_cause"]}
 
     def snapshot(self) -> dict[str, float | int | None]:
         """Flat JSON-ready numbers; None where nothing has happened yet (no NaN on the wire)."""

@@ -286,6 +286,31 @@ class SRRLMachine:
         self._pending = None
         return [Transition(Role.FORWARD, s, a, self._last_reward, next_obs, False)]
 
+    # --- state as plain data (a checkpoint that needs no pickle: shared/checkpoint.py) -------
+    _STATE = ("_started", "_obs", "_episode_steps", "_episode_return")
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything but the config (which the owner rebuilds): numbers, arrays, dicts."""
+        out = {name.lstrip("_"): getattr(self, name) for name in self._STATE}
+        last = self._last_info
+        out.update(
+            role=self._role.value,
+            last_info=None if last is None else dict(last),
+            last_reward=self._last_reward,
+            pending=None if self._pending is None else list(self._pending),
+            check=self._check,
+            counters=self.counters.state_dict(),
+        )
+        return out
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for name in self._STATE:
+            setattr(self, name, state[name.lstrip("_")])
+        self._role, self._check = Role(state["role"]), state["check"]
+        self._last_reward = float(state["last_reward"])
+        self._pending = None if state["pending"] is None else tuple(state["pending"])
+        self.counters.load_state_dict(state["counters"])
+
     def _begin(self, role: Role, obs: Any) -> None:
         self._role, self._obs = role, obs
         self._episode_steps, self._episode_return = 0, 0.0

@@ -59,6 +59,14 @@ def test_malformed_bodies_are_422(tmp_path):
         headers={**GOOD, "Content-Type": "application/json"},
     )
     assert r.status_code == 422 and op.pending()
+    refused = client.get("/api/status").json()["refused_requests"]
+    assert refused == {"total": 5, "by_code": {"422": 5}}  # each refusal counted
+    samples = {
+        s.name + str(sorted(s.labels.items())): s.value
+        for f in text_string_to_metric_families(client.get("/metrics").text)
+        for s in f.samples
+    }
+    assert samples["srrl_refused_requests_total[('code', '422')]"] == 5
 
 
 def test_stop_any_time_resume_with_token_only_without_pending(tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import struct
 import time
 
 import pytest
@@ -92,3 +93,28 @@ def test_inspect_refuses_an_empty_folder_and_a_broken_checkpoint(tmp_path):
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "learner-forward.ckpt").write_bytes(b"broken")
     assert main(["inspect", str(tmp_path)]) == 2
+
+
+def test_a_restarted_supervisor_reopens_its_outbox(tmp_path):
+    box = Outbox(tmp_path, "forward")
+    for seq in range(1, 5):
+        box.append(seq, f"m{seq}".encode(), rows=1 + (seq == 2), bridges=int(seq == 2))
+    box.confirm(1)
+    box.close()
+    # The crash: message 5 reached .bin but not its index line; message 6 is torn in .bin.
+    with open(tmp_path / "forward.bin", "ab") as f:
+        f.write(struct.pack("<IQHH", 2, 5, 1, 0) + b"m5")
+        f.write(struct.pack("<IQHH", 9, 6, 1, 0) + b"m6")
+    with open(tmp_path / "forward.idx", "a") as f:
+        f.write("5 1")  # torn: its line will be written again, whole
+    again = Outbox(tmp_path, "forward")
+    assert (again.last, again.executed) == (5, 5)  # seq 2: 2 rows, 1 a bridge
+    assert [(s, r) for s, r in again.since(1)] == [(2, b"m2"), (3, b"m3"), (4, b"m4"), (5, b"m5")]
+    again.append(6, b"m6", 1, 0)
+    again.close()
+    assert read_index(tmp_path / "forward.idx") == [
+        (1, 1, 0), (2, 2, 1), (3, 1, 0), (4, 1, 0), (5, 1, 0), (6, 1, 0)
+    ]  # fmt: skip
+    third = Outbox(tmp_path, "forward")
+    assert [s for s, _ in third.since(0)] == [1, 2, 3, 4, 5, 6]  # nothing confirmed was cut
+    third.close()

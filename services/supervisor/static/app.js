@@ -125,7 +125,8 @@ function render(s) {
   $("services").replaceChildren(...Object.entries(s.services || {}).map(([name, v]) => {
     const li = document.createElement("li");
     li.className = v.alive ? "" : "down";
-    li.textContent = v.alive ? name : `${name} down${v.down_since ? " since " + new Date(v.down_since * 1000).toLocaleTimeString() : ""}`;
+    const again = v.restarts ? ` (restarted ${v.restarts}×)` : "";
+    li.textContent = (v.alive ? name : `${name} down${v.down_since ? " since " + new Date(v.down_since * 1000).toLocaleTimeString() : ""}`) + again;
     return li;
   }));
   $("audit").replaceChildren(...(s.audit || []).slice().reverse().map((e) => {
