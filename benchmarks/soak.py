@@ -46,6 +46,22 @@ def children_of(pid: int) -> dict[int, str]:
     return out
 
 
+def deadman_times(sim_log: Path, wall0: float) -> list[tuple[float, str]]:
+    """(seconds since the soak began, the log's words) of each deadman stop in the sim's log
+    (its lines begin HH:MM:SS, local time, of the day the soak began)."""
+    out = []
+    day = time.strftime("%Y-%m-%d", time.localtime(wall0))
+    try:
+        lines = sim_log.read_text().splitlines()
+    except OSError:
+        return out
+    for line in lines:
+        if "deadman: no command" in line:
+            at = time.mktime(time.strptime(f"{day} {line[:8]}", "%Y-%m-%d %H:%M:%S"))
+            out.append((at - wall0, line.split("deadman: ", 1)[1]))
+    return out
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--minutes", type=float, default=30.0)
@@ -64,6 +80,7 @@ def main() -> int:
     samples: list[tuple[float, str, float]] = []
     kills: list[tuple[float, str]] = []
     t0, next_kill, victim_role = time.monotonic(), time.monotonic() + args.kill_every, "forward"
+    wall0 = time.time()
     try:
         while proc.poll() is None:
             now = time.monotonic()
@@ -105,6 +122,10 @@ def main() -> int:
     print(f"\nsrrl inspect (exit {inspect.returncode}):\n{inspect.stdout}")
     lat = {k: v for k, v in sim.items() if k.startswith("latency")}
     print(f"sim: steps {sim.get('steps')}, missed deadlines (deadman) {sim.get('deadman')}, {lat}")
+    for at, seconds in deadman_times(run / "logs" / "sim-r0.log", wall0):
+        after = [at - t for t, _ in kills if t <= at]
+        since = f"{min(after):.0f} s after a kill" if after else "before any kill"
+        print(f"  deadman at {at:.0f} s ({since}; {seconds})")
     return 0 if rc == 0 and inspect.returncode == 0 else 1
 
 

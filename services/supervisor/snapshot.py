@@ -59,7 +59,7 @@ class Snapshots:
         phase = loop.phase
         return {
             "steps": loop.steps,
-            "machine": _copy(loop.machine.state_dict()),
+            "machine": loop.machine.state_dict(),  # fresh containers; items never change
             "rng": loop.rng.bit_generator.state,
             "obs": np.array(loop.obs),
             "info": _copy(loop.info),

@@ -106,10 +106,13 @@ class Counters:
         self.log.append(("hard_reset", cause.value, self.executed_steps))
 
     def state_dict(self) -> dict[str, Any]:
-        """Plain data (lists, dicts, numbers): the supervisor's checkpoint."""
+        """Plain data (lists, dicts, tuples, numbers): the supervisor's checkpoint. The lists are
+        shallow copies (a C-level copy, fast even late in a long run): their items are never
+        changed once appended, so the copy stays right while the machine goes on."""
         out = {f.name: getattr(self, f.name) for f in fields(self)}
-        out["soft_reset_outcomes"] = list(self.soft_reset_outcomes)
-        out["log"] = [list(e) for e in self.log]
+        for name, value in out.items():
+            if isinstance(value, list | dict | deque):
+                out[name] = dict(value) if isinstance(value, dict) else list(value)
         return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
