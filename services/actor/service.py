@@ -47,7 +47,7 @@ class Actor:
         seed = spec.run.seed + (1 if role == "reset" else 0)  # as the in-process trainer
         self.agent = make_agent(cfg, obs_dim, act_dim, seed)
         self.role, self.digest = role, spec.digest
-        self.lnt_reward = spec.run.lnt_reset_reward
+        self.lnt_max_return = spec.run.lnt_max_return
         self.served = 0
         self.rejected_weights = 0
 
@@ -84,7 +84,7 @@ class Actor:
         if req.obs.shape != (self.agent.obs_dim,) or req.action.shape != (self.agent.act_dim,):
             return ScoreReply(req.robot, req.seq, None, self.version, "obs or action shape")
         self.served += 1
-        value = abort_score(self.agent, req.obs, req.action, self.lnt_reward)
+        value = abort_score(self.agent, req.obs, req.action, self.lnt_max_return)
         return ScoreReply(req.robot, req.seq, value, self.version)
 
 

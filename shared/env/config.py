@@ -70,7 +70,10 @@ class EnvConfig(BaseModel):
         300, ge=1, description="truncation after this many steps; None: never"
     )
     cost_margin: float = Field(
-        0.3, ge=0, description="cost = 1 if an echo is this close to the hull"
+        0.3,
+        ge=0,
+        description="cost = 1 if an echo is this close to the hull (m); 0.3 in the SRRL runs "
+        "(public cfg/srrl.yaml), 0.0 for standalone WCSAC (cfg/wcsac.yaml: cost = collision)",
     )
     # --- ρ0 and the reset set T ----------------------------------------------------------------
     start_x_range: tuple[float, float] = Field((8.0, 9.0), description="ρ0: x ~ U(range)")

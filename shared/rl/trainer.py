@@ -33,6 +33,7 @@ from .replay import ExampleBuffer, ReplayBuffer
 log = logging.getLogger(__name__)
 
 TRAINER_KEYS = ("eval_every", "eval_episodes", "checkpoint_every", "log_every")
+CAUSES = ("collision", "out_of_bounds")  # the charging bay's violations, always reported
 DELTAS = ("delta_x", "delta_y", "delta_theta", "delta_v")  # the charging bay's final deviations
 _MAX_EVAL_STEPS = 100_000  # per episode: an env without a time limit must not hang evaluation
 
@@ -71,7 +72,10 @@ class Progress:
     obs: np.ndarray
     step: int = 0
     episodes: int = 0
-    violations: int = 0  # training episodes ended by a collision (paper Table 1)
+    # Training episodes ended by a violation (paper Table 1): every termination, as the public
+    # code counts them; by cause, since the charging bay ends on a collision or out of bounds.
+    violations: int = 0
+    violations_by_cause: dict[str, int] = dataclasses.field(default_factory=dict)
     episode_return: float = 0.0
     episode_length: int = 0
     recent_returns: list[float] = dataclasses.field(default_factory=list)
@@ -118,6 +122,17 @@ def _success_examples(env: gym.Env, cfg: SACConfig, obs_dim: int) -> np.ndarray:
     if obs.shape[1] != obs_dim:
         raise ValueError(f"success examples have {obs.shape[1]} features, observations {obs_dim}")
     return obs
+
+
+def violation_cause(terminated: bool, info: dict[str, Any]) -> str | None:
+    """Why a training episode ended in a violation: "collision" or "out_of_bounds" (the charging
+    bay's two), "termination" for any other env's (the public code counts every termination),
+    None when it did not terminate."""
+    if not terminated:
+        return None
+    if info.get("collision"):
+        return "collision"
+    return "out_of_bounds" if info.get("out_of_bounds") else "termination"
 
 
 def run_episodes(
@@ -205,8 +220,12 @@ class Trainer:
         episode = None
         if terminated or truncated:
             episode = {"return": p.episode_return, "length": p.episode_length}
-            episode["violation"] = violation = bool(info.get("collision", False))
-            p.violations += violation
+            cause = violation_cause(terminated, info)
+            episode["violation"] = cause is not None
+            if cause is not None:
+                episode["violation_cause"] = cause
+                p.violations += 1
+                p.violations_by_cause[cause] = p.violations_by_cause.get(cause, 0) + 1
             p.episodes += 1
             p.recent_returns = [*p.recent_returns[-4:], p.episode_return]
             p.episode_return, p.episode_length = 0.0, 0
@@ -236,7 +255,13 @@ class Trainer:
         out: dict[str, Any] = {"return_mean": float(np.mean(returns))}
         out.update(return_std=float(np.std(returns)), episodes=len(returns), returns=returns)
         if all("collision" in i for i in finals):
-            out = {"violations": self.p.violations, **out}
+            p = self.p
+            out = {
+                "violations": p.violations,
+                **{f"violations_{c}": p.violations_by_cause.get(c, 0) for c in CAUSES},
+                "hard_resets": p.episodes,  # classic resets: every training episode end is one
+                **out,
+            }
             out["eval_violations"] = sum(bool(i["collision"]) for i in finals)
             means = {k: float(np.mean([i[k] for i in finals])) for k in DELTAS if k in finals[0]}
             out.update(means)

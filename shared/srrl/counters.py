@@ -52,6 +52,7 @@ class Counters:
     forward_returns: list[float] = field(default_factory=list)
     forward_violations: int = 0
     reset_violations: int = 0
+    reset_violations_after_takeover: int = 0  # of those, within the takeover window (machine)
     hard_resets: int = 0  # requested (counted when requested, not when done)
     hard_resets_by_cause: dict[str, int] = field(default_factory=_zero_causes)
     resets_requested: int = 0  # soft resets requested: step limit or early abort
@@ -117,6 +118,7 @@ class Counters:
             "forward_return_mean_last100": _mean(last),
             "forward_violations": self.forward_violations,
             "reset_violations": self.reset_violations,
+            "reset_violations_after_takeover": self.reset_violations_after_takeover,
             "hard_resets": self.hard_resets,
             **{f"hard_resets_{k}": v for k, v in self.hard_resets_by_cause.items()},
             "resets_requested": self.resets_requested,

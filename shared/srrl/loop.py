@@ -20,6 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from .lnt import lnt_reset_reward
 from .machine import Role, SRRLMachine, StepEvent, Transition, Verdict
 
 N_SEEDS = 7
@@ -31,15 +32,15 @@ def run_seeds(seed: int) -> list[int]:
     return [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(seed).spawn(N_SEEDS)]
 
 
-def abort_score(agent: Any, obs: np.ndarray, action: np.ndarray, lnt_reset_reward: float) -> float:
+def abort_score(agent: Any, obs: np.ndarray, action: np.ndarray, lnt_max_return: float) -> float:
     """R(s, a) ∈ [0, 1] of the reset agent's target critics (Eq. 8): EBSAC's
-    (mean Q̄ + 1)/(K_ex + 1); LNT's with K = its reward in T over (1 − γ)."""
+    (mean Q̄ + 1)/(K_ex + 1); LNT's (mean Q̄ + 1)/(K + 1) with K = `lnt_max_return`, the largest
+    cumulative reset reward (public code: 15 = 300 steps × 0.05), not 0.05/(1 − γ)."""
     o = torch.as_tensor(np.array(obs, np.float32), device=agent.device).unsqueeze(0)
     a = torch.as_tensor(np.array(action, np.float32), device=agent.device).unsqueeze(0)
     if hasattr(agent, "reset_score"):
         return float(agent.reset_score(o, a)[0])
-    k = lnt_reset_reward / (1.0 - agent.config.gamma)
-    return float((agent.q_value(o, a)[0] + 1.0) / (k + 1.0))
+    return float((agent.q_value(o, a)[0] + 1.0) / (lnt_max_return + 1.0))
 
 
 class Backend(Protocol):
@@ -132,7 +133,17 @@ class SRRLLoop:
         self.info = info
         violation = bool(terminated)  # the charging bay terminates on violations only
         in_t = bool(info.get("in_reset_set", False))
-        lnt_reward = (-1.0 if violation else self.run.lnt_reset_reward * in_t) if self.lnt else None
+        lnt_reward = None
+        if self.lnt:
+            run = self.run
+            lnt_reward = lnt_reset_reward(
+                run.reset_reward,
+                violation,
+                in_t,
+                info.get("pose"),
+                run.lnt_reset_reward,
+                run.reset_target,
+            )
         if self.phase is not None and "pose" in info:
             self.phase.poses.append([float(v) for v in np.asarray(info["pose"])[:2]])
         out = m.step(

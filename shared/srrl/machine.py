@@ -69,10 +69,14 @@ class MachineConfig:
     """σ of the retry's action noise; the caller draws it, the machine only carries it."""
     mode: Mode = "srrl"
     """"srrl": Fig. 1; "external": every forward episode end is a hard reset, no reset agent."""
+    takeover_window: int = 50
+    """A reset violation at a reset step < this is also counted as "after takeover": the forward
+    agent probably caused it (public code: n_step_violation_causality = 50)."""
 
     def __post_init__(self) -> None:
         limits = ("forward_step_limit", "reset_step_limit")
-        for name in (*limits, "abort_min_reset_steps", "abort_min_forward_steps"):
+        counts = ("abort_min_reset_steps", "abort_min_forward_steps", "takeover_window")
+        for name in (*limits, *counts):
             value, lowest = getattr(self, name), int(name in limits)
             if isinstance(value, bool) or not isinstance(value, int) or value < lowest:
                 raise ValueError(f"{name} must be an int ≥ {lowest}, got {value!r}")
@@ -259,6 +263,9 @@ class SRRLMachine:
         k.reset_steps += 1
         if violation:  # a violation wins over reaching T at the same step (as the public code)
             k.reset_violations += 1
+            # Public code: `episode_length < n_step_violation_causality`, after the increment.
+            soon = self._episode_steps < self.config.takeover_window
+            k.reset_violations_after_takeover += int(soon)
             return HardResetCause.RESET_VIOLATION
         if in_t:  # checked before the limit: reaching T at the last step is a success
             k.finish_soft_reset()

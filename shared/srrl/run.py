@@ -28,6 +28,7 @@ _EVAL_COUNTERS = (
     "soft_reset_share_last100",
     "forward_violations",
     "reset_violations",
+    "reset_violations_after_takeover",
     "rejected_actions",
     "resets_requested",
     "soft_reset_successes",

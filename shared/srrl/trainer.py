@@ -23,6 +23,7 @@ from ..rl.agents import make_agent
 from ..rl.config import SACConfig
 from ..rl.replay import ExampleBuffer, ReplayBuffer
 from ..rl.trainer import TrainConfig, _success_examples, flat, make_env, space_dims
+from .lnt import ResetReward
 from .loop import SRRLLoop, abort_score, run_seeds
 from .machine import MachineConfig, Role, Transition
 
@@ -42,7 +43,24 @@ class SRRLRunConfig(TrainConfig):
     abort_min_forward_steps: int = Field(15, ge=0, description="forward steps before aborts")
     q_min: float = Field(0.1, description="Q_min of Eq. 8 on the score R ∈ [0, 1]")
     abort_noise_std: float = Field(0.1, ge=0, description="σ of the single noisy retry")
-    lnt_reset_reward: float = Field(0.05, description="LNT's reset reward inside T")
+    lnt_reset_reward: float = Field(
+        0.05, description="LNT: reset reward inside T (sparse), h of the dense one"
+    )
+    reset_reward: ResetReward = Field(
+        "sparse", description="LNT's reset reward: sparse (public default) or dense (§6.2)"
+    )
+    reset_target: tuple[float, float, float] = Field(
+        (8.5, 0.0, 0.0), description="dense LNT: target pose, the centre of ρ0's spawn area"
+    )
+    lnt_max_return: float = Field(
+        15.0,
+        gt=0,
+        description="LNT abort score (Q̄ + 1)/(K + 1): K, the largest reset return "
+        "(public code: 300 steps × 0.05)",
+    )
+    takeover_window: int = Field(
+        50, ge=0, description="reset violations this soon after taking over are counted apart"
+    )
     trajectories_kept: int = Field(100, ge=1, description="trajectories per role for the plot")
 
     def machine_config(self) -> MachineConfig:
@@ -55,6 +73,7 @@ class SRRLRunConfig(TrainConfig):
             q_min=self.q_min,
             abort_noise_std=self.abort_noise_std,
             mode=self.framework,
+            takeover_window=self.takeover_window,
         )
 
 
@@ -149,7 +168,7 @@ class SRRLTrainer:
         return self.agents[role].act(obs)
 
     def score(self, obs: np.ndarray, action: np.ndarray) -> float:
-        return abort_score(self.agents[Role.RESET], obs, action, self.run.lnt_reset_reward)
+        return abort_score(self.agents[Role.RESET], obs, action, self.run.lnt_max_return)
 
     def store(self, t: Transition, cost: float) -> None:
         self.buffers[Role(t.role)].add(t.obs, t.action, t.reward, t.next_obs, float(t.done), cost)
