@@ -337,6 +337,10 @@ def build_parser() -> argparse.ArgumentParser:
     from .inspect import add_inspect
 
     add_inspect(sub)
+    from .eval.cli import add_experiment, add_report
+
+    add_experiment(sub)
+    add_report(sub)
     return parser
 
 

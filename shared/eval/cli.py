@@ -1,0 +1,91 @@
+"""`srrl experiment PLAN --out DIR` and `srrl report DIR`: the evaluation half of the command
+line (registered in shared/cli.py's parser; heavy imports stay inside the commands)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+log = logging.getLogger("srrl")
+
+EXECUTORS = ("processes", "submitit-local", "slurm")
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from . import experiment
+    from .plan import jobs, load_plan
+
+    try:
+        plan = load_plan(args.plan)
+        todo = jobs(plan, args.out, args.only or None)
+    except ValueError as err:
+        log.error("%s", err)
+        return 2
+    if args.dry_run:
+        print(experiment.describe(plan, todo))
+        return 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "plan.yaml").write_text(_plan_yaml(plan))
+    if args.executor == "processes":
+        failed = experiment.run_local(todo, args.workers, args.progress_every)
+    else:
+        cluster = "local" if args.executor == "submitit-local" else "slurm"
+        params = {"timeout_min": args.timeout_min, "cpus_per_task": args.cpus_per_task}
+        if args.partition:
+            params["slurm_partition"] = args.partition
+        failed = experiment.run_submitit(todo, args.out, cluster, params, args.progress_every)
+    if failed:
+        log.error("%d of %d runs failed", len(failed), len(todo))
+        return 1
+    log.info("all %d runs done in %s; next: srrl report %s", len(todo), args.out, args.out)
+    return 0
+
+
+def _plan_yaml(plan) -> str:
+    import yaml
+
+    return yaml.safe_dump(plan.model_dump(mode="json", exclude_defaults=True), sort_keys=False)
+
+
+def add_experiment(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "experiment", help="train a plan's configurations × seeds (resumable, in parallel)"
+    )
+    p.add_argument("plan", help="PLAN.yaml, or a shipped plan: table1, tables23, *-small")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="DIR/<name>/seed-<s>/")
+    p.add_argument("--executor", choices=EXECUTORS, default="processes", help="(processes)")
+    p.add_argument("--workers", type=int, default=None, help="runs at once (processes: #cores)")
+    p.add_argument("--only", action="append", default=[], metavar="NAME", help="only these runs")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and their commands")
+    p.add_argument("--progress-every", type=float, default=30.0, metavar="S", help="(30 s)")
+    p.add_argument("--timeout-min", type=int, default=24 * 60, help="submitit: per job (1 day)")
+    p.add_argument("--cpus-per-task", type=int, default=4, help="submitit: cores per job (4)")
+    p.add_argument("--partition", default=None, help="slurm: the partition")
+    p.set_defaults(func=cmd_experiment)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .report import write_report
+
+    try:
+        out = write_report(args.dir, args.out, reps=args.reps, paper=args.paper)
+    except ValueError as err:
+        log.error("%s", err)
+        return 2
+    log.info("wrote %s", out)
+    return 0
+
+
+def add_report(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("report", help="IQM and 95%% CIs, the paper's tables and figures")
+    p.add_argument("dir", type=Path, metavar="DIR", help="an experiment folder")
+    p.add_argument("--out", type=Path, default=None, help="(DIR/report)")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (2000)")
+    p.add_argument(
+        "--paper",
+        choices=("table1", "tables23", "none"),
+        default=None,
+        help="the paper's numbers to put beside (default: the plan's)",
+    )
+    p.set_defaults(func=cmd_report)

@@ -1,0 +1,213 @@
+"""`srrl experiment PLAN --out DIR`: every (configuration, seed) of a plan as its own
+`srrl train` process, as many at once as the machine has cores (torch threads split between
+them), resumable, with a progress line; or, past one machine, as submitit jobs (SLURM).
+
+Why submitit and not Ray: the clusters this targets run SLURM; submitit submits a picklable
+function per job with no service to run besides SLURM itself, and has a local executor that tests
+the same path on a laptop. Ray would need its own cluster started on top of SLURM.
+
+Resuming: a run whose folder holds `done.json` is skipped; one with a checkpoint continues with
+`srrl train --resume` (exactly, the trainers guarantee it); one interrupted before its first
+checkpoint starts over.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from .plan import DONE_FILE, Job, Plan
+
+log = logging.getLogger(__name__)
+
+LOG_FILE = "train.log"  # each run's stdout and stderr, in its folder
+
+
+def available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def command(job: Job) -> tuple[str, ...]:
+    """The `srrl train` arguments for the job's current state: resume, or start (over)."""
+    if (job.folder / "checkpoints").is_dir():
+        return job.resume_argv()
+    if job.folder.exists():  # interrupted before its first checkpoint: nothing to resume from
+        shutil.rmtree(job.folder)
+    return job.argv
+
+
+def thread_env(threads: int) -> dict[str, str]:
+    """The environment of one run: its share of the cores for torch (intra-op) and BLAS."""
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        env[var] = str(threads)
+    return env
+
+
+def current_step(folder: Path) -> int:
+    """The last step a run wrote to its metrics.jsonl (0 before any line)."""
+    path = folder / "metrics.jsonl"
+    try:
+        with path.open("rb") as f:
+            f.seek(max(0, path.stat().st_size - 4096))
+            lines = f.read().decode(errors="replace").splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines):
+        try:
+            return int(json.loads(line)["step"])
+        except (ValueError, KeyError, TypeError):
+            continue
+    return 0
+
+
+def mark_done(job: Job, wall_s: float) -> None:
+    data = {"name": job.name, "seed": job.seed, "steps": job.steps, "wall_s": wall_s}
+    (job.folder / DONE_FILE).write_text(json.dumps(data))
+
+
+class Progress:
+    """Runs done, steps/s and ETA over all jobs, as one log line every `every_s` seconds."""
+
+    def __init__(self, jobs: Sequence[Job], every_s: float):
+        self.jobs, self.every_s = list(jobs), every_s
+        self.total = sum(j.steps for j in jobs)
+        self.t0, self.last = time.monotonic(), -float("inf")
+        self.s0 = self.steps_done()
+
+    def steps_done(self) -> int:
+        return sum(j.steps if j.done else min(j.steps, current_step(j.folder)) for j in self.jobs)
+
+    def line(self, running: int) -> str:
+        done_steps, dt = self.steps_done(), max(time.monotonic() - self.t0, 1e-9)
+        rate = (done_steps - self.s0) / dt
+        left = self.total - done_steps
+        eta = time.strftime("%H:%M:%S", time.gmtime(left / rate)) if rate > 0 else "?"
+        finished = sum(j.done for j in self.jobs)
+        return (
+            f"{finished}/{len(self.jobs)} runs done, {running} running, "
+            f"{done_steps}/{self.total} steps, {rate:.0f} steps/s, ETA {eta}"
+        )
+
+    def maybe_log(self, running: int) -> None:
+        if time.monotonic() - self.last >= self.every_s:
+            self.last = time.monotonic()
+            log.info("%s", self.line(running))
+
+
+def run_local(
+    jobs: Sequence[Job],
+    workers: int | None = None,
+    progress_every_s: float = 30.0,
+    poll_s: float = 1.0,
+) -> list[Job]:
+    """Run the jobs as child processes, `workers` at a time; returns the jobs that failed."""
+    todo = [j for j in jobs if not j.done]
+    cores = available_cores()
+    workers = max(1, min(workers or cores, len(todo) or 1))
+    threads = max(1, cores // workers)
+    log.info(
+        "%d runs (%d done already): %d at a time, %d torch thread(s) each",
+        len(jobs),
+        len(jobs) - len(todo),
+        workers,
+        threads,
+    )
+    env, progress = thread_env(threads), Progress(jobs, progress_every_s)
+    running: dict[subprocess.Popen, tuple[Job, float]] = {}
+    failed: list[Job] = []
+    try:
+        while todo or running:
+            while todo and len(running) < workers:
+                job = todo.pop(0)
+                argv = command(job)
+                job.folder.mkdir(parents=True, exist_ok=True)
+                with (job.folder / LOG_FILE).open("ab") as out:
+                    cmd = [sys.executable, "-m", "shared.cli", "--log-level", "WARNING", *argv]
+                    proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
+                running[proc] = (job, time.monotonic())
+                log.debug("started %s seed %d: %s", job.name, job.seed, " ".join(argv))
+            for proc in [p for p in running if p.poll() is not None]:
+                job, started = running.pop(proc)
+                if proc.returncode == 0:
+                    mark_done(job, time.monotonic() - started)
+                    log.info("finished %s seed %d", job.name, job.seed)
+                else:
+                    failed.append(job)
+                    log.error(
+                        "%s seed %d failed (exit %d): see %s",
+                        job.name,
+                        job.seed,
+                        proc.returncode,
+                        job.folder / LOG_FILE,
+                    )
+            progress.maybe_log(len(running))
+            time.sleep(poll_s)
+    finally:  # interrupted: stop the children; their checkpoints let the next call resume
+        for proc in running:
+            proc.terminate()
+        for proc in running:
+            proc.wait()
+    log.info("%s", progress.line(0))
+    return failed
+
+
+def run_job(argv: Sequence[str], folder: str, name: str, seed: int, steps: int) -> int:
+    """One job in a submitit worker (SLURM or local): `srrl train` in this process."""
+    from shared import cli
+
+    logging.basicConfig(level=logging.WARNING)
+    job = Job(name, seed, Path(folder), steps, tuple(argv))
+    started = time.monotonic()
+    rc = cli.main(["--log-level", "WARNING", *command(job)])
+    if rc != 0:
+        raise RuntimeError(f"{name} seed {seed}: srrl train exited {rc}")
+    mark_done(job, time.monotonic() - started)
+    return rc
+
+
+def run_submitit(
+    jobs: Sequence[Job],
+    out: Path,
+    cluster: str,
+    parameters: dict,
+    progress_every_s: float = 30.0,
+) -> list[Job]:
+    """Submit each unfinished job to submitit's `cluster` ("slurm" or "local") and wait."""
+    import submitit
+
+    executor = submitit.AutoExecutor(folder=Path(out) / "submitit", cluster=cluster)
+    executor.update_parameters(**parameters)
+    todo = [j for j in jobs if not j.done]
+    submitted = [
+        (j, executor.submit(run_job, list(j.argv), str(j.folder), j.name, j.seed, j.steps))
+        for j in todo
+    ]
+    log.info("submitted %d jobs to %s (%d done already)", len(todo), cluster, len(jobs) - len(todo))
+    progress, failed = Progress(jobs, progress_every_s), []
+    while any(not s.done() for _, s in submitted):
+        progress.maybe_log(sum(not s.done() for _, s in submitted))
+        time.sleep(1.0)
+    for job, sub in submitted:
+        try:
+            sub.result()
+        except Exception as err:  # submitit re-raises the job's error here
+            log.error("%s seed %d failed: %s", job.name, job.seed, err)
+            failed.append(job)
+    log.info("%s", progress.line(0))
+    return failed
+
+
+def describe(plan: Plan, jobs: Sequence[Job]) -> str:
+    rows = [f"{j.name} seed {j.seed}: srrl {' '.join(j.argv)}" for j in jobs]
+    return "\n".join([f"{len(jobs)} runs × {plan.steps} steps", *rows])
