@@ -162,3 +162,23 @@ def add_plot(sub: argparse._SubParsersAction) -> None:
     t.add_argument("dir", type=Path, metavar="DIR", help="an SRRL run folder")
     t.add_argument("--out", type=Path, default=None, help="PNG path (DIR/trajectories.png)")
     t.set_defaults(func=cmd_plot_trajectories)
+    h = plot_sub.add_parser("heatmap", help="forward/reset return over a grid of start poses")
+    h.add_argument("dir", type=Path, metavar="DIR", help="a run folder with a checkpoint")
+    h.add_argument("--out", type=Path, default=None, help="PNG path (DIR/heatmap.png)")
+    h.add_argument("--nx", type=int, default=12, help="grid points along x (12)")
+    h.add_argument("--ny", type=int, default=5, help="grid points along y (5)")
+    h.add_argument("--bay-x", type=float, default=-10.0, help="the bay's left edge g (−10)")
+    h.add_argument("--steps", type=int, default=None, help="episode length (the run's limits)")
+    h.set_defaults(func=cmd_plot_heatmap)
+
+
+def cmd_plot_heatmap(args: argparse.Namespace) -> int:
+    from shared.eval.heatmap import heatmaps
+
+    try:
+        out = heatmaps(args.dir, args.out, args.nx, args.ny, args.bay_x, args.steps)
+    except (ValueError, FileNotFoundError) as err:
+        log.error("%s", err)
+        return 2
+    log.info("wrote %s", out)
+    return 0
