@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 from pathlib import Path
 
 log = logging.getLogger("srrl")
@@ -27,19 +28,28 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 0
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "plan.yaml").write_text(_plan_yaml(plan))
-    if args.executor == "processes":
-        failed = experiment.run_local(todo, args.workers, args.progress_every)
-    else:
-        cluster = "local" if args.executor == "submitit-local" else "slurm"
-        params = {"timeout_min": args.timeout_min, "cpus_per_task": args.cpus_per_task}
-        if args.partition:
-            params["slurm_partition"] = args.partition
-        failed = experiment.run_submitit(todo, args.out, cluster, params, args.progress_every)
+    signal.signal(signal.SIGTERM, _interrupt)  # stop the children as Ctrl-C does
+    try:
+        if args.executor == "processes":
+            failed = experiment.run_local(todo, args.workers, args.progress_every)
+        else:
+            cluster = "local" if args.executor == "submitit-local" else "slurm"
+            params = {"timeout_min": args.timeout_min, "cpus_per_task": args.cpus_per_task}
+            if args.partition:
+                params["slurm_partition"] = args.partition
+            failed = experiment.run_submitit(todo, args.out, cluster, params, args.progress_every)
+    except KeyboardInterrupt:
+        log.warning("interrupted: the same command resumes from the runs' checkpoints")
+        return 130
     if failed:
         log.error("%d of %d runs failed", len(failed), len(todo))
         return 1
     log.info("all %d runs done in %s; next: srrl report %s", len(todo), args.out, args.out)
     return 0
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _plan_yaml(plan) -> str:

@@ -136,16 +136,17 @@ def train_argv(spec: RunSpec, steps: int, seed: int, folder: Path) -> tuple[str,
 
 
 def jobs(plan: Plan, out: Path, only: list[str] | None = None) -> list[Job]:
-    """Every (configuration, seed) of the plan, seeds innermost, into out/<name>/seed-<s>/."""
+    """Every (configuration, seed) of the plan into out/<name>/seed-<s>/, seeds outermost: a
+    plan stopped half-way has every configuration at its first seeds, a reportable comparison."""
     unknown = sorted(set(only or []) - set(plan.runs))
     if unknown:
         raise ValueError(f"unknown run(s) {unknown}; the plan has {', '.join(plan.runs)}")
     out_jobs = []
-    for name, spec in plan.runs.items():
-        if only and name not in only:
-            continue
-        steps = spec.steps or plan.steps
-        for seed in plan.seeds:
+    for seed in plan.seeds:
+        for name, spec in plan.runs.items():
+            if only and name not in only:
+                continue
+            steps = spec.steps or plan.steps
             folder = Path(out) / name / f"seed-{seed}"
             out_jobs.append(Job(name, seed, folder, steps, train_argv(spec, steps, seed, folder)))
     return out_jobs

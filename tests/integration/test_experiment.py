@@ -1,0 +1,100 @@
+"""`srrl experiment` end to end (issue 10): a small plan of 2 configurations × 2 seeds through
+the CLI, interrupted once and resumed, then reported; and one job through submitit's local
+executor (the path a SLURM cluster takes)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from shared.eval import experiment
+from shared.eval.plan import jobs, load_plan
+
+PENDULUM = {"warmup_steps": 100, "eval_episodes": 1, "hidden": [16, 16]}
+PLAN = {
+    "seeds": [0, 1],
+    "steps": 600,
+    "runs": {
+        "sac": {
+            "agent": "sac",
+            "profile": "small",
+            "env": "Pendulum-v1",
+            "set": {**PENDULUM, "eval_every": 300, "checkpoint_every": 150},
+        },
+        "external": {
+            "framework": "external",
+            "forward": "sac",
+            "profile": "small",
+            "set": {"forward_step_limit": 50, "eval_every": 300, "checkpoint_every": 150},
+            "env_set": {"lidar_rays": 8},
+        },
+    },
+}
+
+
+def _experiment(plan: Path, out: Path) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "shared.cli", "experiment", str(plan), "--out", str(out)]
+    return subprocess.Popen([*cmd, "--progress-every", "1"], stderr=subprocess.PIPE, text=True)
+
+
+def _lines(folder: Path) -> list[dict]:
+    return [json.loads(x) for x in (folder / "metrics.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_small_experiment_interrupted_once_resumes_and_reports(tmp_path):
+    plan_file, out = tmp_path / "plan.yaml", tmp_path / "out"
+    plan_file.write_text(yaml.safe_dump(PLAN, sort_keys=False))
+    all_jobs = jobs(load_plan(plan_file), out)
+    proc = _experiment(plan_file, out)
+    try:  # interrupt once some run has a checkpoint but has not finished
+        deadline = time.monotonic() + 120
+        while not any((j.folder / "checkpoints").is_dir() and not j.done for j in all_jobs):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert not all(j.done for j in all_jobs)
+    proc = _experiment(plan_file, out)
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err
+    assert "runs done" in err and "steps/s" in err and "ETA" in err
+    for job in all_jobs:
+        assert job.done
+        steps = [r["step"] for r in _lines(job.folder) if r["kind"] == "eval"]
+        assert steps == [300, 600]  # resumed exactly: no line twice, none missing
+    # A finished plan is not rerun.
+    assert experiment.run_local(all_jobs) == []
+    from shared import cli
+
+    assert cli.main(["report", str(out), "--reps", "100"]) == 0
+    with (out / "report" / "summary.csv").open() as f:
+        rows = {(r["run"], r["metric"]): r for r in csv.DictReader(f)}
+    assert rows[("external", "hard_resets")]["n"] == "2"
+    assert rows[("sac", "return_mean")]["n"] == "2"
+    assert (out / "report" / "fig4.png").is_file() and (out / "report" / "table2.md").is_file()
+
+
+@pytest.mark.timeout(180)
+def test_submitit_local_executor_runs_a_job(tmp_path):
+    plan = dict(PLAN, seeds=[3], steps=200, runs={"sac": PLAN["runs"]["sac"]})
+    plan["runs"]["sac"] = {**plan["runs"]["sac"], "set": {**PENDULUM, "eval_every": 200}}
+    plan_file = tmp_path / "plan.yaml"
+    plan_file.write_text(yaml.safe_dump(plan))
+    (job,) = jobs(load_plan(plan_file), tmp_path / "out")
+    params = {"timeout_min": 5, "cpus_per_task": 1}
+    assert experiment.run_submitit([job], tmp_path / "out", "local", params, 1.0) == []
+    assert job.done
+    assert [r["step"] for r in _lines(job.folder) if r["kind"] == "eval"] == [200]

@@ -1,0 +1,61 @@
+"""Experiment plans (issue 10): the shipped ones load, name the paper's configurations, and each
+of their command lines resolves to a valid `srrl train` configuration (nothing is trained)."""
+
+from __future__ import annotations
+
+import pytest
+
+from shared import cli, cli_srrl
+from shared.eval.plan import jobs, load_plan, shipped_plans
+
+
+def test_the_papers_plans_and_their_small_variants_ship():
+    assert {"table1", "table1-small", "tables23", "tables23-small"} <= set(shipped_plans())
+    t1, t23 = load_plan("table1"), load_plan("tables23")
+    assert (t1.steps, t1.seeds, t1.paper) == (1_000_000, list(range(10)), "table1")
+    assert (t23.steps, t23.seeds, t23.paper) == (1_500_000, list(range(10)), "tables23")
+    assert list(t1.runs) == ["sac", "redq", "wcsac", "dsac", "dredq"]
+    assert list(t23.runs) == ["sac-external", "lnt-sparse", "lnt-dense", "sac-ebsac", "dredq-ebsac"]
+    assert {t23.runs[n].set["reset_reward"] for n in ("lnt-sparse", "lnt-dense")} == {
+        "sparse",
+        "dense",
+    }
+
+
+@pytest.mark.parametrize("name", ["table1", "table1-small"])
+def test_standalone_wcsac_costs_collisions_only_and_srrl_keeps_the_buffer(name):
+    # Public cfg/wcsac.yaml: cost_buffer_radius 0.0; cfg/srrl.yaml: 0.3 (the env's default).
+    assert load_plan(name).runs["wcsac"].env_set == {"cost_margin": 0.0}
+    for plan in ("tables23", "tables23-small"):
+        assert all("cost_margin" not in r.env_set for r in load_plan(plan).runs.values())
+
+
+@pytest.mark.parametrize("name", ["table1", "table1-small", "tables23", "tables23-small"])
+def test_every_command_of_a_shipped_plan_resolves(name, tmp_path):
+    plan = load_plan(name)
+    assert load_plan(name).model_dump() == plan.model_dump()
+    for job in jobs(plan, tmp_path)[: len(plan.runs)]:  # seed 0 of each configuration
+        args = cli.build_parser().parse_args(list(job.argv))
+        if args.framework == "standalone":
+            run, agent, folder, resume = cli._resolve_train(args)
+            assert agent.agent == plan.runs[job.name].agent
+        else:
+            settings = cli._key_values(args.set, "--set")
+            run, _, _, folder, resume = cli_srrl.resolve_srrl(args, settings)
+            assert run.framework == plan.runs[job.name].framework
+        assert (run.steps, run.seed, folder, resume) == (plan.steps, job.seed, job.folder, False)
+        assert job.folder == tmp_path / job.name / f"seed-{job.seed}"
+
+
+def test_bad_plans_are_refused_with_the_field_named(tmp_path):
+    path = tmp_path / "plan.yaml"
+    path.write_text("seeds: [0, 0]\nsteps: 10\nruns: {a: {agent: sac}}\n")
+    with pytest.raises(ValueError, match="distinct"):
+        load_plan(path)
+    path.write_text("seeds: [0]\nsteps: 10\nruns: {a: {framework: srrl, agent: sac}}\n")
+    with pytest.raises(ValueError, match="forward"):
+        load_plan(path)
+    with pytest.raises(ValueError, match="shipped plans"):
+        load_plan(tmp_path / "missing.yaml")
+    with pytest.raises(ValueError, match="unknown run"):
+        jobs(load_plan("table1"), tmp_path, only=["nope"])
