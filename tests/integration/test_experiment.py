@@ -85,6 +85,10 @@ def test_small_experiment_interrupted_once_resumes_and_reports(tmp_path):
     assert rows[("external", "hard_resets")]["n"] == "2"
     assert rows[("sac", "return_mean")]["n"] == "2"
     assert (out / "report" / "fig4.png").is_file() and (out / "report" / "table2.md").is_file()
+    # The public code's post-training heat map, from a run folder's checkpoint.
+    heat = ["plot", "heatmap", str(out / "external" / "seed-0"), "--nx", "3", "--ny", "2"]
+    assert cli.main([*heat, "--steps", "10"]) == 0
+    assert (out / "external" / "seed-0" / "heatmap.png").is_file()
 
 
 @pytest.mark.timeout(180)

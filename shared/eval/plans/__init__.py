@@ -1,0 +1,1 @@
+"""The shipped experiment plans (YAML): the paper's Tables 1-3 and their small variants."""
