@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import sys
 from pathlib import Path
 
 log = logging.getLogger("srrl")
@@ -24,7 +25,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         log.error("%s", err)
         return 2
     if args.dry_run:
-        print(experiment.describe(plan, todo))
+        sys.stdout.write(experiment.describe(plan, todo) + "\n")  # the listing is the output
         return 0
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "plan.yaml").write_text(_plan_yaml(plan))
