@@ -93,8 +93,10 @@ def table(name: str, rows: list[dict], groups: list[RunGroup], paper: dict | Non
     if not runs:
         return None
     head, csv_rows = ["Run", "n"], []
-    for _metric, label in columns:
-        head += [label] + ([f"{label} (paper)"] if paper is not None else [])
+    # A "(paper)" column only where the paper reports the metric.
+    cited = {m for m, _ in columns if paper and any(m in p for p in paper.values())}
+    for metric, label in columns:
+        head += [label] + ([f"{label} (paper)"] if metric in cited else [])
     lines = [f"### {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for run in runs:
         n = max((by[(run, m)]["n"] for m, _ in columns if (run, m) in by), default=0)
@@ -104,7 +106,7 @@ def table(name: str, rows: list[dict], groups: list[RunGroup], paper: dict | Non
             cells.append("–" if r is None else _cell(r["iqm"], r["ci_low"], r["ci_high"]))
             for k in ("iqm", "ci_low", "ci_high"):
                 row[f"{metric}_{k}"] = None if r is None else r[k]
-            if paper is not None:
+            if metric in cited:
                 ref = paper.get(run, {}).get(metric)
                 cells.append("–" if ref is None else _cell(*ref))
                 for k, v in zip(("iqm", "ci_low", "ci_high"), ref or (None,) * 3, strict=True):
@@ -121,13 +123,36 @@ def _write_csv(path: Path, rows: list[dict], columns: list[str] | tuple[str, ...
         writer.writerows(rows)
 
 
-def _plan_info(root: Path) -> tuple[list[str], str | None, int | None]:
-    """The plan's run order, its `paper` and its steps, when DIR/plan.yaml exists."""
+def _plan_info(root: Path) -> tuple[dict, str | None, int | None]:
+    """The plan's runs (in order), its `paper` and its steps, when DIR/plan.yaml exists."""
     path = root / "plan.yaml"
     if not path.is_file():
-        return [], None, None
+        return {}, None, None
     data = yaml.safe_load(path.read_text()) or {}
-    return list(data.get("runs") or {}), data.get("paper"), data.get("steps")
+    return dict(data.get("runs") or {}), data.get("paper"), data.get("steps")
+
+
+def finished_only(groups: list[RunGroup], runs: dict, steps: int | None) -> list[RunGroup]:
+    """Drop seeds whose last eval line is short of the plan's steps (still running, or
+    interrupted): a final line must be final. Without a plan, every seed counts."""
+    if steps is None:
+        return groups
+    kept = []
+    for g in groups:
+        want = (runs.get(g.name) or {}).get("steps") or steps
+        done = [s for s in g.seeds if s.final.get("step", 0) >= want]
+        if len(done) < len(g.seeds):
+            log.warning(
+                "%s: %d of %d seeds unfinished, left out",
+                g.name,
+                len(g.seeds) - len(done),
+                len(g.seeds),
+            )
+        if done:
+            kept.append(RunGroup(g.name, g.kind, done))
+    if not kept:
+        raise ValueError(f"no run has reached the plan's {steps} steps yet")
+    return kept
 
 
 def write_report(
@@ -137,7 +162,8 @@ def write_report(
     root = Path(root)
     out = root / "report" if out is None else Path(out)
     groups = load_experiment(root)
-    order, plan_paper, steps = _plan_info(root)
+    plan_runs, plan_paper, steps = _plan_info(root)
+    groups, order = finished_only(groups, plan_runs, steps), list(plan_runs)
     groups.sort(key=lambda g: order.index(g.name) if g.name in order else len(order))
     paper = plan_paper if paper is None else (None if paper == "none" else paper)
     out.mkdir(parents=True, exist_ok=True)

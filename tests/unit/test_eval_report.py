@@ -60,6 +60,8 @@ def experiment(tmp_path_factory) -> Path:
     for seed in range(2):
         evals = [{"step": 200, "return_mean": 12.0 + seed, "violations": 3, "hard_resets": 40}]
         _write_run(root / "sac" / f"seed-{seed}", False, evals)
+    # Still running (short of the plan's 200 steps): its last line is not final, so it is left out.
+    _write_run(root / "sac" / "seed-2", False, [{"step": 100, "return_mean": 99.0}])
     (root / "plan.yaml").write_text(yaml.safe_dump(plan, sort_keys=False))
     assert cli.main(["report", str(root), "--reps", str(REPS)]) == 0
     return root / "report"
