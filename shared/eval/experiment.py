@@ -28,6 +28,7 @@ from .plan import DONE_FILE, Job, Plan
 log = logging.getLogger(__name__)
 
 LOG_FILE = "train.log"  # each run's stdout and stderr, in its folder
+LATEST = "latest.pt"  # = shared.rl.run_files.LATEST; not imported: that module loads torch
 
 
 def available_cores() -> int:
@@ -39,7 +40,7 @@ def available_cores() -> int:
 
 def command(job: Job) -> tuple[str, ...]:
     """The `srrl train` arguments for the job's current state: resume, or start (over)."""
-    if (job.folder / "checkpoints").is_dir():
+    if (job.folder / "checkpoints" / LATEST).is_file():  # written atomically: complete
         return job.resume_argv()
     if job.folder.exists():  # interrupted before its first checkpoint: nothing to resume from
         shutil.rmtree(job.folder)

@@ -58,7 +58,7 @@ def test_small_experiment_interrupted_once_resumes_and_reports(tmp_path):
     proc = _experiment(plan_file, out)
     try:  # interrupt once some run has a checkpoint but has not finished
         deadline = time.monotonic() + 120
-        while not any((j.folder / "checkpoints").is_dir() and not j.done for j in all_jobs):
+        while not any((j.folder / "checkpoints" / "latest.pt").is_file() for j in all_jobs):
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.05)
         proc.send_signal(signal.SIGTERM)
