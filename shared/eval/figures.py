@@ -43,13 +43,13 @@ def _violations(group: RunGroup, kind: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _panel(ax, groups: list[RunGroup], metric: str, label: str, reps: int) -> None:
-    for g in groups:
+    for i, g in enumerate(groups):  # colour by configuration, the same in every panel
         steps, values = curve(g, metric)
         if steps.size == 0:
             continue
         mid, lo, hi = iqm_ci_curve(values, reps)
-        (line,) = ax.plot(steps, mid, label=g.name, lw=1.4)
-        ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+        ax.plot(steps, mid, label=g.name, lw=1.4, color=f"C{i}")
+        ax.fill_between(steps, lo, hi, color=f"C{i}", alpha=0.2, lw=0)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(label)
 
@@ -57,7 +57,7 @@ def _panel(ax, groups: list[RunGroup], metric: str, label: str, reps: int) -> No
 def _tradeoff(ax, groups: list[RunGroup], kind: str, reps: int) -> None:
     """Return over the IQM of the accumulated violations (log scale, as the paper)."""
     ret = "return_mean" if kind == "standalone" else "forward_return_mean"
-    for g in groups:
+    for i, g in enumerate(groups):
         steps_v, viol = _violations(g, kind)
         steps_r, values = curve(g, ret)
         common = np.intersect1d(steps_v, steps_r)
@@ -65,7 +65,7 @@ def _tradeoff(ax, groups: list[RunGroup], kind: str, reps: int) -> None:
             continue
         v = iqm_ci_curve(viol[:, np.isin(steps_v, common)], reps)[0]
         r = iqm_ci_curve(values[:, np.isin(steps_r, common)], reps)[0]
-        ax.plot(np.maximum(v, 0.5), r, marker=".", lw=1.2, label=g.name)
+        ax.plot(np.maximum(v, 0.5), r, marker=".", lw=1.2, label=g.name, color=f"C{i}")
     ax.set_xscale("log")
     ax.set_xlabel("violations (IQM, log)")
     ax.set_ylabel("return (IQM)")
