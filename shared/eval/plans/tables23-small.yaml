@@ -1,8 +1,9 @@
 description: >-
   Tables 2-3 in the small: the five pairings at the `small` profile's sizes with the paper's
   phase lengths (300 forward and 300 reset steps, so LNT's abort score of 15 holds), shorter
-  warm-ups, 3 seeds (IQM of 3 is their mean) × 12 000 steps: all 15 runs in well under an hour
-  on a 2-core CPU. Far too short to learn the task; it shows the hard-reset bookkeeping.
+  warm-ups, 3 seeds (IQM of 3 is their mean) × 12 000 steps: 15 runs, about an hour on 2 free
+  cores (10 runs took 55 min on 2 cores shared with other work). Far too short to learn the task
+  (the paper: 1.5·10^6 steps); it shows the hard-reset bookkeeping and the early ordering.
 paper: tables23
 seeds: [0, 1, 2]
 steps: 12000
