@@ -18,7 +18,13 @@ RENDER_ACTION = (0.0, 0.3)  # (steer, throttle): straight ahead, gently, for `re
 # = shared.rl.config.AGENTS/PROFILES and shared.rl.trainer.TRAINER_KEYS, kept here for `srrl -h`
 AGENTS = ("sac", "redq", "dsac", "dredq", "wcsac", "ebsac", "lnt")
 PROFILES = ("paper", "small")
-TRAINER_KEYS = ("eval_every", "eval_episodes", "checkpoint_every", "log_every")
+TRAINER_KEYS = (
+    "eval_every",
+    "eval_episodes",
+    "checkpoint_every",
+    "log_every",
+    "stop_at_return",
+)
 
 
 class UsageError(ValueError):

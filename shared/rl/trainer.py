@@ -32,7 +32,13 @@ from .replay import ExampleBuffer, ReplayBuffer
 
 log = logging.getLogger(__name__)
 
-TRAINER_KEYS = ("eval_every", "eval_episodes", "checkpoint_every", "log_every")
+TRAINER_KEYS = (
+    "eval_every",
+    "eval_episodes",
+    "checkpoint_every",
+    "log_every",
+    "stop_at_return",
+)
 CAUSES = ("collision", "out_of_bounds")  # the charging bay's violations, always reported
 DELTAS = ("delta_x", "delta_y", "delta_theta", "delta_v")  # the charging bay's final deviations
 _MAX_EVAL_STEPS = 100_000  # per episode: an env without a time limit must not hang evaluation
@@ -51,6 +57,12 @@ class TrainConfig(BaseModel):
     eval_episodes: int = Field(5, ge=1, description="episodes per evaluation")
     checkpoint_every: int = Field(10000, ge=1, description="steps between checkpoints")
     log_every: int = Field(1000, ge=1, description="steps between progress lines")
+    stop_at_return: float | None = Field(
+        None,
+        allow_inf_nan=False,
+        description="stop early once an eval's return_mean reaches this bar (as SB3's "
+        "StopTrainingOnRewardThreshold); None: train all `steps`",
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -320,10 +332,16 @@ def train(run: TrainConfig, agent_cfg: SACConfig, out_dir: Path, resume: bool = 
             if p.step % run.log_every == 0:
                 stats = tr.take_stats()
                 metrics.progress(p.step, run.steps, tr.agent.updates, p.recent_returns, stats)
+            reached = False
             if p.step % run.eval_every == 0:
                 write_eval(tr.eval_env)
+                bar = run.stop_at_return
+                reached = bar is not None and p.last_eval["return_mean"] >= bar
             if p.step % run.checkpoint_every == 0:
                 checkpoint()
+            if reached:
+                log.info("eval return reached the bar %.2f at step %d: stopping", bar, p.step)
+                break
         if p.step % run.checkpoint_every != 0:
             checkpoint()
         if p.step % run.eval_every != 0:

@@ -3,6 +3,8 @@
 Slow (minutes on 2 CPU cores). The bar is the max over the eval lines (every 2 500 steps, 5
 deterministic episodes each) within 15 000 steps: the best policy seen, not the last, so one
 unlucky late evaluation does not fail a run that learned; the curve is in the failure message.
+The run stops at the first evaluation that reaches the bar (`stop_at_return`): what the test
+asks is whether it learns, and the rest of the steps would only cost CI time.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ def test_reaches_pendulum_bar(agent, tmp_path):
         eval_episodes=5,
         checkpoint_every=STEPS,
         log_every=2_500,
+        stop_at_return=BAR,
     )
     started = time.perf_counter()
     train(run, agent_config(agent, "small", utd=1), tmp_path)
@@ -42,6 +45,7 @@ def test_reaches_pendulum_bar(agent, tmp_path):
     log.warning(
         "%s on Pendulum-v1: eval return_mean per step %s, wall %.0f s", agent, curve, wall_s
     )
-    assert len(curve) == STEPS // EVAL_EVERY
     best = max(r for _, r in curve)
+    reached_at = next((step for step, r in curve if r >= BAR), None)
+    assert curve[-1][0] == (reached_at or STEPS)  # it stopped at the bar, or ran all its steps
     assert best >= BAR, f"{agent}: best eval {best} < {BAR}; curve {curve}; wall {wall_s:.0f} s"

@@ -249,3 +249,13 @@ def test_cli_resume_may_extend_steps_and_change_cadence_or_device(pendulum_run):
     assert agent.device == "cpu" and agent.model_copy(update={"device": "auto"}) == AGENT
     with pytest.raises(cli.UsageError, match="only device"):
         resolve("--resume", str(out), "--set", "utd=2")
+
+
+def test_stop_at_return_ends_the_run_at_the_first_eval_that_reaches_it(tmp_path):
+    run = RUN.model_copy(update={"steps": 600, "stop_at_return": -1e9})  # any return reaches it
+    summary = train(run, AGENT, tmp_path)
+    evals = [r for r in records(tmp_path) if r["kind"] == "eval"]
+    assert summary["step"] == 150 and [r["step"] for r in evals] == [150]
+    assert (tmp_path / "checkpoints" / "latest.pt").exists()  # resumable from where it stopped
+    with pytest.raises(ValueError):
+        TrainConfig(env_id="Pendulum-v1", steps=10, stop_at_return=float("nan"))
