@@ -77,6 +77,10 @@ class Delivery:
             self.expected[r] = int(state["expected"][r])
             self.next_out[r] = next(iter(box.pending), box.last + 1)
 
+    def executed_steps(self) -> int:
+        """Steps the robot executed in this run, both roles, per the outboxes."""
+        return sum(box.executed for box in self.outbox.values())
+
     def next_seq(self, role: str) -> int:
         self.seq[role] += 1
         return self.seq[role]

@@ -218,7 +218,7 @@ def serve(args: Any) -> int:
             backend.delivery.drain(DRAIN_S)  # realtime: the learners hold the last transitions
         write_trajectories(out, loop)
         o = op.snapshot()
-        robot_steps = sum(box.executed for box in backend.delivery.outbox.values())
+        robot_steps = backend.delivery.executed_steps()
         summary = {
             "steps": loop.steps,
             # Executed by the robot, per the outbox; more than `steps` when the supervisor was
@@ -284,7 +284,7 @@ def resume(backend: RemoteBackend, loop: SRRLLoop, state: dict, board: StatusBoa
             raise Stopped()
     backend.load_state_dict(state["backend"], int(board.stats(sim)["cmd_seq"]))
     restore(loop, state)
-    later = sum(box.executed for box in backend.delivery.outbox.values()) - loop.steps
+    later = backend.delivery.executed_steps() - loop.steps
     if later:
         log.warning(
             "%d steps executed after the checkpoint are in the outbox (the learners get them) "

@@ -16,6 +16,7 @@ lines; at most `--checkpoint-every` steps), never their experience.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 import threading
@@ -62,7 +63,7 @@ class Snapshots:
             "machine": loop.machine.state_dict(),  # fresh containers; items never change
             "rng": loop.rng.bit_generator.state,
             "obs": np.array(loop.obs),
-            "info": _copy(loop.info),
+            "info": copy.deepcopy(loop.info),
             "phase": None if phase is None else _pack_phase(dataclasses.asdict(phase)),
             "trajectories": {r: self._pack_kept(d) for r, d in loop.trajectories.items()},
             "backend": backend.state_dict(),
@@ -157,14 +158,3 @@ def _pack_phase(p: dict[str, Any]) -> dict[str, Any]:
 def _unpack_phase(p: dict[str, Any]) -> Phase:
     poses = [[float(x), float(y)] for x, y in np.asarray(p["poses"]).reshape(-1, 2)]
     return Phase(p["role"], float(p["bay_x"]), poses, p["end"])
-
-
-def _copy(value: Any) -> Any:
-    """A deep copy of plain data (dicts, lists, tuples, arrays, numbers)."""
-    if isinstance(value, np.ndarray):
-        return value.copy()
-    if isinstance(value, dict):
-        return {k: _copy(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return type(value)(_copy(v) for v in value)
-    return value
