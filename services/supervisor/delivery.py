@@ -23,7 +23,7 @@ from typing import Any
 
 from shared.bus import Bus
 from shared.keys import Keys
-from shared.wire import Decoder, LearnerAck, Transitions, encode
+from shared.wire import SCHEMA_VERSION, Decoder, LearnerAck, Transitions, encode, schema_of
 
 from .outbox import Outbox
 
@@ -54,6 +54,17 @@ class Delivery:
         self.decoder, self.board = decoder, board
         self.pubs = {r: bus.publisher(keys.transitions(r), "data") for r in ROLES}
         self.outbox = {r: Outbox(outbox_dir, r) for r in ROLES}
+        for box in self.outbox.values():  # a run resumed by a newer srrl: refuse, lose nothing
+            old = {str(schema_of(raw)) for raw in box.pending.values()} - {str(SCHEMA_VERSION)}
+            if old:
+                schemas = ", ".join(sorted(old))
+                for b in self.outbox.values():
+                    b.close()
+                raise RuntimeError(
+                    f"{box.folder} holds {box.role} transitions of wire schema {schemas} "
+                    f"that the learner has not checkpointed yet; this srrl sends schema "
+                    f"{SCHEMA_VERSION}: finish the run with the srrl that started it"
+                )
         self.seq = {r: 0 for r in ROLES}
         self.expected = {r: 0 for r in ROLES}  # weights versions the actors must hold
         self.missed = 0  # acks that did not come, resends

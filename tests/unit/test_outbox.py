@@ -6,12 +6,17 @@ import json
 import struct
 import time
 
+import msgpack
 import pytest
+from test_wire import paper_transitions
 
+from services.supervisor.delivery import Delivery
 from services.supervisor.outbox import Outbox
 from shared import checkpoint
 from shared.cli import main
 from shared.inspect import inspect_run, read_index
+from shared.keys import Keys
+from shared.wire import SCHEMA_VERSION, Decoder, encode
 
 
 def test_outbox_keeps_until_confirmed_and_resends_in_order(tmp_path):
@@ -118,3 +123,27 @@ def test_a_restarted_supervisor_reopens_its_outbox(tmp_path):
     third = Outbox(tmp_path, "forward")
     assert [s for s, _ in third.since(0)] == [1, 2, 3, 4, 5, 6]  # nothing confirmed was cut
     third.close()
+
+
+class _NoBus:
+    def publisher(self, key, kind):
+        return None
+
+
+def test_a_run_whose_outbox_holds_another_wire_schema_is_refused(tmp_path):
+    """An srrl of another wire schema cannot resend what a learner still lacks: it says so at
+    start instead of sending messages every learner would drop."""
+    msg = paper_transitions(rows=1)
+    box = Outbox(tmp_path, "forward")
+    box.append(1, encode(msg), 1, 0)
+    box.close()
+    args = (_NoBus(), Keys("r0"), False, None, Decoder(), None, tmp_path)
+    Delivery(*args).close()  # the same schema: resumed
+    old = msgpack.packb({**msgpack.unpackb(encode(msg)), "v": SCHEMA_VERSION - 1})
+    box = Outbox(tmp_path, "reset")
+    box.append(1, old, 1, 0)
+    box.close()
+    with pytest.raises(
+        RuntimeError, match=f"reset transitions of wire schema {SCHEMA_VERSION - 1}"
+    ):
+        Delivery(*args)

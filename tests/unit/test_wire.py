@@ -8,6 +8,7 @@ short `reason` — never any other exception, which would escape `Decoder` and k
 from __future__ import annotations
 
 import copy
+import dataclasses
 import logging
 import math
 import random
@@ -47,6 +48,8 @@ OBS_DIM, ACT_DIM = 302, 2
 def array_for(spec: Arr, rng: np.random.Generator, rows: int = 3) -> np.ndarray:
     """A valid array for `spec`: rank 1 → (5,), rank 2 → (rows, 4), any rank → (2, 3, 1)."""
     shape = {1: (5,), 2: (rows, 4), None: (2, 3, 1)}.get(spec.rank, (2,) * (spec.rank or 1))
+    if spec.rank == 1 and rows != 3:  # a row field of a block: one value per row
+        shape = (rows,)
     if spec.dtype in ("float32", "float64"):
         return rng.standard_normal(shape).astype(spec.dtype)
     if spec.dtype == "int64":
@@ -75,6 +78,8 @@ def sample(cls: type[Message], seed: int = 0, optional_none: bool = False) -> Me
     for name, spec in cls.FIELDS.items():
         if optional_none and getattr(spec, "optional", False):
             values[name] = None
+        elif name in cls.BLOCK or (cls.BLOCK and isinstance(spec, Arr)):  # rows of one step
+            values[name] = array_for(spec, rng, rows=2)
         else:
             values[name] = value_for(name, spec, rng)
     values["robot"], values["seq"] = "r0", 7
@@ -209,7 +214,7 @@ def test_encode_sends_big_endian_arrays_by_value():
 # --- refusals, each with its reason --------------------------------------------------------------
 def test_schema_version():
     body = body_of(sample(ActRequest))
-    for v in (0, 2, SCHEMA_VERSION + 1, "1", None, 1.5):
+    for v in (0, SCHEMA_VERSION - 1, SCHEMA_VERSION + 1, str(SCHEMA_VERSION), None, 1.5):
         assert reason_of(pack({**body, "v": v})) == "schema_version", v
     del body["v"]
     assert reason_of(pack(body)) == "schema_version"
@@ -252,9 +257,50 @@ def test_bad_shape():
     assert reason_of(tamper_obs(data=b"")) == "bad_shape"
     for shape in ([-5], [5.0], [True], ["5"], 5, "5", None, {"0": 5}, [None]):
         assert reason_of(tamper_obs(shape=shape)) == "bad_shape", shape
-    body = body_of(sample(Transitions))
-    body["obs"] = {**body["obs"], "shape": [body["obs"]["shape"][0] * 4]}  # rank 1 for rank 2
-    assert reason_of(pack(body)) == "bad_shape"
+    body = body_of(paper_transitions(rows=2))
+    block = body["block"]
+    assert block["shape"] == [2, 2 * OBS_DIM + ACT_DIM + 3]
+    assert body["widths"] == [OBS_DIM, ACT_DIM, 1, OBS_DIM, 1, 1]
+    flat = {**block, "shape": [block["shape"][0] * block["shape"][1]]}  # rank 1 for rank 2
+    assert reason_of(pack({**body, "block": flat})) == "bad_shape"
+    for widths in (
+        [OBS_DIM, ACT_DIM, 1, OBS_DIM, 1],  # one short
+        [OBS_DIM, ACT_DIM, 1, OBS_DIM, 1, 2],  # sums past the block
+        [OBS_DIM, ACT_DIM + 1, 0, OBS_DIM, 1, 1],  # the sum fits, a row field is not 1 wide
+        [OBS_DIM, ACT_DIM, 1, OBS_DIM, 1.0, 1],
+        [OBS_DIM + 4, ACT_DIM, 1, OBS_DIM - 4, -1, 2],
+        "widths", None, 5,
+    ):  # fmt: skip
+        assert reason_of(pack({**body, "widths": widths})) == "bad_shape", widths
+
+
+def test_transitions_travel_as_one_block():
+    """Six per-row fields, one array: decoded as views of it, with the values sent."""
+    msg = paper_transitions(rows=3)
+    body = body_of(msg)
+    assert {"obs", "action", "reward", "next_obs", "done", "cost"}.isdisjoint(body)
+    block = np.frombuffer(body["block"]["data"], np.float32).reshape(body["block"]["shape"])
+    np.testing.assert_array_equal(block[:, :OBS_DIM], msg.obs)
+    np.testing.assert_array_equal(block[:, -1], msg.cost)
+    back = decode(encode(msg), Transitions)
+    assert back.reward.shape == (3,) and back.next_obs.shape == (3, OBS_DIM)
+    assert_messages_equal(back, msg)
+    with pytest.raises(ValueError, match="rows"):  # the fields of one block share their rows
+        encode(dataclasses.replace(msg, cost=np.ones(2, np.float32)))
+    with pytest.raises(TypeError):
+        encode(dataclasses.replace(msg, reward=msg.reward.astype(np.float64)))
+
+
+def test_the_old_layout_is_refused_by_its_version():
+    """Schema 1 sent each per-row field as its own array: a message of it (an outbox of an
+    older srrl) is refused as such, not misread."""
+    msg = paper_transitions(rows=1)
+    body = {k: v for k, v in body_of(msg).items() if k not in ("block", "widths")}
+    for name in Transitions.BLOCK:
+        arr = getattr(msg, name)
+        body[name] = {"dtype": "float32", "shape": list(arr.shape), "data": arr.tobytes()}
+    assert reason_of(pack({**body, "v": 1})) == "schema_version"
+    assert reason_of(pack(body)) == "bad_field"  # and never as the new one
 
 
 def test_array_data_of_the_wrong_kind_is_refused():
@@ -297,11 +343,14 @@ def test_non_finite_arrays(bad):
     obs[2] = bad
     assert reason_of(tamper_obs(data=obs.tobytes())) == "not_finite"
     t = paper_transitions(rows=2)
+    for name, row, col in (("next_obs", 1, 300), ("reward", 0, None), ("cost", 1, None)):
+        values = getattr(t, name).copy()
+        values[(row, col) if col is not None else row] = bad
+        body = body_of(dataclasses.replace(t, **{name: values}))
+        assert reason_of(pack(body)) == "not_finite", name
     body = body_of(t)
-    next_obs = t.next_obs.copy()
-    next_obs[1, 300] = bad
-    body["next_obs"]["data"] = next_obs.tobytes()
-    assert reason_of(pack(body)) == "not_finite"
+    pv = body["policy_version"]  # int64: no NaN to send; the float fields' check passes it
+    assert decode(pack({**body, "policy_version": pv}), Transitions).seq == t.seq
     w = body_of(sample(Weights))
     tensor = w["tensors"]["actor.trunk.0.bias"]
     arr = np.frombuffer(tensor["data"], np.float32).copy()
@@ -358,7 +407,8 @@ def test_map_fields():
 
 def test_missing_and_unknown_fields():
     body = body_of(sample(Transitions))
-    for name in Transitions.FIELDS:  # `reply` too: a dataclass default, but not optional
+    assert set(body) == Transitions.KEYS
+    for name in Transitions.KEYS - {"v", "type"}:  # `reply` too: a default, but not optional
         partial = {k: v for k, v in body.items() if k != name}
         assert reason_of(pack(partial)) == "bad_field", name
     assert reason_of(pack({**body, "extra": 1})) == "bad_field"
