@@ -5,7 +5,9 @@ Run: `python benchmarks/soak.py [--minutes 30] [--kill-every 180] [--out DIR]`.
 Printed: per process its resident memory (first minute → last minute, max; a leak shows as a
 rising line), the faults injected, and `srrl inspect`'s verdict over the whole run (transitions
 executed, in the replays, lost, duplicated), missed deadlines (the sim's deadman count) and the
-robot's obs→command latency. Memory samples go to OUT/soak-memory.csv.
+robot's obs→command latency, and the CPU time the VM's host stole (/proc/stat, every half second:
+OUT/soak-steal.csv), with the steal near each missed deadline. Memory samples go to
+OUT/soak-memory.csv.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -44,6 +47,35 @@ def children_of(pid: int) -> dict[int, str]:
         if int(fields[1]) == pid and (name := _service_name(int(stat.parent.name))):
             out[int(stat.parent.name)] = name
     return out
+
+
+def cpu_ticks() -> tuple[int, int]:
+    """(steal, all) ticks of every CPU since boot, from /proc/stat: steal is the time the
+    hypervisor ran someone else while this VM had work (a stall no code here can prevent)."""
+    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
+class StealSampler(threading.Thread):
+    """Steal time per half second, for the whole soak: is a missed deadline the VM's host?"""
+
+    def __init__(self, t0: float):
+        super().__init__(daemon=True)
+        self.t0, self.samples, self.done = t0, [], threading.Event()
+        self.ms_per_tick = 1000.0 / os.sysconf("SC_CLK_TCK")
+
+    def run(self) -> None:
+        last = cpu_ticks()
+        while not self.done.wait(0.5):
+            now = cpu_ticks()
+            steal, total = now[0] - last[0], now[1] - last[1]
+            self.samples.append((time.monotonic() - self.t0, steal * self.ms_per_tick, total))
+            last = now
+
+    def around(self, at: float) -> float:
+        """The most steal (ms, all CPUs) in a half second within 2 s of `at`."""
+        near = [ms for t, ms, _ in self.samples if at - 2.0 <= t <= at + 2.0]
+        return max(near, default=0.0)
 
 
 def deadman_times(sim_log: Path, wall0: float) -> list[tuple[float, str]]:
@@ -81,6 +113,8 @@ def main() -> int:
     kills: list[tuple[float, str]] = []
     t0, next_kill, victim_role = time.monotonic(), time.monotonic() + args.kill_every, "forward"
     wall0 = time.time()
+    steal = StealSampler(t0)
+    steal.start()
     try:
         while proc.poll() is None:
             now = time.monotonic()
@@ -100,6 +134,10 @@ def main() -> int:
     except KeyboardInterrupt:
         proc.send_signal(signal.SIGTERM)
     rc = proc.wait()
+    steal.done.set()
+    with open(work / "soak-steal.csv", "w") as f:
+        f.write("t_s,steal_ms\n")
+        f.writelines(f"{t:.1f},{ms:.0f}\n" for t, ms, _ in steal.samples)
     with open(work / "soak-memory.csv", "w") as f:
         f.write("t_s,process,rss_mb\n")
         f.writelines(f"{t:.0f},{n},{mb:.1f}\n" for t, n, mb in samples)
@@ -120,12 +158,20 @@ def main() -> int:
             f"{max(mb for _, mb in mine):.0f} |"
         )
     print(f"\nsrrl inspect (exit {inspect.returncode}):\n{inspect.stdout}")
-    lat = {k: v for k, v in sim.items() if k.startswith("latency")}
+    lat = sim.get("commands_latency_ms", {})
     print(f"sim: steps {sim.get('steps')}, missed deadlines (deadman) {sim.get('deadman')}, {lat}")
+    halves = sorted(ms for _, ms, _ in steal.samples) or [0.0]
+    total_ms = sum(halves)
+    print(
+        f"CPU steal (the VM's host): {total_ms / 1e3:.1f} s over the run, per half second "
+        f"median {halves[len(halves) // 2]:.0f} ms, p99 {halves[int(len(halves) * 0.99)]:.0f} ms, "
+        f"max {halves[-1]:.0f} ms (both CPUs)"
+    )
     for at, seconds in deadman_times(run / "logs" / "sim-r0.log", wall0):
         after = [at - t for t, _ in kills if t <= at]
         since = f"{min(after):.0f} s after a kill" if after else "before any kill"
-        print(f"  deadman at {at:.0f} s ({since}; {seconds})")
+        near = f"steal within 2 s: up to {steal.around(at):.0f} ms per half second"
+        print(f"  deadman at {at:.0f} s ({since}; {seconds}; {near})")
     return 0 if rc == 0 and inspect.returncode == 0 else 1
 
 
