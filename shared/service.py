@@ -19,7 +19,6 @@ import json
 import logging
 import os
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -176,17 +175,10 @@ def setup_logging(level: str, name: str) -> None:
     )
 
 
-SWITCH_INTERVAL_S = 0.0005  # Python's default, 5 ms, is paid at each hand-over of the GIL
-
-
 def quiet_gc() -> None:
     """For the processes on the robot's control path (sim, actors, supervisor): what start-up
     allocated is moved out of the collector's sight, and young collections run less often, so a
-    full collection does not land in the middle of a control period. And a thread that waits
-    for the GIL gets it within 0.5 ms instead of 5: a reply reaches the control loop through two
-    threads (Zenoh's callback, then the loop), each of which could wait behind a busy background
-    thread (the snapshot writer, the web server) for a whole interval."""
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    full collection does not land in the middle of a control period."""
     gc.collect()
     gc.freeze()
     gc.set_threshold(20_000, 50, 100)

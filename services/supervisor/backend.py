@@ -87,7 +87,6 @@ class RemoteBackend:
         self.may_move: Any = lambda: True  # the operator's gate: False while Stop holds the robot
         self.deadman = 0
         self.watch: Any = None  # realtime: a PeriodWatch (watchdog.py), told of every command
-        self.commanded: Any = None  # an Event set after each command (snapshot.py writes then)
 
     # --- the robot ---------------------------------------------------------------------------
     def command(self, kind: str, timeout: float, **fields: Any) -> Observation:
@@ -109,8 +108,6 @@ class RemoteBackend:
             self.cmd_pub.put(raw)
             if self.watch is not None:
                 self.watch.commanded()
-            if self.commanded is not None:
-                self.commanded.set()
             self.delivery.send_deferred()  # realtime: the last step's transitions, off the path
             obs = self._wait_obs(self.cmd_seq, timeout)
             if obs is not None:

@@ -175,7 +175,6 @@ def serve(args: Any) -> int:
         )
         if spec.pacing == "realtime":  # 80 % of the robot's deadline (2 periods by default)
             backend.watch = PeriodWatch(1.6 * dt)
-        backend.commanded = snaps.commanded  # snapshots are written while the robot executes
         ready_stop = threading.Event()
         threading.Thread(target=_beat_while, args=(beat, ready_stop), daemon=True).start()
         try:

@@ -30,7 +30,6 @@ from shared.srrl.loop import Phase, SRRLLoop
 
 log = logging.getLogger("srrl.supervisor")
 KIND = "supervisor"
-WINDOW_WAIT_S = 1.0  # the longest a periodic snapshot waits for the next command
 
 
 def snapshot_path(run_dir: Path, robot: str) -> Path:
@@ -47,7 +46,6 @@ class Snapshots:
         self._file_lock = threading.Lock()  # the writer thread and save_now share one tmp file
         self._closed = False
         self._packed: dict[int, tuple[dict, dict]] = {}  # finished phases, packed once
-        self.commanded = threading.Event()  # set by the backend after each command it sends
         self._writer = threading.Thread(target=self._write_loop, name="snapshots", daemon=True)
         self._writer.start()
 
@@ -133,20 +131,12 @@ class Snapshots:
                 if self._due is None:
                     return
                 state, self._due = self._due, None
-            # Write while the control thread waits for the robot, not while it decides: the
-            # write holds the GIL in slices for ~50 ms (~13 000 pickled objects), and every
-            # reply of the next decision (act, score) needs the GIL twice to reach the loop.
-            # The capture came after a step; the next command ends that step's decision.
-            self.commanded.clear()
-            if not self._closed:  # (closing: at once) held: no command comes; write anyway
-                self.commanded.wait(WINDOW_WAIT_S)
             self._write(state)
 
     def close(self) -> None:
         with self._cond:
             self._closed = True
             self._cond.notify()
-        self.commanded.set()  # a snapshot still waiting for a command: write it now
         self._writer.join(30.0)
 
 

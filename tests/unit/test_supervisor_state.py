@@ -4,13 +4,11 @@ pending."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from test_loop import Scripted  # tests/unit is on sys.path (no package)
 
 from services.supervisor.operator import AuditLog, Operator, Tokens
-from services.supervisor.snapshot import WINDOW_WAIT_S, Snapshots, restore
+from services.supervisor.snapshot import Snapshots, restore
 from shared.srrl.loop import SRRLLoop
 from shared.srrl.trainer import SRRLRunConfig
 
@@ -81,36 +79,6 @@ def test_periodic_snapshots_are_written_in_the_background(tmp_path):
         snaps.tick()
     snaps.close()
     assert snaps.saved_step == 30 and snaps.load()["steps"] == 30
-
-
-def test_a_periodic_snapshot_is_written_after_the_next_command(tmp_path):
-    """Not while the next decision is being made (its replies would wait for the GIL), but
-    once its command is out; without one (the robot is held) within WINDOW_WAIT_S anyway."""
-    loop = make(Posed(set()))
-    loop.start(np.zeros(3, np.float32), {"in_reset_set": False})
-    snaps = Snapshots(tmp_path, "r0")
-    snaps.bind(loop, NoBackend(), dict, every=10)
-    try:
-        for _ in range(10):
-            loop.step()
-            snaps.tick()
-        time.sleep(0.3)
-        assert snaps.saved_step == -1  # waiting for the command
-        snaps.commanded.set()
-        deadline = time.monotonic() + 5.0
-        while snaps.saved_step != 10 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert snaps.saved_step == 10
-        for _ in range(10):
-            loop.step()
-        snaps.tick()
-        t0 = time.monotonic()
-        while snaps.saved_step != 20 and time.monotonic() < t0 + 5.0:
-            time.sleep(0.01)
-        assert snaps.saved_step == 20  # no command at all: written after WINDOW_WAIT_S
-        assert time.monotonic() - t0 >= WINDOW_WAIT_S * 0.9
-    finally:
-        snaps.close()
 
 
 def operator(path, auto_ack=False):
