@@ -238,12 +238,14 @@ class Delivery:
             return
         self.next_out[role] = last + 1
 
-    def drain(self, timeout: float) -> bool:
+    def drain(self, timeout: float, stopping: bool = False) -> bool:
         """Realtime, at the end of a run: publish what is left and wait (bounded) until every
         learner's heartbeat says it holds it (else a learner stopped right after could miss
-        the last messages). True when they all do."""
+        the last messages). `stopping`: also after a SIGTERM or Ctrl-C (`srrl up` stops the
+        learners after the supervisor: the last step's transitions, published only at the
+        next command, still reach them). True when they all do."""
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not self.stop.is_set():
+        while time.monotonic() < deadline and (stopping or not self.stop.is_set()):
             self.send_deferred()
             behind = [
                 r

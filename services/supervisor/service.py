@@ -52,6 +52,7 @@ from .watchdog import PeriodWatch
 log = logging.getLogger("srrl.supervisor")
 OUTBOX_DIR = "outbox"
 DRAIN_S = 10.0
+STOP_DRAIN_S = 2.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -222,6 +223,8 @@ def serve(args: Any) -> int:
             backend.settle()  # lockstep: the learners' last updates are done before the summary
         elif not stop.is_set():
             backend.delivery.drain(DRAIN_S)  # realtime: the learners hold the last transitions
+        else:  # stopped mid-run: the same, briefly (`srrl up` gives the supervisor 4 s)
+            backend.delivery.drain(STOP_DRAIN_S, stopping=True)
         write_trajectories(out, loop)
         o = op.snapshot()
         robot_steps = backend.delivery.executed_steps()

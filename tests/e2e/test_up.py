@@ -160,6 +160,32 @@ def test_sigterm_stops_every_process_within_10_s_exit_0(tmp_path):
         assert "stopped" in text, f"{name}: {text[-1500:]}"
 
 
+@pytest.mark.timeout(180)
+def test_sigterm_in_realtime_loses_no_transition(tmp_path):
+    """Stopped mid-run, the last step's transitions (published only at the next command) still
+    reach the learners before they stop: `srrl inspect` finds nothing missing."""
+    port, out = free_port(), tmp_path / "run"
+    cmd = [SRRL, "up", "--max-steps", "100000", "--profile", "small", "--auto-ack"]
+    cmd += ["--pacing", "realtime", "--out", str(out), "--http-port", str(port)]
+    proc = start(cmd, tmp_path / "up.log")
+    try:
+        url = f"http://127.0.0.1:{port}/api/status"
+        deadline = time.monotonic() + 120
+        while (get_json(url) or {}).get("steps", 0) < 100:
+            why = (tmp_path / "up.log").read_text()[-2000:]
+            assert proc.poll() is None and time.monotonic() < deadline, f"no run: {why}"
+            time.sleep(0.2)
+        assert stop(proc, timeout=10.0) == 0, (tmp_path / "up.log").read_text()[-2000:]
+    finally:
+        kill_group(proc)
+    check = subprocess.run([SRRL, "inspect", str(out), "--json"], capture_output=True, text=True)
+    report = json.loads(check.stdout)
+    assert check.returncode == 0, check.stdout
+    assert report["roles"]["forward"]["executed"] >= 100
+    for role in report["roles"].values():
+        assert role["missing"] == 0 and role["duplicates"] == 0, report
+
+
 @pytest.mark.timeout(120)
 def test_without_auto_ack_a_token_is_required(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "SRRL_OPERATOR_TOKEN"}
