@@ -223,7 +223,8 @@ def serve(args: Any) -> int:
             backend.settle()  # lockstep: the learners' last updates are done before the summary
         elif not stop.is_set():
             backend.delivery.drain(DRAIN_S)  # realtime: the learners hold the last transitions
-        else:  # stopped mid-run: the same, briefly (`srrl up` gives the supervisor 4 s)
+        elif spec.pacing == "realtime":  # stopped mid-run: the same, briefly (`srrl up` gives
+            # the supervisor 4 s before it stops the learners)
             backend.delivery.drain(STOP_DRAIN_S, stopping=True)
         write_trajectories(out, loop)
         o = op.snapshot()
