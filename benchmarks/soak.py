@@ -49,11 +49,11 @@ def children_of(pid: int) -> dict[int, str]:
     return out
 
 
-def cpu_ticks() -> tuple[int, int]:
-    """(steal, all) ticks of every CPU since boot, from /proc/stat: steal is the time the
-    hypervisor ran someone else while this VM had work (a stall no code here can prevent)."""
-    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+def steal_ticks() -> int:
+    """Steal ticks of every CPU since boot, from /proc/stat: the time the hypervisor ran
+    someone else while this VM had work (a stall no code here can prevent)."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]
+    return int(fields[7]) if len(fields) > 7 else 0
 
 
 class StealSampler(threading.Thread):
@@ -65,16 +65,15 @@ class StealSampler(threading.Thread):
         self.ms_per_tick = 1000.0 / os.sysconf("SC_CLK_TCK")
 
     def run(self) -> None:
-        last = cpu_ticks()
+        last = steal_ticks()
         while not self.done.wait(0.5):
-            now = cpu_ticks()
-            steal, total = now[0] - last[0], now[1] - last[1]
-            self.samples.append((time.monotonic() - self.t0, steal * self.ms_per_tick, total))
+            now = steal_ticks()
+            self.samples.append((time.monotonic() - self.t0, (now - last) * self.ms_per_tick))
             last = now
 
     def around(self, at: float) -> float:
         """The most steal (ms, all CPUs) in a half second within 2 s of `at`."""
-        near = [ms for t, ms, _ in self.samples if at - 2.0 <= t <= at + 2.0]
+        near = [ms for t, ms in self.samples if at - 2.0 <= t <= at + 2.0]
         return max(near, default=0.0)
 
 
@@ -137,7 +136,7 @@ def main() -> int:
     steal.done.set()
     with open(work / "soak-steal.csv", "w") as f:
         f.write("t_s,steal_ms\n")
-        f.writelines(f"{t:.1f},{ms:.0f}\n" for t, ms, _ in steal.samples)
+        f.writelines(f"{t:.1f},{ms:.0f}\n" for t, ms in steal.samples)
     with open(work / "soak-memory.csv", "w") as f:
         f.write("t_s,process,rss_mb\n")
         f.writelines(f"{t:.0f},{n},{mb:.1f}\n" for t, n, mb in samples)
@@ -160,7 +159,7 @@ def main() -> int:
     print(f"\nsrrl inspect (exit {inspect.returncode}):\n{inspect.stdout}")
     lat = sim.get("commands_latency_ms", {})
     print(f"sim: steps {sim.get('steps')}, missed deadlines (deadman) {sim.get('deadman')}, {lat}")
-    halves = sorted(ms for _, ms, _ in steal.samples) or [0.0]
+    halves = sorted(ms for _, ms in steal.samples) or [0.0]
     total_ms = sum(halves)
     print(
         f"CPU steal (the VM's host): {total_ms / 1e3:.1f} s over the run, per half second "

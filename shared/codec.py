@@ -78,9 +78,9 @@ _ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
 
 
 def decode_array(name: str, raw: Any, spec: Arr, unchecked: list | None = None) -> np.ndarray:
-    """The array `raw` holds, validated. Written for speed (a Transitions message holds 7
-    arrays): plain type checks, one dtype lookup. Finiteness: checked here, or, given
-    `unchecked`, left to `check_finite` over all of a message's float arrays at once."""
+    """The array `raw` holds, validated. Written for speed (it runs for every array of every
+    message a learner or actor gets): plain type checks, one dtype lookup. Finiteness: checked
+    here, or, given `unchecked`, left to `check_finite` over all of a message's float arrays."""
     if type(raw) is not dict or raw.keys() != _ARRAY_KEYS:
         raise WireError("bad_array", f"{name}: expected {{dtype, shape, data}}")
     dtype, shape, data = raw["dtype"], raw["shape"], raw["data"]

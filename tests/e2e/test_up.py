@@ -136,18 +136,21 @@ def test_every_service_has_help():
         assert res.returncode == 0 and "--listen" in res.stdout
 
 
+def run_until(proc, port: int, steps: int, log) -> None:
+    """Wait (≤ 120 s) until the run at `port` has executed `steps` steps; fail if it ended."""
+    url, deadline = f"http://127.0.0.1:{port}/api/status", time.monotonic() + 120
+    while (get_json(url) or {}).get("steps", 0) < steps:
+        assert proc.poll() is None and time.monotonic() < deadline, log.read_text()[-2000:]
+        time.sleep(0.2)
+
+
 @pytest.mark.timeout(180)
 def test_sigterm_stops_every_process_within_10_s_exit_0(tmp_path):
     port, out = free_port(), tmp_path / "run"
     cmd = [SRRL, "up", "--max-steps", "100000", "--profile", "small", "--auto-ack"]
     proc = start([*cmd, "--out", str(out), "--http-port", str(port)], tmp_path / "up.log")
     try:
-        url = f"http://127.0.0.1:{port}/api/status"
-        deadline = time.monotonic() + 120
-        while (get_json(url) or {}).get("steps", 0) < 50:
-            why = (tmp_path / "up.log").read_text()[-2000:]
-            assert proc.poll() is None and time.monotonic() < deadline, f"no run: {why}"
-            time.sleep(0.2)
+        run_until(proc, port, 50, tmp_path / "up.log")
         t0 = time.monotonic()
         assert stop(proc, timeout=10.0) == 0, (tmp_path / "up.log").read_text()[-2000:]
         assert time.monotonic() - t0 < 10.0
@@ -169,12 +172,7 @@ def test_sigterm_in_realtime_loses_no_transition(tmp_path):
     cmd += ["--pacing", "realtime", "--out", str(out), "--http-port", str(port)]
     proc = start(cmd, tmp_path / "up.log")
     try:
-        url = f"http://127.0.0.1:{port}/api/status"
-        deadline = time.monotonic() + 120
-        while (get_json(url) or {}).get("steps", 0) < 100:
-            why = (tmp_path / "up.log").read_text()[-2000:]
-            assert proc.poll() is None and time.monotonic() < deadline, f"no run: {why}"
-            time.sleep(0.2)
+        run_until(proc, port, 100, tmp_path / "up.log")
         assert stop(proc, timeout=10.0) == 0, (tmp_path / "up.log").read_text()[-2000:]
     finally:
         kill_group(proc)
