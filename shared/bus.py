@@ -124,12 +124,23 @@ class Query:
             self._query.drop()  # finalises the query: the asker stops waiting for more
 
 
-class Pending:
-    """A query in flight: `wait` gives the first good reply's bytes, or None."""
+SHORT_QUERY_S = 0.5  # a query with at most this timeout is waited for in Zenoh (see Pending)
 
-    def __init__(self, name: str, key: str):
+
+class Pending:
+    """A query in flight: `wait` gives the first good reply's bytes, or None.
+
+    A short query (realtime: an action within 2 control periods) is waited for inside Zenoh, on
+    its own reply channel: the GIL is released while waiting and Zenoh's receive thread hands
+    the reply over without taking it, so the asker wakes without a Python hand-off (another
+    thread of the asker holding the GIL cannot delay the reply). Its timeout bounds the wait,
+    so `stop` and `give_up` are not polled. A long one (lockstep) is waited for 50 ms at a time
+    (a callback enqueues), checking both."""
+
+    def __init__(self, name: str, key: str, channel: Any = None):
         self.name, self.key = name, key
         self.replies: queue.Queue = queue.Queue()
+        self._channel = channel
         self._answer: bytes | None = None
         self._finished = False
 
@@ -140,7 +151,9 @@ class Pending:
         self, stop: threading.Event | None = None, give_up: Callable[[], bool] | None = None
     ) -> bytes | None:
         """Wakes at once on a reply; checks `stop` and `give_up` (the answerer is gone) every
-        50 ms and returns None when either says so."""
+        50 ms and returns None when either says so (a short query: at its timeout)."""
+        if self._channel is not None:
+            return self._wait_channel()
         while not self._finished:
             try:
                 reply = self.replies.get(timeout=0.05)
@@ -151,6 +164,19 @@ class Pending:
             if reply is None:
                 self._finished = True
             elif reply.ok is not None:
+                self._answer, self._finished = reply.ok.payload.to_bytes(), True
+            else:
+                _log_reply_error(self.name, self.key, reply.err)
+        return self._answer
+
+    def _wait_channel(self) -> bytes | None:
+        while not self._finished:
+            try:
+                reply = self._channel.recv()  # blocks in Zenoh, GIL released
+            except zenoh.ZError:  # closed: every queryable answered, or the timeout
+                self._finished = True
+                break
+            if reply.ok is not None:
                 self._answer, self._finished = reply.ok.payload.to_bytes(), True
             else:
                 _log_reply_error(self.name, self.key, reply.err)
@@ -249,6 +275,8 @@ class Bus:
     def ask(self, key: str, payload: bytes, timeout: float) -> Pending:
         """Send a query now, collect its answer later (`Pending.wait`): the asker works on
         meanwhile (lockstep: the supervisor's bookkeeping while the learner updates)."""
+        if timeout <= SHORT_QUERY_S:
+            return Pending(self.name, key, self.session.get(key, payload=payload, timeout=timeout))
         pending = Pending(self.name, key)
         handler = zenoh.handlers.Callback(pending.replies.put, drop=pending.done, indirect=False)
         self.session.get(key, handler, payload=payload, timeout=timeout)

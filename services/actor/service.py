@@ -5,7 +5,9 @@ Builds the same agent as the learner (same config and seed: version 0 is identic
 sides without a transfer) on the CPU, keeps the newest `Weights` (a ring of 1: latest wins; a
 query on start fetches them from the learner for a late joiner) and acts from the agent's acting
 generator. A request may ask for weights ≥ `min_version` (lockstep): it waits for them, bounded.
-Every reply carries the weights version that produced it.
+Every reply carries the weights version that produced it. A realtime query (no minimum) that
+finds new weights waiting is answered first and they are loaded after it (the ~1 ms load is off
+the action's path); a lockstep one loads them first, as it always did.
 """
 
 from __future__ import annotations
@@ -105,6 +107,63 @@ def main(argv: list[str] | None = None) -> int:
     return main_guard(lambda: serve(args), "actor")
 
 
+class Server:
+    """The actor's main loop, one inbox item at a time: weights wake-ups and queries."""
+
+    def __init__(self, actor: Actor, robot: str, inbox: queue.Queue, latest: Any, fetch: Any,
+                 decoder: Decoder, stop: Any):  # fmt: skip
+        self.actor, self.robot, self.inbox, self.decoder, self.stop = (
+            actor, robot, inbox, decoder, stop,
+        )  # fmt: skip
+        self._latest, self._fetch = latest, fetch  # () -> newest Weights bytes or None
+
+    def poll_weights(self) -> None:
+        raw = self._latest()
+        if raw is not None and (msg := self.decoder(raw, Weights, source="weights")) is not None:
+            self.actor.load(msg)
+
+    def fetch_weights(self) -> None:  # a late joiner (or a lost publication) catches up
+        raw = self._fetch()
+        if raw is not None and (msg := self.decoder(raw, Weights, source="weights")) is not None:
+            self.actor.load(msg)
+
+    def step(self, timeout: float = 0.05) -> None:
+        try:
+            tag, key, query = self.inbox.get(timeout=timeout)
+        except queue.Empty:
+            self.poll_weights()
+            return
+        if tag == "weights":  # loaded now, unless a query waits: answered first
+            if self.inbox.empty():
+                self.poll_weights()
+            return
+        query.reply(encode(self.answer(tag, key, query.payload)))
+        if self.inbox.empty():  # weights that came meanwhile (~1 ms to load: after the answer)
+            self.poll_weights()
+
+    def answer(self, tag: str, key: str, payload: bytes) -> ActReply | ScoreReply:
+        actor = self.actor
+        kind, reply_type = (ActRequest, ActReply) if tag == "act" else (ScoreRequest, ScoreReply)
+        req = self.decoder(payload, kind, source=key)
+        if req is None:
+            return reply_type(self.robot, -1, None, actor.version, "malformed")
+        deadline, asked = time.monotonic() + VERSION_WAIT_S, time.monotonic()
+        if req.min_version > 0:  # lockstep: published just before the ack; realtime
+            self.poll_weights()  # (no minimum) answers first and loads them after the reply
+        while actor.version < req.min_version and time.monotonic() < deadline:
+            if self.stop.is_set():
+                break
+            time.sleep(0.0002)
+            self.poll_weights()
+            if time.monotonic() - asked > 1.0:  # a lost publication: ask the learner
+                asked = time.monotonic()
+                self.fetch_weights()
+        if actor.version < req.min_version:
+            error = f"weights version {actor.version} < requested {req.min_version}"
+            return reply_type(self.robot, req.seq, None, actor.version, error)
+        return actor.act(req) if tag == "act" else actor.score(req)
+
+
 def serve(args: Any) -> int:
     spec = resolve_run(args, "actor")
     setup_logging(args.log_level, spec.name)
@@ -121,18 +180,9 @@ def serve(args: Any) -> int:
         if args.role == "reset":
             bus.queryable(keys.score(), inbox, "score")
         beat = Beat(bus, keys, spec)
-
-        def poll_weights() -> None:
-            raw = latest()
-            if raw is not None and (msg := decoder(raw, Weights, source="weights")) is not None:
-                actor.load(msg)
-
-        def fetch_weights() -> None:  # a late joiner (or a lost publication) catches up
-            raw = bus.request(keys.weights(args.role), b"", timeout=2.0, stop=stop)
-            if raw is not None and (msg := decoder(raw, Weights, source="weights")) is not None:
-                actor.load(msg)
-
-        fetch_weights()
+        fetch = lambda: bus.request(keys.weights(args.role), b"", timeout=2.0, stop=stop)  # noqa: E731
+        server = Server(actor, args.robot, inbox, latest, fetch, decoder, stop)
+        server.fetch_weights()
         log.info("serving %s actions (weights version %d)", args.role, actor.version)
         quiet_gc()
         while not stop.is_set():
@@ -143,36 +193,7 @@ def serve(args: Any) -> int:
                 "rejected_weights": actor.rejected_weights,
             }
             beat.tick(stats)
-            poll_weights()
-            try:
-                tag, key, query = inbox.get(timeout=0.05)
-            except queue.Empty:
-                continue
-            if tag == "weights":  # taken at the top of the loop, as soon as they arrive
-                continue
-            kind, reply_type = (
-                (ActRequest, ActReply) if tag == "act" else (ScoreRequest, ScoreReply)
-            )
-            req = decoder(query.payload, kind, source=key)
-            if req is None:
-                query.reply(encode(reply_type(args.robot, -1, None, actor.version, "malformed")))
-                continue
-            deadline, asked = time.monotonic() + VERSION_WAIT_S, time.monotonic()
-            poll_weights()  # lockstep: the learner published them just before its ack
-            while actor.version < req.min_version and time.monotonic() < deadline:
-                if stop.is_set():
-                    break
-                time.sleep(0.0002)
-                poll_weights()
-                if time.monotonic() - asked > 1.0:  # a lost publication: ask the learner
-                    asked = time.monotonic()
-                    fetch_weights()
-            if actor.version < req.min_version:
-                error = f"weights version {actor.version} < requested {req.min_version}"
-                reply = reply_type(args.robot, req.seq, None, actor.version, error)
-            else:
-                reply = actor.act(req) if tag == "act" else actor.score(req)
-            query.reply(encode(reply))
+            server.step()
     finally:
         bus.close()
     log.info("stopped (%d requests served, weights version %d)", actor.served, actor.version)

@@ -19,7 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from shared.bus import Bus, Query, session_config
+from shared.bus import SHORT_QUERY_S, Bus, Query, session_config
 from shared.keys import Keys
 from shared.wire import ActReply, ActRequest, Decoder, Transitions, decode, encode
 
@@ -123,7 +123,11 @@ def test_pub_sub_block_delivers_every_message(keys):
         assert decoder.total == 0
 
 
-def test_query_answered_from_the_main_loop(keys):
+@pytest.mark.parametrize("timeout", [0.4, 2.0], ids=["short-waited-in-zenoh", "long-polled"])
+def test_query_answered_from_the_main_loop(keys, timeout):
+    # short (≤ SHORT_QUERY_S, realtime's actions): the reply channel is waited on in Zenoh;
+    # long (lockstep): a callback enqueues and the wait polls stop/give_up
+    assert (timeout <= SHORT_QUERY_S) == (timeout == 0.4)
     key = keys.act("forward")
     with peers(2) as (actor, supervisor):
         inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -139,7 +143,7 @@ def test_query_answered_from_the_main_loop(keys):
             deadline = time.monotonic() + 10.0
             while (first := ask(0, timeout=0.5)) is None:
                 assert time.monotonic() < deadline, "the queryable was never reached"
-            replies = [first] + [ask(seq) for seq in range(1, 20)]
+            replies = [first] + [ask(seq, timeout) for seq in range(1, 20)]
             return [decode(r, ActReply) for r in replies]  # type: ignore[arg-type]
 
         with ThreadPoolExecutor(1) as pool:

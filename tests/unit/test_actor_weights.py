@@ -1,16 +1,20 @@
 """The actor keeps the newest weights: ordered by (learner incarnation, version), so that a
 learner restarted from an older checkpoint is followed at once (not only once it passes the
-version the actor held), and a late copy from an earlier incarnation is ignored."""
+version the actor held), and a late copy from an earlier incarnation is ignored. Its loop
+answers a realtime query before it loads weights that came meanwhile; a lockstep one after."""
 
 from __future__ import annotations
+
+import queue
+import threading
 
 import numpy as np
 import pytest
 
-from services.actor.service import Actor
+from services.actor.service import Actor, Server
 from services.learner.learner import Learner
 from shared.service import env_dims, resolve_run, service_parser
-from shared.wire import Weights, decode
+from shared.wire import ActReply, ActRequest, Decoder, Weights, decode, encode
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -63,3 +67,52 @@ def test_refused_weights_leave_the_incarnation_unchanged():
     bad = Weights(msg.robot, msg.seq, msg.role, msg.version, tensors, msg.config_digest, 7)
     actor.load(bad)
     assert actor.rejected_weights == 1 and (actor.incarnation, actor.version) == (0, 0)
+
+
+class FakeQuery:
+    def __init__(self, payload: bytes):
+        self.payload, self.replies = payload, []
+
+    def reply(self, raw: bytes) -> None:
+        self.replies.append(decode(raw, ActReply))
+
+
+def server_with_waiting_weights(min_version: int):
+    """An actor at version 0; in its inbox a weights wake-up (version 5 waiting) and then an
+    action query asking for at least `min_version`."""
+    spec, obs_dim, act_dim = spec_and_dims("forward")
+    actor = Actor(spec, "forward", obs_dim, act_dim)
+    learner = Learner(spec, "forward", obs_dim, act_dim, "cpu", incarnation=1)
+    slot = [encode(weights_of(learner, 5))]
+    latest = lambda: slot.pop() if slot else None  # noqa: E731  (a ring of 1)
+    obs = np.zeros(obs_dim, np.float32)
+    query = FakeQuery(encode(ActRequest("r0", 1, "forward", obs, min_version)))
+    inbox: queue.Queue = queue.Queue()
+    inbox.put(("weights", "k/weights", None))
+    inbox.put(("act", "k/act", query))
+    server = Server(actor, "r0", inbox, latest, lambda: None, Decoder(), threading.Event())
+    return server, query
+
+
+def test_realtime_query_is_answered_before_waiting_weights_are_loaded():
+    server, query = server_with_waiting_weights(min_version=0)
+    server.step()  # the wake-up: a query waits behind it, so nothing is loaded yet
+    assert server.actor.version == 0
+    server.step()  # the query: answered with the weights held, then the new ones loaded
+    assert [r.version for r in query.replies] == [0] and query.replies[0].action is not None
+    assert server.actor.version == 5
+
+
+def test_lockstep_query_loads_the_weights_it_asks_for_first():
+    server, query = server_with_waiting_weights(min_version=5)
+    server.step()
+    server.step()
+    assert [r.version for r in query.replies] == [5] and query.replies[0].error is None
+
+
+def test_weights_alone_are_loaded_at_once():
+    server, _ = server_with_waiting_weights(min_version=0)
+    server.inbox.get_nowait(), server.inbox.get_nowait()
+    server.inbox.put(("weights", "k/weights", None))
+    server.step()
+    assert server.actor.version == 5
