@@ -9,7 +9,11 @@ its main loop, the way every service does (callbacks only enqueue). Measured:
 (b) one-way latency p50/p99: a ping-pong round trip of a small message, halved;
 (c) the weight push: `Weights` of each role's actor (forward = DREDQ, reset = EBSAC with its target
     critics) from before `put` until decoded in the other process (time.time_ns: one host);
-(d) `Bus.request` round trip p50/p99: ActRequest → ActReply answered by the other process's loop.
+(d) `Bus.request` round trip p50/p99: ActRequest → ActReply answered by the other process's loop,
+    with a realtime timeout (2 control periods: waited on Zenoh's reply channel) and a lockstep one
+    (a callback enqueues, the wait polls).
+`--busy K`: during (b) and (d), K processes spin at nice 10 (learners beside the robot). On a VM
+an idle vCPU sleeps and is slow to wake: with the cores kept busy the wake-ups are the guest's.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from __future__ import annotations
 import argparse
 import logging
 import multiprocessing as mp
+import os
 import queue
 import socket
 import time
@@ -25,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from shared.bus import Bus, session_config
+from shared.bus import SHORT_QUERY_S, Bus, session_config
 from shared.keys import Keys
 from shared.wire import ActReply, ActRequest, Decoder, Transitions, Weights, decode, encode
 
@@ -192,7 +197,14 @@ def bench_weights(pub, reports: queue.Queue, role: str, profile: str, reps: int)
     }
 
 
-def bench_queries(bus: Bus, key: str, n: int) -> np.ndarray:
+def spin(nice: int) -> None:
+    """A busy process (a learner's torch thread) at `nice`."""
+    os.nice(nice)
+    while True:
+        pass
+
+
+def bench_queries(bus: Bus, key: str, n: int, timeout: float) -> np.ndarray:
     obs = np.random.default_rng(1).uniform(-1, 1, OBS_DIM).astype(np.float32)
     times, first = [], encode(ActRequest(robot="r0", seq=0, role="forward", obs=obs))
     deadline = time.monotonic() + 20.0
@@ -202,7 +214,7 @@ def bench_queries(bus: Bus, key: str, n: int) -> np.ndarray:
     for seq in range(n + 20):
         raw = encode(ActRequest(robot="r0", seq=seq, role="forward", obs=obs))
         t0 = time.perf_counter_ns()
-        reply = bus.request(key, raw, timeout=2.0)
+        reply = bus.request(key, raw, timeout=timeout)
         elapsed = time.perf_counter_ns() - t0
         if reply is None or decode(reply, ActReply).seq != seq:
             raise RuntimeError(f"query {seq} got no proper reply")
@@ -231,6 +243,7 @@ def main() -> None:
     parser.add_argument("--pings", type=int, default=2_000, help="round trips in (b)")
     parser.add_argument("--weights", type=int, default=10, help="pushes per role in (c)")
     parser.add_argument("--queries", type=int, default=1_000, help="requests in (d)")
+    parser.add_argument("--busy", type=int, default=0, help="spinning processes in (b), (d)")
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args()
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(message)s")
@@ -241,6 +254,7 @@ def main() -> None:
     ready = ctx.Event()
     child = ctx.Process(target=echo, args=(endpoint, prefix, ready, logging.getLogger().level))
     bus = Bus("bench-main", session_config("peer", listen=[endpoint]))
+    hogs: list = []
     try:
         pongs = bus.subscribe(keys["pong"], control=True)
         reports = bus.subscribe(keys["report"], control=True)
@@ -255,15 +269,20 @@ def main() -> None:
         tr = bench_transitions(pubs["transitions"], reports, args.transitions, False)
         tr_raw = bench_transitions(pubs["transitions"], reports, args.transitions, True)
         enc_us, dec_us = bench_codec()
-        log.info("(b) %d ping-pongs", args.pings)
-        lat = bench_latency(pubs["ping"], pongs, args.pings)
         log.info("(c) weight pushes, profile %s", args.profile)
         weights = [bench_weights(pubs["weights"], reports, role, args.profile, args.weights)
                    for role in AGENTS]  # fmt: skip
-        log.info("(d) %d act queries", args.queries)
-        q = bench_queries(bus, keys["act"], args.queries)
+        hogs.extend(ctx.Process(target=spin, args=(10,), daemon=True) for _ in range(args.busy))
+        for hog in hogs:
+            hog.start()
+        log.info("(b) %d ping-pongs, %d busy processes", args.pings, args.busy)
+        lat = bench_latency(pubs["ping"], pongs, args.pings)
+        log.info("(d) 2 × %d act queries", args.queries)
+        queries = {t: bench_queries(bus, keys["act"], args.queries, t) for t in (0.1, 2.0)}
         pubs["stop"].put(b"stop")
     finally:
+        for hog in hogs:
+            hog.terminate()
         child.join(5.0)
         if child.is_alive():
             log.warning("the echo process did not stop: terminating it")
@@ -271,7 +290,8 @@ def main() -> None:
             child.join(5.0)
         bus.close()
 
-    print(f"\n| measure (loopback, 2 processes, profile {args.profile}) | result |")
+    busy = f", {args.busy} busy" if args.busy else ""
+    print(f"\n| measure (loopback, 2 processes{busy}, profile {args.profile}) | result |")
     print("|---|---|")
     for label, t in (("encoded per message", tr), ("pre-encoded", tr_raw)):
         ok = "✓" if t["rate"] >= 20_000 and t["received"] == t["sent"] else "✗"
@@ -286,8 +306,10 @@ def main() -> None:
         print(f"| (c) weights push, {w['role']} ({w['agent']}, {w['tensors']} tensors, "
               f"{w['mb']:.2f} MB) | put→decoded p50 {w['push']:.2f} ms (max "
               f"{w['push_max']:.2f}); encode {w['encode']:.2f} ms |")  # fmt: skip
-    print(f"| (d) ActRequest → ActReply (Bus.request) | p50 {np.percentile(q, 50):.3f} ms, "
-          f"p99 {np.percentile(q, 99):.3f} ms |")  # fmt: skip
+    for t, q in queries.items():
+        how = "realtime, reply channel" if t <= SHORT_QUERY_S else "lockstep, polled"
+        print(f"| (d) ActRequest → ActReply (Bus.request, {t:g} s: {how}) | p50 "
+              f"{np.percentile(q, 50):.3f} ms, p99 {np.percentile(q, 99):.3f} ms |")  # fmt: skip
 
 
 if __name__ == "__main__":
