@@ -197,11 +197,15 @@ def bench_weights(pub, reports: queue.Queue, role: str, profile: str, reps: int)
     }
 
 
-def spin(nice: int) -> None:
-    """A busy process (a learner's torch thread) at `nice`."""
+def spin(nice: int, niced: Any) -> None:
+    """A busy process (a learner's torch thread) at `nice`, until its parent is gone (even a
+    SIGKILLed benchmark leaves none behind)."""
+    parent = os.getppid()
     os.nice(nice)
-    while True:
-        pass
+    niced.set()
+    while os.getppid() == parent:
+        for _ in range(100_000):
+            pass
 
 
 def bench_queries(bus: Bus, key: str, n: int, timeout: float) -> np.ndarray:
@@ -272,9 +276,12 @@ def main() -> None:
         log.info("(c) weight pushes, profile %s", args.profile)
         weights = [bench_weights(pubs["weights"], reports, role, args.profile, args.weights)
                    for role in AGENTS]  # fmt: skip
-        hogs.extend(ctx.Process(target=spin, args=(10,), daemon=True) for _ in range(args.busy))
+        niced = [ctx.Event() for _ in range(args.busy)]
+        hogs.extend(ctx.Process(target=spin, args=(10, e), daemon=True) for e in niced)
         for hog in hogs:
             hog.start()
+        if not all(e.wait(60.0) for e in niced):  # (they import at nice 0 first)
+            raise TimeoutError("the busy processes did not start")
         log.info("(b) %d ping-pongs, %d busy processes", args.pings, args.busy)
         lat = bench_latency(pubs["ping"], pongs, args.pings)
         log.info("(d) 2 × %d act queries", args.queries)
@@ -283,6 +290,7 @@ def main() -> None:
     finally:
         for hog in hogs:
             hog.terminate()
+            hog.join(5.0)
         child.join(5.0)
         if child.is_alive():
             log.warning("the echo process did not stop: terminating it")

@@ -269,7 +269,8 @@ class Bus:
         self, key: str, payload: bytes, timeout: float, stop: threading.Event | None = None
     ) -> bytes | None:
         """One query round trip: the first good reply's bytes, or None (no answer in time, or
-        `stop` was set while waiting: a long lockstep wait must not delay a clean exit)."""
+        `stop` was set while waiting: a long lockstep wait must not delay a clean exit; a
+        short one, ≤ SHORT_QUERY_S, ends at its timeout and does not look at `stop`)."""
         return self.ask(key, payload, timeout).wait(stop)
 
     def ask(self, key: str, payload: bytes, timeout: float) -> Pending:

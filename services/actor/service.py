@@ -7,7 +7,8 @@ query on start fetches them from the learner for a late joiner) and acts from th
 generator. A request may ask for weights ≥ `min_version` (lockstep): it waits for them, bounded.
 Every reply carries the weights version that produced it. A realtime query (no minimum) that
 finds new weights waiting is answered first and they are loaded after it (the ~1 ms load is off
-the action's path); a lockstep one loads them first, as it always did.
+that query's path; a second query right behind it, the noisy retry's score, may still wait for
+the load); a lockstep one loads them first, as it always did.
 """
 
 from __future__ import annotations

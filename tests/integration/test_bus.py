@@ -143,6 +143,9 @@ def test_query_answered_from_the_main_loop(keys, timeout):
             deadline = time.monotonic() + 10.0
             while (first := ask(0, timeout=0.5)) is None:
                 assert time.monotonic() < deadline, "the queryable was never reached"
+            nobody = keys.act("reset")  # no queryable: only the way of waiting is looked at
+            short = supervisor.ask(nobody, b"", timeout)._channel is not None
+            assert short == (timeout <= SHORT_QUERY_S), "the wrong way of waiting"
             replies = [first] + [ask(seq, timeout) for seq in range(1, 20)]
             return [decode(r, ActReply) for r in replies]  # type: ignore[arg-type]
 
@@ -164,6 +167,17 @@ def test_query_answered_from_the_main_loop(keys, timeout):
         assert [r.seq for r in replies] == list(range(20))
         assert all(r.version == 3 and r.action[0] == np.float32(r.seq / 100) for r in replies)
         assert served >= 20
+
+
+def test_short_request_to_a_silent_queryable_gives_none(keys):
+    # the reply channel closes at the query's timeout: the wait ends, with no answer
+    with peers(2) as (a, b):
+        inbox: queue.Queue = queue.Queue()
+        a.queryable(keys.act("forward"), inbox)  # takes the queries, never answers
+        deadline = time.monotonic() + 10.0
+        while inbox.empty():
+            assert b.request(keys.act("forward"), b"", timeout=0.3) is None
+            assert time.monotonic() < deadline, "the queryable was never reached"
 
 
 def test_request_without_a_queryable_gives_none_in_time(keys):

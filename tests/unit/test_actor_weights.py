@@ -105,6 +105,7 @@ def test_realtime_query_is_answered_before_waiting_weights_are_loaded():
 
 def test_lockstep_query_loads_the_weights_it_asks_for_first():
     server, query = server_with_waiting_weights(min_version=5)
+    server.stop.set()  # the version wait gives up at once: only the load-first poll can load
     server.step()
     server.step()
     assert [r.version for r in query.replies] == [5] and query.replies[0].error is None
