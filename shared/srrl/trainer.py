@@ -189,7 +189,8 @@ class SRRLTrainer:
 def learn_step(agent, buffer: ReplayBuffer, role_steps: int, examples: ExampleBuffer | None) -> int:
     """One executed step's learning for its role (SPEC §3): L updates once past the warm-up and
     with a full batch stored; EBSAC also samples S*. Returns the updates done. The learner service
-    calls exactly this."""
+    does the same with the same two parts (`ready_to_learn` grants L, `update_once` spends each),
+    so that a shutdown can cut the L short and its checkpoint keep the rest."""
     if not ready_to_learn(agent, buffer, role_steps):
         return 0
     for _ in range(agent.config.utd):
