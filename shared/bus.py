@@ -152,31 +152,22 @@ class Pending:
     ) -> bytes | None:
         """Wakes at once on a reply; checks `stop` and `give_up` (the answerer is gone) every
         50 ms and returns None when either says so (a short query: at its timeout)."""
-        if self._channel is not None:
-            return self._wait_channel()
         while not self._finished:
-            try:
-                reply = self.replies.get(timeout=0.05)
-            except queue.Empty:
-                if (stop is not None and stop.is_set()) or (give_up is not None and give_up()):
-                    return None
-                continue
+            if self._channel is not None:
+                try:
+                    reply = self._channel.recv()  # blocks in Zenoh, GIL released
+                except zenoh.ZError:  # closed: every queryable answered, or the timeout
+                    reply = None
+            else:
+                try:
+                    reply = self.replies.get(timeout=0.05)
+                except queue.Empty:
+                    if (stop is not None and stop.is_set()) or (give_up is not None and give_up()):
+                        return None
+                    continue
             if reply is None:
                 self._finished = True
             elif reply.ok is not None:
-                self._answer, self._finished = reply.ok.payload.to_bytes(), True
-            else:
-                _log_reply_error(self.name, self.key, reply.err)
-        return self._answer
-
-    def _wait_channel(self) -> bytes | None:
-        while not self._finished:
-            try:
-                reply = self._channel.recv()  # blocks in Zenoh, GIL released
-            except zenoh.ZError:  # closed: every queryable answered, or the timeout
-                self._finished = True
-                break
-            if reply.ok is not None:
                 self._answer, self._finished = reply.ok.payload.to_bytes(), True
             else:
                 _log_reply_error(self.name, self.key, reply.err)

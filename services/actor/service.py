@@ -119,12 +119,12 @@ class Server:
         self._latest, self._fetch = latest, fetch  # () -> newest Weights bytes or None
 
     def poll_weights(self) -> None:
-        raw = self._latest()
-        if raw is not None and (msg := self.decoder(raw, Weights, source="weights")) is not None:
-            self.actor.load(msg)
+        self._load(self._latest())
 
     def fetch_weights(self) -> None:  # a late joiner (or a lost publication) catches up
-        raw = self._fetch()
+        self._load(self._fetch())
+
+    def _load(self, raw: bytes | None) -> None:
         if raw is not None and (msg := self.decoder(raw, Weights, source="weights")) is not None:
             self.actor.load(msg)
 
