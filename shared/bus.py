@@ -139,8 +139,8 @@ class Pending:
 
     def __init__(self, name: str, key: str, channel: Any = None):
         self.name, self.key = name, key
-        self.replies: queue.Queue = queue.Queue()
         self._channel = channel
+        self.replies: Any = None if channel is not None else queue.Queue()  # (the callback's)
         self._answer: bytes | None = None
         self._finished = False
 
