@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from shared.keys import Keys
+from shared.latency import Latencies
 from shared.service import (
     Beat,
     env_dims,
@@ -126,18 +127,6 @@ class SimRobot:
         return self.last_reply
 
 
-def latency_stats(ms: list[float]) -> dict[str, float]:
-    if not ms:
-        return {}
-    p50, p99 = np.percentile(ms, [50, 99])
-    return {
-        "latency_ms_p50": float(p50),
-        "latency_ms_p99": float(p99),
-        "latency_ms_max": max(ms),
-        "latency_n": len(ms),
-    }
-
-
 def main(argv: list[str] | None = None) -> int:
     p = service_parser("srrl-sim", "One robot's simulator: steps only on supervisor commands.")
     p.add_argument(
@@ -173,7 +162,7 @@ def serve(args: Any) -> int:
         quiet_gc()
         last_obs_at = None  # when the newest Observation of a step went out
         tick_at = None  # realtime: the control tick the last step was applied on
-        latency: list[float] = []  # ms from an Observation to the next step command, at the robot
+        latency = Latencies()  # ms from an Observation to the next step command, at the robot
         while not stop.is_set():
             beat.tick(
                 lambda: {
@@ -181,7 +170,7 @@ def serve(args: Any) -> int:
                     "cmd_seq": robot.last_seq,  # a restarted supervisor numbers on from here
                     "deadman": robot.deadman,
                     "dropped": decoder.total,
-                    **latency_stats(latency[-2000:]),
+                    **latency.stats_recent(),
                 }
             )
             try:
@@ -204,7 +193,7 @@ def serve(args: Any) -> int:
                 log.error("command for robot %r on robot %s's key: ignored", cmd.robot, args.robot)
                 continue
             if cmd.kind == "step" and last_obs_at is not None:
-                latency.append((time.monotonic() - last_obs_at) * 1e3)  # obs out → command in
+                latency.add((time.monotonic() - last_obs_at) * 1e3)  # obs out → command in
             if realtime and cmd.kind == "step":  # applied on the next tick of a fixed 1/dt grid
                 if tick_at is None:
                     tick_at = time.monotonic()
@@ -237,7 +226,7 @@ def serve(args: Any) -> int:
                 "steps": robot.steps,
                 "deadman": robot.deadman,
                 "pacing": spec.pacing,
-                "commands_latency_ms": latency_stats(latency),
+                "commands_latency_ms": latency.stats(),
                 "dropped": decoder.total,
             }
             args.out.mkdir(parents=True, exist_ok=True)
