@@ -1,24 +1,29 @@
 """Faults in realtime: how fast the robot is stopped, and how fast the run goes on by itself.
 
 Run: `python benchmarks/faults.py [--out DIR] [--gap 20]`.
-`srrl up --pacing realtime --profile small --auto-ack`, then, `--gap` seconds apart, SIGKILL:
-the active actor, the sim (the robot's driver), the forward learner, the supervisor; `srrl up`
-restarts each. A passive Zenoh peer on the run's mesh (services.py's Tap) timestamps every robot
-command; the kill is timed on the same clock. Per fault, printed:
+`srrl up --pacing realtime --profile small --auto-ack`, then SIGKILL, each after `--gap` seconds
+of steady running (and the recovery from the one before): the active actor, the sim (the robot's
+driver), the forward learner, the supervisor; `srrl up` restarts each. A passive Zenoh peer on
+the run's mesh (services.py's Tap) timestamps every robot command and observation; the kill is
+timed on the same clock. Per fault, printed:
 - the robot stopped: for the actor, the first `hold` command after the kill (the supervisor's
-  request found no answer within 2 control periods); for the supervisor, the robot's own deadman
-  (no command within 2 periods of the last one); the sim's own stop is its death;
-- the largest gap between two commands (of any kind: each feeds the robot's deadman) from 5 s
-  before the kill to 15 s after it: the outage; a learner's kill must not show one (in realtime
-  the robot does not wait for a learner);
-- back: the first step command after the kill (the restarted process started, reconnected, and
-  the supervisor found every process needed alive again).
-Then `srrl inspect` over the whole run (lost or duplicated transitions) and the sim's deadman count.
+  request found no answer within 2 control periods); for the supervisor, when the robot's own
+  deadman was due (2 periods after the observation of its last step; the sim wakes for it); the
+  sim's own stop is its death;
+- the outage: the largest gap between two commands (of any kind: each feeds the robot's
+  deadman) from 5 s before the kill to the next fault; a learner's kill must show none (in
+  realtime the robot does not wait for a learner);
+- back: the first step command after the outage, counted from the kill (the restarted process
+  started and reconnected, and the supervisor found every process it needs alive again).
+Then `srrl inspect` over the whole run (lost or duplicated transitions) and the sim's deadman
+firings (one per deadline without a command: a 7 s outage makes ~70). Exit 1 if a fault did
+not show what it must.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import json
 import os
@@ -32,12 +37,13 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.services import Tap, _supervisor_endpoint, fetch_status, free_port, srrl_command
+from benchmarks.soak import children_of
 
 DT = 0.05  # the charging bay's control period (20 Hz)
 FAULTS = ("actor", "sim", "learner-forward", "supervisor")
 HEAD = (
-    "| SIGKILL of | robot stopped after the kill | largest gap between commands (kill − 5 s"
-    " … + 15 s) | first step after the kill (after the stop) |\n|---|---:|---:|---:|"
+    "| SIGKILL of | robot stopped after the kill | largest gap between commands | first step"
+    " after the outage, from the kill |\n|---|---:|---:|---:|"
 )
 
 
@@ -68,34 +74,68 @@ def wait_status(url: str, ok: Any, timeout: float) -> dict[str, Any]:
     raise TimeoutError(f"no fitting /api/status in {timeout:.0f} s")
 
 
-def commands(tap: Tap) -> list[tuple[float, str, int]]:
-    """(arrival time, kind, seq) of each command's first send, in arrival order."""
-    from shared.wire import Command, Decoder
+def tapped(tap: Tap) -> tuple[list[tuple[float, str, int]], dict[int, float]]:
+    """(arrival time, kind, seq) of each command's first send, in arrival order; and the
+    arrival time of each step's Observation by seq."""
+    from shared.wire import Command, Decoder, Observation
 
-    decoder, seen, out = Decoder(), set(), []
+    decoder, seen, cmds, obs = Decoder(), set(), [], {}
     for t, tag, raw in list(tap.inbox.items):
         if tag == "cmd" and (m := decoder(raw, Command)) is not None and m.seq not in seen:
             seen.add(m.seq)
-            out.append((t, m.kind, m.seq))
-    return out
+            cmds.append((t, m.kind, m.seq))
+        elif tag == "obs" and (o := decoder(raw, Observation)) is not None and o.kind == "step":
+            obs.setdefault(o.seq, t)
+    return cmds, obs
 
 
-def analyse(cmds: list, fault: str, t_kill: float, t_next: float) -> dict[str, Any]:
-    before = [t for t, kind, _ in cmds if kind == "step" and t < t_kill]
-    steps = [t for t, kind, _ in cmds if kind == "step" and t_kill <= t < t_next]
-    holds = [t for t, kind, _ in cmds if kind == "hold" and t_kill <= t < t_next]
-    row: dict[str, Any] = {"fault": fault, "stopped_ms": None}
-    if fault == "actor" and holds:
-        row["stopped_ms"] = (holds[0] - t_kill) * 1e3
-        steps = [t for t in steps if t > holds[0]]  # (the step of an action asked for before)
-    elif fault == "supervisor" and before:
-        row["stopped_ms"] = (before[-1] + 2 * DT - t_kill) * 1e3  # the robot's deadman
-    every = [t for t, _, _ in cmds]  # any command (a hold, a hard reset's) feeds the deadman
-    around = [t for t in every if t_kill - 5 <= t <= t_kill + 15]
-    gaps = [b - a for a, b in itertools.pairwise(around)]
-    row["max_step_gap_ms"] = max(gaps) * 1e3 if gaps else None
-    row["back_s"] = steps[0] - t_kill if steps else None
+def analyse(cmds: list, obs: dict, fault: str, t_kill: float, t_next: float) -> dict[str, Any]:
+    """The outage is the largest gap between two commands of any kind (each feeds the robot's
+    deadman) from 5 s before the kill to the next fault; "back" is the first step after it."""
+    times = [t for t, _, _ in cmds if t_kill - 5 <= t < t_next]
+    gaps = [(b - a, a, b) for a, b in itertools.pairwise(times)]
+    if times and times[-1] < t_next < float("inf"):
+        gaps.append((t_next - times[-1], times[-1], t_next))  # nothing came back before it
+    gap, start, end = max(gaps) if gaps else (0.0, t_kill, t_kill)
+    row: dict[str, Any] = {"fault": fault, "stopped_ms": None, "gap_ms": gap * 1e3}
+    stopped = gap > 2 * DT
+    back = next((t for t, kind, _ in cmds if kind == "step" and end <= t < t_next), None)
+    row["back_s"] = back - t_kill if stopped and back is not None else None
+    row["stopped"] = stopped
+    if fault == "actor":
+        hold = next((t for t, kind, _ in cmds if kind == "hold" and t >= t_kill), None)
+        row["stopped_ms"] = None if hold is None else (hold - t_kill) * 1e3
+    elif fault == "supervisor":  # the robot's deadman: due 2 periods after its last observation
+        last = [seq for t, kind, seq in cmds if kind == "step" and t <= start]
+        if last and last[-1] in obs:
+            row["stopped_ms"] = (obs[last[-1]] + 2 * DT - t_kill) * 1e3
     return row
+
+
+def ok(row: dict[str, Any]) -> bool:
+    """What each fault must show: a learner's no stop; the others a stop and a return."""
+    if row["fault"] == "learner-forward":
+        return not row["stopped"]
+    return row["back_s"] is not None and (row["fault"] != "actor" or row["stopped_ms"] is not None)
+
+
+def stop_all(proc: subprocess.Popen) -> int | None:
+    """SIGTERM `srrl up` (it stops its children); anything left after 30 s is SIGKILLed (the
+    children run in their own sessions: found while `srrl up` lives)."""
+    kids = children_of(proc.pid) if proc.poll() is None else {}
+    rc = None
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            rc = proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    else:
+        rc = proc.returncode
+    for pid in kids:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    return rc
 
 
 def main() -> int:
@@ -112,7 +152,7 @@ def main() -> int:
     print("faults:", " ".join(cmd), flush=True)
     log = open(out.parent / "up.log", "w")  # noqa: SIM115 (open until the run ends)
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-    tap, kills = None, []
+    tap, kills, cmds, obs, rc, status = None, [], [], {}, None, {}
     try:
         wait_status(url, lambda s: s.get("steps", 0) >= 100, 240)
         endpoint = _supervisor_endpoint(out)
@@ -120,10 +160,10 @@ def main() -> int:
             raise RuntimeError("the supervisor's endpoint was not found")
         tap = Tap(endpoint)
         for fault in FAULTS:
-            status = wait_status(url, lambda s: s.get("mode") in ("forward", "reset"), 120)
+            wait_status(url, lambda s: s.get("mode") in ("forward", "reset"), 120)
             time.sleep(args.gap)
+            status = wait_status(url, lambda s: s.get("mode") in ("forward", "reset"), 120)
             if fault == "actor":
-                status = wait_status(url, lambda s: s.get("mode") in ("forward", "reset"), 120)
                 pid = pid_of(out, "actor", status["mode"])
             elif fault == "learner-forward":
                 pid = pid_of(out, "learner", "forward")
@@ -138,28 +178,31 @@ def main() -> int:
             wait_status(url, lambda s, n=steps: s.get("steps", 0) >= n + 100, 180)
         time.sleep(2.0)
         status = fetch_status(url) or {}
-        proc.send_signal(signal.SIGTERM)
-        rc = proc.wait(timeout=30)
     finally:
         if tap is not None:
-            cmds = commands(tap)
-            tap.close()
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+            try:
+                cmds, obs = tapped(tap)
+            finally:
+                tap.close()
+        rc = stop_all(proc)
         log.close()
     ends = [t for _, t in kills[1:]] + [float("inf")]
-    rows = [analyse(cmds, f, t, end) for (f, t), end in zip(kills, ends, strict=True)]
+    rows = [analyse(cmds, obs, f, t, end) for (f, t), end in zip(kills, ends, strict=True)]
     print(f"\nsrrl up: exit {rc}; run {out}; {len(cmds)} commands tapped\n")
     print(HEAD)
     for r in rows:
         stopped = r.get("stopped_ms")
         how = "—" if stopped is None else f"{stopped:.0f} ms"
         if r["fault"] == "supervisor" and stopped is not None:
-            how += " (deadman)"
-        gap, back = r["max_step_gap_ms"], r["back_s"]
-        gap = "—" if gap is None else f"{gap:.0f} ms"
-        back = "—" if back is None else f"{back:.1f} s"
-        print(f"| {r['fault']} | {how} | {gap} | {back} |")
+            how += " (its deadman due)"
+        back = (
+            "no stop"
+            if not r["stopped"]
+            else "—"
+            if r["back_s"] is None
+            else f"{r['back_s']:.1f} s"
+        )
+        print(f"| {r['fault']} | {how} | {r['gap_ms']:.0f} ms | {back} |")
     inspect = subprocess.run(
         [*srrl_command(), "inspect", str(out), "--json"], capture_output=True, text=True
     )
@@ -170,10 +213,12 @@ def main() -> int:
             f"missing {v['missing']}, duplicates {v['duplicates']}"
         )
     print(
-        f"inspect exit {inspect.returncode}; robot deadman count (this sim process): "
+        f"inspect exit {inspect.returncode}; deadman firings (this sim process, since its "
+        "restart; one per 100 ms without a command): "
         f"{status.get('deadman')}; steps {status.get('steps')}"
     )
-    return 0 if rc == 0 and inspect.returncode == 0 else 1
+    good = rc == 0 and inspect.returncode == 0 and all(ok(r) for r in rows)
+    return 0 if good else 1
 
 
 if __name__ == "__main__":

@@ -3,11 +3,13 @@
 A run on a robot lasts days: 20 Hz is 1.7 million samples a day, and a list of them grows by
 ~55 MB a day (a Python float is 24 bytes, its slot 8). `Latencies` keeps the newest `recent`
 samples exactly (the live status: percentiles of the last 2 000) and the whole run as counts in
-bins of `BIN_MS`, with its exact count and maximum: the run's p50/p99 to within one bin. Pure.
+bins of `BIN_MS`, with its exact count and maximum: the run's p50/p99 as np.percentile's, with
+each order statistic known to within half a bin. Pure.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -20,7 +22,7 @@ class Latencies:
     def __init__(self, recent: int = 2000):
         self.recent: deque[float] = deque(maxlen=recent)
         self.counts = np.zeros(int(TOP_MS / BIN_MS) + 1, np.int64)
-        self.n, self.max = 0, 0.0
+        self.n, self.max = 0, -math.inf
 
     def add(self, ms: float) -> None:
         self.recent.append(ms)
@@ -35,14 +37,20 @@ class Latencies:
         return _stats(np.percentile(self.recent, [50, 99]), max(self.recent), len(self.recent))
 
     def stats(self) -> dict[str, float]:
-        """The whole run: p50/p99 as the middle of the bin that holds them (clipped to the
-        exact max), the exact max and count."""
+        """The whole run: p50/p99 as np.percentile's (linear between the two order statistics
+        around the rank), each order statistic read as the middle of its bin, so within half a
+        bin of the exact value (percentiles above TOP_MS read as TOP_MS; clipped to the max);
+        the exact max and count."""
         if not self.n:
             return {}
         cum = np.cumsum(self.counts)
-        ranks = [q * (self.n - 1) for q in (0.5, 0.99)]  # np.percentile's order statistics
-        bins = np.searchsorted(cum, np.floor(ranks) + 1)
-        return _stats(np.minimum((bins + 0.5) * BIN_MS, self.max), self.max, self.n)
+        ranks = np.array([0.5, 0.99]) * (self.n - 1)
+        lo = np.floor(ranks)
+        below = np.searchsorted(cum, lo + 1)  # the bins of order statistics lo and lo + 1
+        above = np.searchsorted(cum, np.minimum(lo + 2, self.n))
+        mid = lambda b: (b + 0.5) * BIN_MS  # noqa: E731
+        p = mid(below) + (ranks - lo) * (mid(above) - mid(below))
+        return _stats(np.minimum(p, self.max), self.max, self.n)
 
 
 def _stats(p: np.ndarray, top: float, n: int) -> dict[str, float]:

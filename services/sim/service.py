@@ -173,8 +173,11 @@ def serve(args: Any) -> int:
                     **latency.stats_recent(),
                 }
             )
+            wait = 0.1  # realtime, driving: wake at the deadline itself, not up to 0.1 s after
+            if realtime and last_obs_at is not None:
+                wait = min(max(last_obs_at + deadline - time.monotonic(), 0.0) + 1e-4, 0.1)
             try:
-                _, key, raw = inbox.get(timeout=min(deadline, 0.1) if realtime else 0.1)
+                _, key, raw = inbox.get(timeout=wait)
             except queue.Empty:
                 late = last_obs_at is not None and time.monotonic() - last_obs_at > deadline
                 if realtime and late and robot.obs is not None:

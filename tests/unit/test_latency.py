@@ -34,6 +34,15 @@ def test_memory_does_not_grow_with_the_run():
     assert len(lat.recent) == 100 and lat.counts.nbytes == size and lat.n == 20_000
 
 
+def test_sparse_samples_interpolate_as_numpy():
+    lat = Latencies()
+    for ms in (1.0, 100.0):
+        lat.add(ms)
+    s, exact = lat.stats(), np.percentile([1.0, 100.0], [50, 99])
+    assert abs(s["latency_ms_p50"] - exact[0]) <= BIN_MS / 2 + 1e-9
+    assert abs(s["latency_ms_p99"] - exact[1]) <= BIN_MS / 2 + 1e-9
+
+
 def test_empty_and_one_sample():
     lat = Latencies()
     assert lat.stats() == {} and lat.stats_recent() == {}
