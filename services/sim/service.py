@@ -153,6 +153,7 @@ def serve(args: Any) -> int:
     realtime, deadline = spec.pacing == "realtime", args.deadline_periods * dt
     keys, stop, decoder = Keys(args.robot, args.prefix), install_stop(), Decoder()
     robot = SimRobot(args.robot, env, amap)
+    latency = Latencies()  # ms from an Observation to the next step command, at the robot
     bus = open_bus(args, spec.name, keys)
     try:
         inbox = bus.subscribe(keys.cmd(), control=True)
@@ -162,7 +163,6 @@ def serve(args: Any) -> int:
         quiet_gc()
         last_obs_at = None  # when the newest Observation of a step went out
         tick_at = None  # realtime: the control tick the last step was applied on
-        latency = Latencies()  # ms from an Observation to the next step command, at the robot
         while not stop.is_set():
             beat.tick(
                 lambda: {
