@@ -18,9 +18,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from services.learner.learner import Learner
-from services.learner.service import service_parser
-from shared import checkpoint
-from shared.service import env_dims, resolve_run
+from shared.runtime.flags import service_parser, spec_of
+from shared.runtime.service import env_dims
+from shared.storage import checkpoint
 
 
 def main() -> int:
@@ -30,9 +30,9 @@ def main() -> int:
     p.add_argument("--dir", type=Path, default=None, help="where to write (a temporary folder)")
     args = p.parse_args()
     flags = ["--role", args.role, "--profile", "paper", "--pacing", "realtime"]
-    spec = resolve_run(service_parser("b", "b", role=True).parse_args(flags), "learner")
-    obs_dim, act_dim, _, env = env_dims(spec.run)
-    env.close()
+    spec = spec_of(service_parser("b", "b", role=True).parse_args(flags), "learner")
+    dims = env_dims(spec.run)
+    obs_dim, act_dim = dims.obs_dim, dims.act_dim
     learner = Learner(spec, args.role, obs_dim, act_dim, "cpu")
     rng = np.random.default_rng(0)
     chunk = rng.uniform(-1, 1, (1000, obs_dim)).astype(np.float32)

@@ -77,7 +77,7 @@ def wait_status(url: str, ok: Any, timeout: float) -> dict[str, Any]:
 def tapped(tap: Tap) -> tuple[list[tuple[float, str, int]], dict[int, float]]:
     """(arrival time, kind, seq) of each command's first send, in arrival order; and the
     arrival time of each step's Observation by seq."""
-    from shared.wire import Command, Decoder, Observation
+    from shared.transport.messages import Command, Decoder, Observation
 
     decoder, seen, cmds, obs = Decoder(), set(), [], {}
     for t, tag, raw in list(tap.inbox.items):

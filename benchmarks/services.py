@@ -41,15 +41,16 @@ import platform
 import re
 import resource
 import shlex
-import socket
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-import urllib.request
 from pathlib import Path
 from typing import Any
+
+from shared.runtime.net import fetch_json as fetch_status
+from shared.runtime.net import free_port
 
 NO_WARMUP_END = 10**9  # warm-ups longer than any run: no updates at all
 
@@ -60,12 +61,6 @@ def srrl_command() -> list[str]:
     if exe.exists():
         return [str(exe)]
     return [sys.executable, "-c", "import sys; from shared.cli import main; sys.exit(main())"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _busy_seconds() -> float:
@@ -308,14 +303,6 @@ def _log_problems(logs: Path) -> dict[str, list[str]]:
     return found
 
 
-def fetch_status(url: str) -> dict[str, Any] | None:
-    try:
-        with urllib.request.urlopen(url, timeout=1.0) as response:
-            return json.loads(response.read())
-    except (OSError, ValueError):
-        return None
-
-
 def _supervisor_endpoint(out: Path) -> str | None:
     """The supervisor's pinned loopback endpoint (its --listen), read from its command line."""
     for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
@@ -422,8 +409,8 @@ class Tap:
     """A passive Zenoh peer on the run's mesh: commands, observations and weights, timestamped."""
 
     def __init__(self, endpoint: str, robot: str = "r0", prefix: str = "srrl"):
-        from shared.bus import Bus, session_config
-        from shared.keys import Keys
+        from shared.transport.bus import Bus, session_config
+        from shared.transport.keys import Keys
 
         keys = Keys(robot, prefix)
         config = session_config("peer", listen=["tcp/127.0.0.1:0"], connect=[endpoint])
@@ -439,7 +426,7 @@ class Tap:
     def segments(self) -> dict[str, Any]:
         """Per executed step: the robot (step command → its observation), the updates
         (observation → first weights out, on steps with updates) and the rest (→ next command)."""
-        from shared.wire import Command, Decoder, Observation
+        from shared.transport.messages import Command, Decoder, Observation
 
         decoder, cmds, obs, weights = Decoder(), {}, {}, []
         for t, tag, raw in list(self.inbox.items):
@@ -477,7 +464,7 @@ class Tap:
 # --- the in-process trainer, profiled (a hidden mode of this script) -----------------------------
 def profiled_train(argv: list[str]) -> int:
     """`srrl train argv…` with the in-process backend's calls timed; writes OUT/profile.json."""
-    import shared.srrl.trainer as trainer
+    import shared.train.srrl as trainer
     from shared.cli import main as cli_main
 
     totals: dict[str, list[float]] = {}

@@ -30,9 +30,17 @@ from typing import Any
 
 import numpy as np
 
-from shared.bus import SHORT_QUERY_S, Bus, session_config
-from shared.keys import Keys
-from shared.wire import ActReply, ActRequest, Decoder, Transitions, Weights, decode, encode
+from shared.transport.bus import SHORT_QUERY_S, Bus, session_config
+from shared.transport.keys import Keys
+from shared.transport.messages import (
+    ActReply,
+    ActRequest,
+    Decoder,
+    Transitions,
+    Weights,
+    decode,
+    encode,
+)
 
 log = logging.getLogger("transport")
 OBS_DIM, ACT_DIM = 302, 2

@@ -13,10 +13,10 @@ from __future__ import annotations
 from typing import Any
 
 from shared.rl.agents import make_agent
+from shared.rl.learning import ready_to_learn, update_once
 from shared.rl.replay import ExampleBuffer, ReplayBuffer
-from shared.srrl.loop import run_seeds
-from shared.srrl.trainer import ready_to_learn, update_once
-from shared.wire import Examples, LearnerAck, Transitions, Weights, encode
+from shared.srrl.wiring import run_seeds
+from shared.transport.messages import Examples, LearnerAck, Transitions, Weights, encode
 
 COUNTS = ("received", "duplicates", "missing", "gaps")
 STATE_VERSION = 1  # of Learner.state_dict (inside the checkpoint file's own format version)
@@ -176,28 +176,28 @@ class Learner:
         arrays = self.agent.policy_arrays(with_critic_target=self.role == "reset")
         return encode(
             Weights(
-                robot,
-                self.version,
-                self.role,
-                self.version,
-                arrays,
-                self.spec.digest,
-                self.incarnation,
+                robot=robot,
+                seq=self.version,
+                role=self.role,
+                version=self.version,
+                tensors=arrays,
+                config_digest=self.spec.digest,
+                incarnation=self.incarnation,
             )
         )
 
     def ack(self, robot: str, seq: int, error: str | None = None) -> bytes:
         return encode(
             LearnerAck(
-                robot,
-                seq,
-                self.role,
-                self.version,
-                self.version,
-                len(self.buffer),
-                error,
-                self.last_seq.get(robot, 0),
-                self.confirmable(robot),
+                robot=robot,
+                seq=seq,
+                role=self.role,
+                updates=self.version,
+                weights_version=self.version,
+                replay_size=len(self.buffer),
+                error=error,
+                last_seq=self.last_seq.get(robot, 0),
+                checkpoint_seq=self.confirmable(robot),
             )
         )
 

@@ -4,27 +4,29 @@ Before each decision: a Stop holds the robot until an operator resumes; a hard r
 the machine (role HOLD) holds it until the operator acknowledges (or at once with --auto-ack) —
 only then does the loop ask the robot for its state and go on from it. While held, no action is
 asked for and no step is sent: nothing moves, whatever an actor would send. No answer from an
-actor holds the robot too (fail safe), and the next period asks again.
+actor or the robot holds the robot too (fail safe) until every process it needs is back.
+After each decision the status board, the latency histogram and the heartbeat are brought up to
+date; while the robot is held, the transitions due go out too (realtime; when it drives they go
+out behind each step command).
 """
 
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from typing import Any
 
 import numpy as np
 
+from shared.srrl import Role
 from shared.srrl.loop import SRRLLoop
-from shared.srrl.machine import Role
-from shared.srrl.run import StepLines
-from shared.wire import Decoder
+from shared.storage.metrics import StepLines
 
 from .backend import NoReply, RemoteBackend, Stopped
-from .metrics import Metrics
 from .operator import Operator
-from .status import StatusBoard
+from .peers import Peers
+from .web.metrics import Metrics
+from .web.view import StatusBoard
 
 log = logging.getLogger("srrl.supervisor")
 PUBLISH_S = 0.1  # the board's counters and percentiles: at most 10 times a second
@@ -35,28 +37,22 @@ class Control:
         self,
         loop: SRRLLoop,
         backend: RemoteBackend,
+        peers: Peers,
         board: StatusBoard,
         op: Operator,
         beat: Any,
         lines: StepLines,
         prom: Metrics,
-        decoders: tuple[Decoder, ...],
-        stop: threading.Event,
+        decoders: tuple[Any, ...],
+        stop: Any,
         snaps: Any,
     ):
-        self.loop, self.backend, self.board, self.op = loop, backend, board, op
-        self.beat, self.lines, self.prom, self.decoders, self.stop = (
-            beat,
-            lines,
-            prom,
-            decoders,
-            stop,
-        )
+        self.loop, self.backend, self.robot = loop, backend, backend.robot
+        self.peers, self.board, self.op, self.beat, self.lines = peers, board, op, beat, lines
+        self.prom, self.decoders, self.stop, self.snaps = prom, decoders, stop, snaps
         self._latency_seen = 0
         self._published_at = 0.0
-        self.snaps = snaps  # the supervisor's checkpoint (snapshot.py)
         self._hard_resets_seen = len(op.resets)  # entries created (after a restart: the audit's)
-        backend.may_move = lambda: op.stopped is None  # checked before every step command
 
     def run(self, max_steps: int) -> None:
         loop, c = self.loop, self.loop.machine.counters
@@ -64,8 +60,8 @@ class Control:
             stopped = self.op.stopped
             if stopped is not None:
                 log.info("stopped by %s: %s", stopped["by"], stopped["reason"])
-                held = self.backend.hold()
-                if not self.op.wait_released(None, self.stop, self.publish):
+                held = self.robot.hold()
+                if not self.op.wait_released(None, self.stop, self.while_held):
                     break
                 self.resume_from(held)
                 log.info("resumed")
@@ -77,13 +73,13 @@ class Control:
                 loop.step()
             except NoReply as err:  # fail safe: stop the robot, ask again next period
                 log.warning("%s: holding the robot", err)
-                self.resume_from(self.backend.hold())
+                self.resume_from(self.robot.hold())
                 if not self._wait_back():
                     break
             except Stopped:
                 break
             if loop.steps != before:
-                self.lines.after_step(loop.steps, self.board.total_updates(), max_steps)
+                self.lines.after_step(loop.steps, self.peers.total_updates(), max_steps)
                 self.board.record(loop.steps, c.snapshot)  # called only when a point is due
                 self.snaps.tick()
             self.publish()
@@ -99,22 +95,22 @@ class Control:
             if not said:
                 log.warning("holding the robot until %s are back", ", ".join(missing))
                 said = True
-            self.publish()
+            self.while_held()
             if self.stop.wait(0.1):
                 return False
         if said:
             log.info("every process is back: going on")
-        if self.backend.robot_restarted():  # (it may be back before its absence was seen)
+        if self.robot.restarted():  # (it may be back before its absence was seen)
             log.warning("the robot's driver was restarted: starting it again")
-            self.resume_from(self.backend.restart_robot())
+            self.resume_from(self.robot.restart())
         elif said:
-            self.resume_from(self.backend.hold())  # its state now (it may have moved)
+            self.resume_from(self.robot.hold())  # its state now (it may have moved)
         return True
 
     def _needed_missing(self) -> list[str]:
         """Who is needed and not alive; in realtime the robot does not wait for a learner."""
-        missing = self.board.missing()
-        if self.board.pacing == "realtime":
+        missing = self.peers.missing()
+        if not self.backend.lockstep:
             missing = [n for n in missing if not n.startswith("learner-")]
         return missing
 
@@ -138,19 +134,19 @@ class Control:
             cause = next(e[1] for e in reversed(c.log) if e[0] == "hard_reset")
             # Stop the robot first (held, it stands: its deadman does not run while the state
             # is written), then HOLD on disk before the request: a restart cannot skip the human.
-            held = self.backend.hold() is not None
+            held = self.robot.hold() is not None
             self.snaps.now()
             hr = self.op.request_hard_reset(cause, self.loop.steps)
         if hr.state != "done":
             if not held:
-                self.backend.hold()
+                self.robot.hold()
             log.warning(
                 "hard reset %s (%s) requested: the robot is held until an operator acknowledges it",
                 hr.id,
                 cause,
             )
         self.publish(force=True)
-        if not self.op.wait_released(hr, self.stop, self.publish):
+        if not self.op.wait_released(hr, self.stop, self.while_held):
             return False
         self.lines.metrics.write(
             "hard_reset",
@@ -163,28 +159,34 @@ class Control:
         )
         return True
 
+    def while_held(self) -> None:
+        """Every 50-100 ms while the robot is held: what a step would have done meanwhile —
+        the transitions due go out (realtime), the status and the heartbeat are brought up."""
+        self.backend.feed.publish_due()
+        self.publish()
+
     def publish(self, force: bool = False) -> None:
-        """The status board, the latency histogram and the heartbeat, after every decision:
+        """After every decision: the status board, the latency histogram and the heartbeat —
         steps and mode at once, the rest (counters, percentiles) at most 10 times a second."""
-        loop, b, c = self.loop, self.backend, self.loop.machine.counters
-        fresh = min(b.latency_total - self._latency_seen, len(b.latency_ms))
-        for ms in b.latency_ms[len(b.latency_ms) - fresh :]:
+        loop, b, robot, c = self.loop, self.backend, self.robot, self.loop.machine.counters
+        fresh = min(robot.latency_total - self._latency_seen, len(robot.latency_ms))
+        for ms in robot.latency_ms[len(robot.latency_ms) - fresh :]:
             self.prom.latency.observe(ms / 1e3)
-        self._latency_seen = b.latency_total
+        self._latency_seen = robot.latency_total
         self.board.update_loop(steps=loop.steps, mode=loop.machine.role.value)
         now = time.monotonic()
         if not force and now - self._published_at < PUBLISH_S:
             return
         self._published_at = now
-        lat = b.latency_ms[-1000:]
+        lat = robot.latency_ms[-1000:]
         p50, p99 = np.percentile(lat, [50, 99]) if lat else (None, None)
         self.board.update_loop(
             hard_resets=c.hard_resets,
             hard_resets_by_cause=dict(c.hard_resets_by_cause),
             counters=c.snapshot(),
             missed_replies=b.missed,
-            unsent_transitions=b.unsent_transitions,
-            deadman=b.deadman,
+            unsent_transitions=b.feed.unsent(),
+            deadman=robot.deadman,
             checkpoint_failures=self.snaps.failures,
             latency_ms_p50=None if p50 is None else float(p50),
             latency_ms_p99=None if p99 is None else float(p99),

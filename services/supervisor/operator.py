@@ -1,7 +1,8 @@
-"""The operator's side of the supervisor: hard resets waiting for a person, stop and resume, the
-operator tokens and the append-only audit log (SPEC §5).
+"""The operator's side of the supervisor: hard resets waiting for a person, stop and resume, and
+the append-only audit log (SPEC §5). The tokens that authenticate an operator: shared/config/
+operators.py; the HTTP side: web/.
 
-    op = Operator(robot, tokens, audit, auto_ack=False)
+    op = Operator(robot, audit, auto_ack=False)
     hr = op.request_hard_reset("forward_violation", step)   # the control loop, on HOLD
     op.wait_released(stop, tick)                            # returns once acked and not stopped
     op.ack(hr.id, "alice")                                  # the HTTP API, with a valid token
@@ -13,7 +14,6 @@ The clock is passed in (`clock`, `wall`), so tests drive time themselves.
 from __future__ import annotations
 
 import dataclasses
-import hmac
 import json
 import logging
 import os
@@ -25,57 +25,6 @@ from pathlib import Path
 from typing import Any
 
 log = logging.getLogger("srrl.supervisor")
-
-TOKEN_ENV = "SRRL_OPERATOR_TOKEN"
-MIN_TOKEN_LEN = 16
-AUDIT_FILE = "audit.jsonl"
-
-
-class Tokens:
-    """name → token; `who(header)` compares a Bearer token to each in constant time."""
-
-    def __init__(self, tokens: dict[str, str]):
-        for name, token in tokens.items():
-            if len(token) < MIN_TOKEN_LEN:
-                raise ValueError(
-                    f"operator token {name!r} is too short: use at least {MIN_TOKEN_LEN} "
-                    "characters (e.g. `python -c 'import secrets; print(secrets.token_urlsafe())'`)"
-                )
-        self._tokens = dict(tokens)
-
-    @classmethod
-    def load(cls, token_file: Path | None) -> Tokens:
-        """From --token-file (lines `name:token`, or one bare token) and/or SRRL_OPERATOR_TOKEN."""
-        tokens: dict[str, str] = {}
-        if token_file is not None:
-            try:
-                text = Path(token_file).read_text()
-            except OSError as err:
-                raise ValueError(f"cannot read --token-file {token_file}: {err}") from None
-            for n, line in enumerate(text.splitlines(), 1):
-                line = line.strip()
-                if not line or line.startswith("#"):
-                    continue
-                name, sep, token = line.partition(":")
-                name, token = (name.strip(), token.strip()) if sep else (f"token-{n}", name)
-                tokens[name] = token
-        if os.environ.get(TOKEN_ENV):
-            tokens.setdefault("operator", os.environ[TOKEN_ENV])
-        return cls(tokens)
-
-    def __bool__(self) -> bool:
-        return bool(self._tokens)
-
-    def who(self, authorization: str | None) -> str | None:
-        """The name of the token in an `Authorization: Bearer <token>` header, or None."""
-        if not authorization or not authorization.startswith("Bearer "):
-            return None
-        given = authorization[len("Bearer ") :].strip().encode()
-        found = None
-        for name, token in self._tokens.items():  # no early exit: constant time over tokens
-            if hmac.compare_digest(given, token.encode()):
-                found = name
-        return found
 
 
 class AuditLog:
@@ -136,19 +85,12 @@ class Operator:
     def __init__(
         self,
         robot: str,
-        tokens: Tokens,
         audit: AuditLog,
         auto_ack: bool,
         clock: Callable[[], float] = time.monotonic,
         wall: Callable[[], float] = time.time,
     ):
-        if not auto_ack and not tokens:
-            raise ValueError(
-                "no operator token: hard resets need one to be acknowledged. Set "
-                f"{TOKEN_ENV}=<secret> (≥ {MIN_TOKEN_LEN} characters) or pass --token-file FILE "
-                "(lines name:token); in simulation pass --auto-ack instead"
-            )
-        self.robot, self.tokens, self.audit, self.auto_ack = robot, tokens, audit, auto_ack
+        self.robot, self.audit, self.auto_ack = robot, audit, auto_ack
         self.clock, self.wall = clock, wall
         self._cond = threading.Condition()
         self.resets: dict[str, HardReset] = {}

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 from PIL import Image, ImageDraw
 
-if TYPE_CHECKING:
-    from .charging_bay import ChargingBayEnv
-    from .config import EnvConfig
+from .config import EnvConfig
 
 SCALE = 24.0  # pixels per metre
 MARGIN = 12  # pixels around the world on every side
@@ -27,6 +25,18 @@ ECHO = (255, 0, 0)
 WALL_PX = 3
 MARKING_PX = 2
 ECHO_HALF_PX = 1  # echo dots are (2·half + 1) px squares
+
+
+class Scene(Protocol):
+    """What is drawn: the charging-bay env (`ChargingBayEnv`) has these, and so may a recording."""
+
+    cfg: EnvConfig
+    state: Any  # PlatformState (x, y, theta, …), None before the first reset
+    distances: np.ndarray  # the last scan, metres; < 0: no echo
+    lidar: Any  # .angles: each ray's angle in the platform frame
+    bay_x: float
+    target_pose: tuple[float, float, float]
+    world: Any  # .walls: (x0, y0, x1, y1) rows
 
 
 class View:
@@ -62,7 +72,7 @@ def box_corners(
     ]
 
 
-def echo_points(env: ChargingBayEnv) -> np.ndarray:
+def echo_points(env: Scene) -> np.ndarray:
     """World (x, y) of every lidar echo of the last scan, shape (n_echoes, 2)."""
     s = env.state
     d = np.asarray(env.distances, dtype=np.float64)
@@ -73,7 +83,7 @@ def echo_points(env: ChargingBayEnv) -> np.ndarray:
     )
 
 
-def render_rgb(env: ChargingBayEnv) -> np.ndarray:
+def render_rgb(env: Scene) -> np.ndarray:
     """The env's current state as an (H, W, 3) uint8 image; call after reset()."""
     if env.state is None:
         raise RuntimeError("render() before reset(): there is nothing to draw yet")

@@ -23,12 +23,10 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .plan import DONE_FILE, Job, Plan
+from ..storage.run_folder import RunFolder
+from .plan import Job, Plan
 
 log = logging.getLogger(__name__)
-
-LOG_FILE = "train.log"  # each run's stdout and stderr, in its folder
-LATEST = "latest.pt"  # = shared.rl.run_files.LATEST; not imported: that module loads torch
 
 
 def available_cores() -> int:
@@ -40,7 +38,7 @@ def available_cores() -> int:
 
 def command(job: Job) -> tuple[str, ...]:
     """The `srrl train` arguments for the job's current state: resume, or start (over)."""
-    if (job.folder / "checkpoints" / LATEST).is_file():  # written atomically: complete
+    if RunFolder(job.folder).latest.is_file():  # written atomically: complete
         return job.resume_argv()
     if job.folder.exists():  # interrupted before its first checkpoint: nothing to resume from
         shutil.rmtree(job.folder)
@@ -57,7 +55,7 @@ def thread_env(threads: int) -> dict[str, str]:
 
 def current_step(folder: Path) -> int:
     """The last step a run wrote to its metrics.jsonl (0 before any line)."""
-    path = folder / "metrics.jsonl"
+    path = RunFolder(folder).metrics
     try:
         with path.open("rb") as f:
             f.seek(max(0, path.stat().st_size - 4096))
@@ -74,7 +72,7 @@ def current_step(folder: Path) -> int:
 
 def mark_done(job: Job, wall_s: float) -> None:
     data = {"name": job.name, "seed": job.seed, "steps": job.steps, "wall_s": wall_s}
-    (job.folder / DONE_FILE).write_text(json.dumps(data))
+    RunFolder(job.folder).done.write_text(json.dumps(data))
 
 
 class Progress:
@@ -133,9 +131,10 @@ def run_local(
                 job = todo.pop(0)
                 argv = command(job)
                 job.folder.mkdir(parents=True, exist_ok=True)
-                with (job.folder / LOG_FILE).open("ab") as out:
-                    cmd = [sys.executable, "-m", "shared.cli", "--log-level", "WARNING", *argv]
-                    proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
+                with (RunFolder(job.folder).train_log).open("ab") as out:
+                    proc = subprocess.Popen(
+                        train_command(argv), stdout=out, stderr=subprocess.STDOUT, env=env
+                    )
                 running[proc] = (job, time.monotonic())
                 log.debug("started %s seed %d: %s", job.name, job.seed, " ".join(argv))
             for proc in [p for p in running if p.poll() is not None]:
@@ -150,7 +149,7 @@ def run_local(
                         job.name,
                         job.seed,
                         proc.returncode,
-                        job.folder / LOG_FILE,
+                        RunFolder(job.folder).train_log,
                     )
             progress.maybe_log(len(running))
             time.sleep(poll_s)
@@ -163,14 +162,19 @@ def run_local(
     return failed
 
 
-def run_job(argv: Sequence[str], folder: str, name: str, seed: int, steps: int) -> int:
-    """One job in a submitit worker (SLURM or local): `srrl train` in this process."""
-    from shared import cli
+def train_command(argv: Sequence[str]) -> list[str]:
+    """`srrl train …` as a child process (the command line is the top layer: started, never
+    imported, from here)."""
+    return [sys.executable, "-m", "shared.cli", "--log-level", "WARNING", *argv]
 
-    logging.basicConfig(level=logging.WARNING)
+
+def run_job(argv: Sequence[str], folder: str, name: str, seed: int, steps: int) -> int:
+    """One job in a submitit worker (SLURM or local): `srrl train` beside this process."""
     job = Job(name, seed, Path(folder), steps, tuple(argv))
-    started = time.monotonic()
-    rc = cli.main(["--log-level", "WARNING", *command(job)])
+    started, argv = time.monotonic(), command(job)
+    job.folder.mkdir(parents=True, exist_ok=True)
+    with RunFolder(job.folder).train_log.open("ab") as out:
+        rc = subprocess.run(train_command(argv), stdout=out, stderr=subprocess.STDOUT).returncode
     if rc != 0:
         raise RuntimeError(f"{name} seed {seed}: srrl train exited {rc}")
     mark_done(job, time.monotonic() - started)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..storage.run_folder import RunFolder
 from .runs import RunGroup
 from .stats import iqm_ci_curve
 
@@ -103,7 +104,7 @@ def write_figures(groups: list[RunGroup], out: Path, reps: int = 300) -> list[Pa
         title = "Fig. 4: resetless training"
         written.append(_figure(resetless, "srrl", FIG4, title, out / "fig4.png", reps))
     for g in resetless:
-        seed = next((s for s in g.seeds if (s.folder / "trajectories.json").is_file()), None)
+        seed = next((s for s in g.seeds if RunFolder(s.folder).trajectories.is_file()), None)
         if seed is not None:
             written.append(plot_trajectories(seed.folder, out / f"fig5-{g.name}.png"))
     return written

@@ -29,19 +29,21 @@ FORWARD_RANGE = (-1.0, 15.0)  # the public code's colour range
 
 def _agents(run_dir: Path):
     """(run fields, {role: agent}) from the folder's config.yaml and latest checkpoint."""
-    from shared.rl import run_files as files
+    from shared.config import files
     from shared.rl.agents import make_agent
-    from shared.rl.trainer import make_env, space_dims
-    from shared.srrl.run import read_srrl_config
+    from shared.rl.envs import make_env, space_dims
+    from shared.storage import checkpoint
+    from shared.storage.run_folder import RunFolder
 
     from .runs import run_kind
 
-    state = files.load_checkpoint(run_dir)
+    state, _ = checkpoint.load_trainer(run_dir)
+    config = RunFolder(run_dir).config
     if run_kind(run_dir) == "srrl":
-        run, forward, reset = read_srrl_config(run_dir / files.CONFIG_FILE)
+        run, forward, reset = files.read_srrl_config(config)
         configs, weights = {"forward": forward, "reset": reset}, state["agent"]
     else:
-        run, agent = files.read_config(run_dir / files.CONFIG_FILE)
+        run, agent = files.read_config(config)
         configs, weights = {"forward": agent}, {"forward": state["agent"]}
     env = make_env(run["env_id"], run.get("env_kwargs") or {})
     obs_dim, act_dim, _ = space_dims(env)
@@ -57,8 +59,8 @@ def _agents(run_dir: Path):
 
 def reset_reward_of(run: dict[str, Any]):
     """The run's reset reward as a function of (violation, info), as the loop pays LNT."""
+    from shared.srrl.config import SRRLRunConfig
     from shared.srrl.lnt import reset_reward_fn
-    from shared.srrl.trainer import SRRLRunConfig
 
     fields = {k: v for k, v in run.items() if k in SRRLRunConfig.model_fields}
     fields["steps"] = max(1, int(fields.get("steps", 1)))

@@ -19,8 +19,9 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from ..storage.run_folder import RunFolder
+
 PLANS_PACKAGE = "shared.eval.plans"
-DONE_FILE = "done.json"  # written by the experiment runner when a run's command succeeded
 
 
 class RunSpec(BaseModel):
@@ -89,7 +90,7 @@ class Job:
 
     @property
     def done(self) -> bool:
-        return (self.folder / DONE_FILE).is_file()
+        return RunFolder(self.folder).done.is_file()
 
 
 def shipped_plans() -> list[str]:

@@ -11,6 +11,8 @@ from typing import Any
 
 import yaml
 
+from ..storage.run_folder import RunFolder
+
 # Raw data keep radians; the paper's Table 3 reports Δθ in degrees.
 DERIVED = {"forward_delta_theta_deg": ("forward_delta_theta", math.degrees)}
 DERIVED_STANDALONE = {"delta_theta_deg": ("delta_theta", math.degrees)}
@@ -54,7 +56,7 @@ def _with_derived(line: dict[str, Any]) -> dict[str, Any]:
 def read_evals(folder: Path) -> list[dict[str, Any]]:
     """The `eval` lines of folder/metrics.jsonl (a torn last line is skipped), plus degrees."""
     out = []
-    path = folder / "metrics.jsonl"
+    path = RunFolder(folder).metrics
     for text in path.read_text().splitlines() if path.is_file() else []:
         try:
             line = json.loads(text)
@@ -66,7 +68,7 @@ def read_evals(folder: Path) -> list[dict[str, Any]]:
 
 
 def run_kind(folder: Path) -> str:
-    data = yaml.safe_load((folder / "config.yaml").read_text())
+    data = yaml.safe_load(RunFolder(folder).config.read_text())
     return "srrl" if isinstance(data, dict) and "forward" in data else "standalone"
 
 
@@ -80,7 +82,7 @@ def load_experiment(root: Path) -> list[RunGroup]:
         seeds = []
         for seed_dir in sorted(run_dir.glob("seed-*")):
             evals = read_evals(seed_dir)
-            if evals and (seed_dir / "config.yaml").is_file():
+            if evals and RunFolder(seed_dir).config.is_file():
                 seeds.append(SeedRun(int(seed_dir.name.split("-", 1)[1]), seed_dir, evals))
         if seeds:
             groups.append(RunGroup(run_dir.name, run_kind(seeds[0].folder), seeds))

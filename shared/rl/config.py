@@ -1,4 +1,5 @@
-"""Typed agent configurations (SPEC §2), validated once; named profiles `paper` and `small`."""
+"""Typed configurations, validated once: the agents (SPEC §2; profiles `paper` and `small`) and
+a training run (`TrainConfig`: which env, how long, which seed, how often to report)."""
 
 from __future__ import annotations
 
@@ -172,3 +173,28 @@ def describe(config: SACConfig) -> list[tuple[str, Any, str]]:
     """(field, value, meaning) rows for `srrl config show`."""
     fields = type(config).model_fields
     return [(k, getattr(config, k), fields[k].description or "") for k in fields]
+
+
+# The run fields that set only the reporting cadence: `--set` routes them to the run, not the agent.
+TRAINER_KEYS = ("eval_every", "eval_episodes", "checkpoint_every", "log_every", "stop_at_return")
+
+
+class TrainConfig(BaseModel):
+    """One training run: which env, how long, which seed, and how often to report."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    env_id: str = Field(description="gymnasium id, e.g. Pendulum-v1 or srrl/ChargingBay-v0")
+    env_kwargs: dict[str, Any] = Field(default_factory=dict, description="gymnasium.make kwargs")
+    steps: int = Field(ge=1, description="environment steps in total")
+    seed: int = Field(0, ge=0, description="seeds the agent, replay, env and warm-up actions")
+    eval_every: int = Field(5000, ge=1, description="steps between deterministic evaluations")
+    eval_episodes: int = Field(5, ge=1, description="episodes per evaluation")
+    checkpoint_every: int = Field(10000, ge=1, description="steps between checkpoints")
+    log_every: int = Field(1000, ge=1, description="steps between progress lines")
+    stop_at_return: float | None = Field(
+        None,
+        allow_inf_nan=False,
+        description="stop early once an eval's return_mean reaches this bar (as SB3's "
+        "StopTrainingOnRewardThreshold); None: train all `steps`",
+    )

@@ -2,6 +2,7 @@
 
 from .counters import Counters, HardResetCause
 from .machine import (
+    ROLES,
     MachineConfig,
     Role,
     SRRLMachine,
@@ -12,6 +13,7 @@ from .machine import (
 )
 
 __all__ = [
+    "ROLES",
     "Counters",
     "HardResetCause",
     "MachineConfig",

@@ -1,5 +1,5 @@
-"""One SRRL control loop for both wirings (STYLE rule 2: "wired twice"): the in-process trainer
-and the supervisor service drive the same `SRRLLoop`, each through its own `Backend`.
+"""One SRRL control loop for both wirings (docs/style.md, rule 2: "wired twice"): the in-process
+trainer and the supervisor service drive the same `SRRLLoop`, each through its own `Backend`.
 
     loop = SRRLLoop(run, act_dim, forward_warmup, lnt, backend)
     loop.start(obs, info)
@@ -13,34 +13,16 @@ The backend owns the robot (an env, or the robot over the bus), the policies and
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections import deque
 from typing import Any, Protocol
 
 import numpy as np
-import torch
 
 from .lnt import reset_reward_fn
 from .machine import Role, SRRLMachine, StepEvent, Transition, Verdict
-
-N_SEEDS = 7
-
-
-def run_seeds(seed: int) -> list[int]:
-    """The run's derived seeds: 0 env, 1 eval env, 2/3 forward/reset replay, 4 the loop's
-    generator (warm-up actions, retry noise), 5 S* sampling, 6 spare. Agents use seed, seed + 1."""
-    return [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(seed).spawn(N_SEEDS)]
-
-
-def abort_score(agent: Any, obs: np.ndarray, action: np.ndarray, lnt_max_return: float) -> float:
-    """R(s, a) ∈ [0, 1] of the reset agent's target critics (Eq. 8): EBSAC's
-    (mean Q̄ + 1)/(K_ex + 1); LNT's (mean Q̄ + 1)/(K + 1) with K = `lnt_max_return`, the largest
-    cumulative reset reward (public code: 15 = 300 steps × 0.05), not 0.05/(1 − γ)."""
-    o = torch.as_tensor(np.array(obs, np.float32), device=agent.device).unsqueeze(0)
-    a = torch.as_tensor(np.array(action, np.float32), device=agent.device).unsqueeze(0)
-    if hasattr(agent, "reset_score"):
-        return float(agent.reset_score(o, a)[0])
-    return float((agent.q_value(o, a)[0] + 1.0) / (lnt_max_return + 1.0))
+from .wiring import run_seeds
 
 
 class Backend(Protocol):
@@ -49,8 +31,11 @@ class Backend(Protocol):
     def reset_robot(self) -> tuple[np.ndarray, dict[str, Any]]:
         """A hard reset was done (by a human, or at once in simulation): the new (obs, info)."""
 
-    def step_robot(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
-        """Execute `action` ∈ [−1, 1]^A once: (next_obs, reward, terminated, info)."""
+    def step_robot(
+        self, action: np.ndarray
+    ) -> tuple[np.ndarray, float, bool, dict[str, Any]] | None:
+        """Execute `action` ∈ [−1, 1]^A once: (next_obs, reward, terminated, info); None when
+        the robot may not move now (held by its operator): nothing was executed."""
 
     def act(self, role: Role, obs: np.ndarray) -> np.ndarray:
         """The role's stochastic action in [−1, 1]^A."""
@@ -92,6 +77,7 @@ class SRRLLoop:
         self.info: dict[str, Any] = {}
         self.phase: Phase | None = None
         self.trajectories = {r: deque(maxlen=run.trajectories_kept) for r in ("forward", "reset")}
+        self._packer = _Packer()
 
     @property
     def steps(self) -> int:
@@ -103,7 +89,8 @@ class SRRLLoop:
         self._begin_phase()
 
     def step(self) -> None:
-        """Advance the machine by one decision: a hard reset, an abort, or one executed step."""
+        """Advance the machine by one decision: a hard reset, an abort, one executed step, or
+        nothing (the backend's robot is held by its operator)."""
         try:
             self._step()
         finally:
@@ -130,7 +117,10 @@ class SRRLLoop:
                 self._end_phase("abort")
                 self._begin_phase()
                 return
-        next_obs, reward, terminated, info = b.step_robot(action)
+        executed = b.step_robot(action)
+        if executed is None:  # held by the operator: this decision is dropped, nothing moved
+            return
+        next_obs, reward, terminated, info = executed
         self.info = info
         violation = bool(terminated)  # the charging bay terminates on violations only
         in_t = bool(info.get("in_reset_set", False))
@@ -170,15 +160,55 @@ class SRRLLoop:
             self.trajectories[self.phase.role].append(dataclasses.asdict(self.phase))
         self.phase = None
 
-    # --- state (the in-process checkpoint; plain Python objects) --------------------------------
+    # --- state as plain data (both wirings' checkpoints; no pickle) ----------------------------
     def state_dict(self) -> dict[str, Any]:
+        """The machine, the generator, the observation and info, the phase in progress and the
+        kept trajectories, copied: the loop may go on while it is written (the supervisor's
+        snapshots are written by a thread)."""
         return {
+            "machine": self.machine.state_dict(),  # fresh containers; items never change
             "rng": self.rng.bit_generator.state,
-            "machine": self.machine,
-            "loop": (self.obs, self.info, self.phase, self.trajectories),
+            "obs": np.array(self.obs),
+            "info": copy.deepcopy(self.info),
+            "phase": None if self.phase is None else _pack_phase(dataclasses.asdict(self.phase)),
+            "trajectories": {r: self._packer.pack(d) for r, d in self.trajectories.items()},
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Put a `state_dict` back into a loop built with the same run configuration."""
+        self.machine.load_state_dict(state["machine"])
         self.rng.bit_generator.state = state["rng"]
-        self.machine = state["machine"]
-        self.obs, self.info, self.phase, self.trajectories = state["loop"]
+        self.obs, self.info = np.array(state["obs"], np.float32), dict(state["info"])
+        self.phase = None if state["phase"] is None else _unpack_phase(state["phase"])
+        for role, phases in state["trajectories"].items():
+            self.trajectories[role].clear()
+            self.trajectories[role].extend(dataclasses.asdict(_unpack_phase(p)) for p in phases)
+
+
+class _Packer:
+    """Finished phases never change: each is packed (its poses as one array) once, not at every
+    snapshot (100 kept trajectories of ~300 poses: a walk the control thread must not repeat)."""
+
+    def __init__(self) -> None:
+        self._packed: dict[int, tuple[dict, dict]] = {}
+
+    def pack(self, phases: Any) -> list[dict]:
+        out, keep = [], {}
+        for p in phases:
+            hit = self._packed.get(id(p))
+            packed = hit[1] if hit is not None and hit[0] is p else _pack_phase(p)
+            keep[id(p)] = (p, packed)
+            out.append(packed)
+        self._packed.update(keep)
+        if len(self._packed) > 4 * len(keep) + 16:
+            self._packed = keep
+        return out
+
+
+def _pack_phase(p: dict[str, Any]) -> dict[str, Any]:
+    return {**p, "poses": np.array(p["poses"], np.float64).reshape(-1, 2)}
+
+
+def _unpack_phase(p: dict[str, Any]) -> Phase:
+    poses = [[float(x), float(y)] for x, y in np.asarray(p["poses"]).reshape(-1, 2)]
+    return Phase(p["role"], float(p["bay_x"]), poses, p["end"])

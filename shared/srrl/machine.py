@@ -41,6 +41,10 @@ class Role(StrEnum):
     HOLD = "hold"  # hard reset requested: the robot must not move until `hard_reset_done`
 
 
+ROLES = (Role.FORWARD.value, Role.RESET.value)  # the roles that act and learn (an actor and a
+# learner process each in the services)
+
+
 class Verdict(StrEnum):
     """The early-abort decision on the forward agent's proposed action (Eq. 8)."""
 
@@ -293,7 +297,7 @@ class SRRLMachine:
         self._pending = None
         return [Transition(Role.FORWARD, s, a, self._last_reward, next_obs, False)]
 
-    # --- state as plain data (a checkpoint that needs no pickle: shared/checkpoint.py) -------
+    # --- state as plain data (a checkpoint that needs no pickle: shared/storage/checkpoint.py)
     _STATE = ("_started", "_obs", "_episode_steps", "_episode_return")
 
     def state_dict(self) -> dict[str, Any]:

@@ -23,11 +23,10 @@ def plot_trajectories(run_dir: Path, out: Path | None = None) -> Path:
 
     from shared.env.config import make_config
     from shared.env.world import wall_segments
-
-    from .run import TRAJECTORIES_FILE
+    from shared.storage.run_folder import RunFolder
 
     run_dir = Path(run_dir)
-    path = run_dir / TRAJECTORIES_FILE
+    path = RunFolder(run_dir).trajectories
     if not path.is_file():
         raise ValueError(f"{path} does not exist: is {run_dir} an SRRL run folder?")
     data = json.loads(path.read_text())

@@ -6,21 +6,18 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
-import urllib.request
 from pathlib import Path
+
+from shared.runtime.net import fetch_json as get_json
+from shared.runtime.net import free_port
+
+__all__ = ["SRRL", "free_port", "get_json", "kill_group", "lines", "start", "stop", "wait_for"]
 
 BIN = Path(sys.executable).parent
 SRRL = str(BIN / "srrl")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def start(args: list[str], log: Path) -> subprocess.Popen:
@@ -61,14 +58,6 @@ def kill_group(proc: subprocess.Popen) -> None:
             proc.wait(timeout=12)
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(proc.pid, signal.SIGKILL)
-
-
-def get_json(url: str) -> dict | None:
-    try:
-        with urllib.request.urlopen(url, timeout=1.0) as r:
-            return json.loads(r.read())
-    except (OSError, ValueError):
-        return None
 
 
 def lines(path: Path, *kinds: str) -> list[dict]:

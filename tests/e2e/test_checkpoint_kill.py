@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from shared import checkpoint
+from shared.storage import checkpoint
 
 from .helpers import kill_group, start, wait_for
 
@@ -29,14 +29,15 @@ from pathlib import Path
 import numpy as np
 
 from services.learner.learner import Learner
-from services.learner.service import Checkpoints
-from shared.service import env_dims, resolve_run, service_parser
-from shared.wire import Transitions
+from services.learner.checkpoints import Checkpoints
+from shared.runtime.flags import service_parser, spec_of
+from shared.runtime.service import env_dims
+from shared.transport.messages import Transitions
 
 folder, flags = Path(sys.argv[1]), sys.argv[2:]
-spec = resolve_run(service_parser("t", "t", role=True).parse_args(flags), "learner")
-obs_dim, act_dim, _, env = env_dims(spec.run)
-env.close()
+spec = spec_of(service_parser("t", "t", role=True).parse_args(flags), "learner")
+dims = env_dims(spec.run)
+obs_dim, act_dim = dims.obs_dim, dims.act_dim
 learner = Learner(spec, "forward", obs_dim, act_dim, "cpu", 1)
 learner.durable = True
 ckpt = Checkpoints(learner, folder, 1e9)

@@ -1,4 +1,4 @@
-"""The services in lockstep reproduce the in-process trainer exactly (STYLE rule 2).
+"""The services in lockstep reproduce the in-process trainer exactly (docs/style.md, rule 2).
 
 Both runs start from the same command-line flags: `srrl train --framework srrl` in one process,
 `srrl up --pacing lockstep` as six processes over Zenoh. The window (1 000 steps, `small`
@@ -12,9 +12,9 @@ import json
 import subprocess
 
 import pytest
-import torch
 
 from shared.srrl.digest import replay_digest, weights_digest
+from shared.storage import checkpoint
 
 from .helpers import SRRL, free_port, kill_group, lines
 
@@ -54,9 +54,7 @@ def test_services_reproduce_the_in_process_trainer(tmp_path):
     assert final["soft_reset_successes"] > 0, "no soft reset in the window"
     assert final["hard_resets"] > 0, "no hard reset in the window"
 
-    state = torch.load(
-        inproc / "checkpoints" / "latest.pt", map_location="cpu", weights_only=False
-    )["trainer"]
+    state = checkpoint.load(inproc / "checkpoints" / "latest.pt", checkpoint.TRAINER)["trainer"]
     for role in ("forward", "reset"):
         learner = json.loads((services / f"learner-{role}.json").read_text())
         assert learner["updates"] > 0, f"the {role} learner never updated"

@@ -10,9 +10,9 @@ import msgpack
 import numpy as np
 import pytest
 
-from shared.bus import Bus, session_config
-from shared.keys import Keys
-from shared.wire import MAX_MESSAGE_BYTES, ActRequest, Command, Transitions, encode
+from shared.transport.bus import Bus, session_config
+from shared.transport.keys import Keys
+from shared.transport.messages import MAX_MESSAGE_BYTES, ActRequest, Command, Transitions, encode
 
 from .helpers import SRRL, free_port, get_json, kill_group, start, wait_for
 

@@ -9,10 +9,12 @@ from hypothesis import HealthCheck, settings
 from prometheus_client.parser import text_string_to_metric_families
 from schemathesis.checks import not_a_server_error
 
-from services.supervisor.api import make_app
-from services.supervisor.operator import AuditLog, Operator, Tokens
-from services.supervisor.status import StatusBoard
-from shared.wire import Heartbeat
+from services.supervisor.operator import AuditLog, Operator
+from services.supervisor.peers import Peers
+from services.supervisor.web.app import make_app
+from services.supervisor.web.view import StatusBoard
+from shared.config.operators import Tokens
+from shared.transport.messages import Heartbeat
 
 TOKEN = "s3cret-operator-token"
 GOOD, WRONG = {"Authorization": f"Bearer {TOKEN}"}, {"Authorization": "Bearer not-the-token!!"}
@@ -20,9 +22,9 @@ REQUIRED = ["sim-r0", "learner-forward"]
 
 
 def system(tmp_path):
-    board = StatusBoard("r0", "realtime", REQUIRED, "digest", "supervisor-r0")
-    op = Operator("r0", Tokens({"alice": TOKEN}), AuditLog(tmp_path / "audit.jsonl"), False)
-    return board, op, TestClient(make_app(board, op))
+    board = StatusBoard("r0", "realtime", Peers(REQUIRED, "digest"), "supervisor-r0")
+    op = Operator("r0", AuditLog(tmp_path / "audit.jsonl"), False)
+    return board, op, TestClient(make_app(board, op, Tokens({"alice": TOKEN})))
 
 
 def test_ack_needs_a_valid_token_and_is_idempotent(tmp_path):
@@ -91,10 +93,10 @@ def test_health_is_503_until_every_service_is_alive(tmp_path):
     r = client.get("/health")
     assert r.status_code == 503 and set(r.json()["missing"]) == set(REQUIRED)
     for name in REQUIRED:
-        board.on_alive(name, True)
-        board.on_heartbeat(Heartbeat("r0", 1, name, 1, "digest", {}))
+        board.peers.on_alive(name, True)
+        board.peers.on_heartbeat(Heartbeat("r0", 1, name, 1, "digest", {}))
     assert client.get("/health").status_code == 200
-    board.on_heartbeat(Heartbeat("r0", 2, "sim-r0", 1, "other", {}))
+    board.peers.on_heartbeat(Heartbeat("r0", 2, "sim-r0", 1, "other", {}))
     assert client.get("/health").json()["config_mismatch"] == ["sim-r0"]
 
 
@@ -128,10 +130,10 @@ def test_page_and_its_assets_are_served_locally(tmp_path):
 # --- schemathesis: every operation in the schema, random inputs: no 5xx, responses conform ------
 def _schema_app():
     """One app for the whole schema run, with a pending hard reset (in-memory audit log)."""
-    board = StatusBoard("r0", "realtime", REQUIRED, "digest", "supervisor-r0")
-    op = Operator("r0", Tokens({"alice": TOKEN}), AuditLog(None), False)
+    board = StatusBoard("r0", "realtime", Peers(REQUIRED, "digest"), "supervisor-r0")
+    op = Operator("r0", AuditLog(None), False)
     op.request_hard_reset("forward_violation", 1)
-    return make_app(board, op)
+    return make_app(board, op, Tokens({"alice": TOKEN}))
 
 
 schema = schemathesis.openapi.from_asgi("/openapi.json", _schema_app())

@@ -1,4 +1,5 @@
-"""The Zenoh bus (shared/bus.py) between real sessions on loopback, two or three in one process.
+"""The Zenoh bus (shared/transport/bus.py) between real sessions on loopback, two or three in
+one process.
 
 Multicast scouting is off (`session_config`), endpoints are pinned to free TCP ports, every test
 uses its own key prefix, and every Bus is closed in a `finally` (an open session hangs pytest at
@@ -9,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import queue
-import socket
 import threading
 import time
 import uuid
@@ -19,17 +19,12 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from shared.bus import SHORT_QUERY_S, Bus, Query, session_config
-from shared.keys import Keys
-from shared.wire import ActReply, ActRequest, Decoder, Transitions, decode, encode
+from shared.runtime.net import free_port
+from shared.transport.bus import SHORT_QUERY_S, Bus, Query, session_config
+from shared.transport.keys import Keys
+from shared.transport.messages import ActReply, ActRequest, Decoder, Transitions, decode, encode
 
 pytestmark = pytest.mark.timeout(60)
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def endpoint() -> str:

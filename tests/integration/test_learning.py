@@ -15,8 +15,8 @@ import time
 
 import pytest
 
-from shared.rl.config import agent_config
-from shared.rl.trainer import TrainConfig, train
+from shared.rl.config import TrainConfig, agent_config
+from shared.train.standalone import train
 
 log = logging.getLogger(__name__)
 

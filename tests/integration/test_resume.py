@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 import torch
 
-from shared.rl.config import agent_config
-from shared.rl.run_files import read_config
-from shared.rl.trainer import TrainConfig, train
+from shared.config.files import read_config
+from shared.rl.config import TrainConfig, agent_config
+from shared.storage import checkpoint
+from shared.train.standalone import train
 
 REPO = Path(__file__).resolve().parents[2]
 N = 600
@@ -24,13 +25,13 @@ CASES = {
     "sac-pendulum": ("Pendulum-v1", {}, "sac", N, N),
     # stopped off both grids: the final checkpoint and eval of the short run are extra
     "sac-pendulum-off-grid": ("Pendulum-v1", {}, "sac", N, 450),
-    # the pickled pymunk env, EBSAC's success examples and the collision counters
+    # the pymunk env replayed from its recorded state, EBSAC's S* and the collision counters
     "ebsac-charging-bay": ("srrl/ChargingBay-v0", {"lidar_rays": 24}, "ebsac", 150, 150),
 }
 
 
 def load(out: Path) -> dict:
-    return torch.load(out / "checkpoints" / "latest.pt", weights_only=False)
+    return checkpoint.load(out / "checkpoints" / "latest.pt", checkpoint.TRAINER)  # no pickle
 
 
 def assert_same_tensors(a: dict, b: dict, where: str = "") -> None:
@@ -82,3 +83,39 @@ def test_resume_is_exact(case, tmp_path):
     for f in ("obs", "action", "reward", "done", "cost"):
         np.testing.assert_array_equal(state_a["buffer"][f], state_b["buffer"][f])
     assert read_config(b / "config.yaml")[0]["steps"] == 2 * n  # --steps extended the run
+
+
+@pytest.mark.timeout(300)
+def test_a_damaged_checkpoint_falls_back_to_the_newest_intact_one(tmp_path):
+    """latest.pt torn: the resume says which file is bad and goes on, exactly, from the whole
+    step_<N>.pt beside it; with every file damaged it refuses in one line (exit 2)."""
+    run = TrainConfig(
+        env_id="Pendulum-v1",
+        steps=300,
+        seed=3,
+        eval_every=150,
+        eval_episodes=1,
+        checkpoint_every=150,
+        log_every=50,
+    )
+    cfg = agent_config("sac", "small", warmup_steps=50, hidden=(32, 32))
+    a, b = tmp_path / "a", tmp_path / "b"
+    train(run.model_copy(update={"steps": 450}), cfg, a)  # never stopped
+    train(run, cfg, b)  # stopped at 300
+    ckpts = b / "checkpoints"
+    assert checkpoint.load(ckpts / "step_300.pt", checkpoint.TRAINER)["step"] == 300  # whole
+    older = checkpoint.load(ckpts / "step_150.pt", checkpoint.AGENT_ONLY)  # its weights only
+    assert older["step"] == 150 and set(older) == {"step", "agent", "config"}
+    latest = ckpts / "latest.pt"
+    latest.write_bytes(latest.read_bytes()[:4096])  # torn (a disk error, a bad copy)
+    cmd = [sys.executable, "-m", "shared.cli", "train", "--resume", str(b), "--steps", "450"]
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=280)
+    assert done.returncode == 0, done.stderr
+    assert "latest.pt is not a readable checkpoint" in done.stderr
+    assert "from step_300.pt" in done.stderr
+    assert (b / "metrics.jsonl").read_text() == (a / "metrics.jsonl").read_text()
+    for path in ckpts.glob("*.pt"):
+        path.write_bytes(path.read_bytes()[:100])
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "no intact checkpoint" in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr

@@ -10,9 +10,11 @@ import pytest
 import torch
 
 from shared.rl.config import agent_config
+from shared.srrl.config import SRRLRunConfig
 from shared.srrl.machine import Role
-from shared.srrl.run import train_srrl
-from shared.srrl.trainer import SRRLRunConfig, SRRLTrainer
+from shared.storage import checkpoint
+from shared.train.srrl import SRRLTrainer
+from shared.train.srrl_run import train_srrl
 
 FAST_ENV = {"lidar_rays": 32}  # the algorithm is unchanged; the network inputs are smaller
 EVAL_KEYS = {
@@ -144,12 +146,15 @@ def test_resume_continues_exactly(tmp_path):
     _cli(*common, "--steps", "300", "--out", str(tmp_path / "b"))
     _cli("--resume", str(tmp_path / "b"), "--steps", "600")
     assert lines(tmp_path / "a") == lines(tmp_path / "b")
-    a = torch.load(tmp_path / "a/checkpoints/latest.pt", weights_only=False)["trainer"]
-    b = torch.load(tmp_path / "b/checkpoints/latest.pt", weights_only=False)["trainer"]
+    a = checkpoint.load(tmp_path / "a/checkpoints/latest.pt", checkpoint.TRAINER)["trainer"]
+    b = checkpoint.load(tmp_path / "b/checkpoints/latest.pt", checkpoint.TRAINER)["trainer"]
     for role in ("forward", "reset"):
         for name, net in a["agents"][role]["nets"].items():
             for key, value in net.items():
                 torch.testing.assert_close(
                     value, b["agents"][role]["nets"][name][key], rtol=0, atol=0
                 )
-    assert a["machine"].counters == b["machine"].counters
+    assert a["loop"]["machine"]["counters"] == b["loop"]["machine"]["counters"]
+    assert a["loop"]["machine"]["role"] == b["loop"]["machine"]["role"]
+    assert a["loop"]["rng"] == b["loop"]["rng"]
+    assert a["envs"]["train"]["rng"] == b["envs"]["train"]["rng"]  # the env replayed exactly

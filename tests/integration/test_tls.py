@@ -1,4 +1,5 @@
-"""TLS with mutual authentication and the router's access control (shared/tls.py), for real:
+"""TLS with mutual authentication and the router's access control (shared/transport/tls.py), for
+real:
 `srrl certs` makes the certificates, `srrl router --tls` runs in its own process, and clients
 with each kind's certificate connect over tls/localhost."""
 
@@ -13,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from shared.bus import Bus, session_config
-from shared.tls import kind_of, link_config, make_certs
+from shared.transport.bus import Bus, session_config
+from shared.transport.tls import kind_of, link_config, make_certs
 
 SRRL = str(Path(sys.executable).with_name("srrl"))
 

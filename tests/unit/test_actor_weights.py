@@ -11,19 +11,20 @@ import threading
 import numpy as np
 import pytest
 
-from services.actor.service import Actor, Server
+from services.actor.actor import Actor, Server
 from services.learner.learner import Learner
-from shared.service import env_dims, resolve_run, service_parser
-from shared.wire import ActReply, ActRequest, Decoder, Weights, decode, encode
+from shared.runtime.flags import service_parser, spec_of
+from shared.runtime.service import env_dims
+from shared.transport.messages import ActReply, ActRequest, Decoder, Weights, decode, encode
 
 pytestmark = pytest.mark.timeout(120)
 
 
 def spec_and_dims(role: str):
     flags = ["--role", role, "--profile", "small", "--seed", "3", "--pacing", "realtime"]
-    spec = resolve_run(service_parser("t", "t", role=True).parse_args(flags), "actor")
-    obs_dim, act_dim, _, env = env_dims(spec.run)
-    env.close()
+    spec = spec_of(service_parser("t", "t", role=True).parse_args(flags), "actor")
+    dims = env_dims(spec.run)
+    obs_dim, act_dim = dims.obs_dim, dims.act_dim
     return spec, obs_dim, act_dim
 
 
@@ -90,7 +91,7 @@ def server_with_waiting_weights(min_version: int):
     inbox: queue.Queue = queue.Queue()
     inbox.put(("weights", "k/weights", None))
     inbox.put(("act", "k/act", query))
-    server = Server(actor, "r0", inbox, latest, lambda: None, Decoder(), threading.Event())
+    server = Server(actor, inbox, latest, lambda: None, Decoder(), threading.Event())
     return server, query
 
 

@@ -1,4 +1,5 @@
-"""Checkpoints (shared/checkpoint.py) and the learner's state in them (services/learner/learner.py):
+"""Checkpoints (shared/storage/checkpoint.py) and the learner's state in them
+(services/learner/learner.py):
 atomic, versioned, loaded without unpickling code; a learner restored from one goes on exactly."""
 
 from __future__ import annotations
@@ -11,12 +12,12 @@ import torch
 
 from services.learner.learner import Gap, Learner
 from services.learner.service import main as learner_main
-from services.learner.service import service_parser
-from shared import checkpoint
-from shared.checkpoint import CheckpointError
-from shared.service import env_dims, resolve_run
+from shared.runtime.flags import service_parser, spec_of
+from shared.runtime.service import env_dims
 from shared.srrl.digest import replay_digest, weights_digest
-from shared.wire import Examples, Transitions
+from shared.storage import checkpoint
+from shared.storage.checkpoint import CheckpointError
+from shared.transport.messages import Examples, Transitions
 
 
 def test_round_trip_keeps_arrays_tensors_and_numbers(tmp_path):
@@ -97,9 +98,9 @@ def make_learner(role: str = "reset", extra: list[str] = ()) -> Learner:
     flags = ["--role", role, "--profile", "small", "--seed", "4", "--pacing", "lockstep"]
     flags += ["--set", "reset.warmup_steps=4", "--set", "reset.batch_size=8", *extra]
     args = service_parser("t", "t", role=True).parse_args(flags)
-    spec = resolve_run(args, "learner")
-    obs_dim, act_dim, _, env = env_dims(spec.run)
-    env.close()
+    spec = spec_of(args, "learner")
+    dims = env_dims(spec.run)
+    obs_dim, act_dim = dims.obs_dim, dims.act_dim
     return Learner(spec, role, obs_dim, act_dim, "cpu")
 
 
@@ -110,7 +111,7 @@ def rows(learner: Learner, seq: int, n: int = 1) -> Transitions:
         "r0", seq, rng.uniform(-1, 1, (n, d)).astype(np.float32),
         rng.uniform(-1, 1, (n, a)).astype(np.float32), np.full(n, 0.1, np.float32),
         rng.uniform(-1, 1, (n, d)).astype(np.float32), np.zeros(n, np.float32),
-        np.zeros(n, np.float32), np.full(n, -1, np.int64), learner.role, True, seq, True,
+        np.zeros(n, np.float32), np.full(n, -1, np.int64), learner.role, True, seq,
     )  # fmt: skip
 
 

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from shared import cli, cli_srrl
+from shared import cli
+from shared.cli.train import request_of
+from shared.config import resolve_srrl, resolve_train
 from shared.eval.plan import jobs, load_plan, shipped_plans
 
 
@@ -37,12 +39,12 @@ def test_every_command_of_a_shipped_plan_resolves(name, tmp_path):
     for job in jobs(plan, tmp_path)[: len(plan.runs)]:  # seed 0 of each configuration
         args = cli.build_parser().parse_args(list(job.argv))
         if args.framework == "standalone":
-            run, agent, folder, resume = cli._resolve_train(args)
-            assert agent.agent == plan.runs[job.name].agent
+            resolved = resolve_train(request_of(args))
+            assert resolved.agent.agent == plan.runs[job.name].agent
         else:
-            settings = cli._key_values(args.set, "--set")
-            run, _, _, folder, resume = cli_srrl.resolve_srrl(args, settings)
-            assert run.framework == plan.runs[job.name].framework
+            resolved = resolve_srrl(request_of(args))
+            assert resolved.run.framework == plan.runs[job.name].framework
+        run, folder, resume = resolved.run, resolved.folder, resolved.resume
         assert (run.steps, run.seed, folder, resume) == (plan.steps, job.seed, job.folder, False)
         assert job.folder == tmp_path / job.name / f"seed-{job.seed}"
 

@@ -10,13 +10,15 @@ import numpy as np
 import pytest
 import torch
 
-from shared.rl.config import agent_config
-from shared.rl.trainer import TrainConfig, Trainer, flat
+from shared.rl.config import TrainConfig, agent_config
+from shared.rl.envs import flat
 from shared.srrl import MachineConfig, SRRLMachine, StepEvent
+from shared.srrl.config import SRRLRunConfig
 from shared.srrl.lnt import dense_target, lnt_reset_reward
-from shared.srrl.loop import SRRLLoop, abort_score
+from shared.srrl.loop import SRRLLoop
 from shared.srrl.machine import Role
-from shared.srrl.trainer import SRRLRunConfig
+from shared.srrl.wiring import abort_score
+from shared.train.standalone import Trainer
 
 BAY = {"lidar_rays": 16, "lidar_noise_std": 0.0}
 

@@ -1,4 +1,5 @@
-"""Unit tests of the key expressions (shared/keys.py): exact keys, and names that could widen them.
+"""Unit tests of the key expressions (shared/transport/keys.py): exact keys, and names that could
+widen them.
 
 A robot id, role, service or prefix with '/', '*', '$' or '**' would add levels or wildcards to a
 key: a publisher on `srrl/*/cmd` reaches every robot. Every such name is refused with ValueError.
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from shared.keys import ROLES, Keys, check_name, service_name
+from shared.transport.keys import ROLES, Keys, check_name, service_name
 
 
 def test_robot_keys():

@@ -1,11 +1,12 @@
-"""shared/latency.py: the sim's latencies in bounded memory, the run's percentiles within a bin."""
+"""shared/runtime/latency.py: the sim's latencies in bounded memory, the run's percentiles within
+a bin."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from shared.latency import BIN_MS, Latencies
+from shared.runtime.latency import BIN_MS, Latencies
 
 
 @pytest.mark.timeout(60)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from shared.srrl.config import SRRLRunConfig
 from shared.srrl.loop import SRRLLoop
 from shared.srrl.machine import Role
-from shared.srrl.trainer import SRRLRunConfig
 
 
 class Scripted:

@@ -7,7 +7,8 @@ import threading
 
 import pytest
 
-from services.supervisor.operator import AuditLog, Conflict, Operator, Tokens
+from services.supervisor.operator import AuditLog, Conflict, Operator
+from shared.config.operators import Tokens, operator_tokens
 
 TOKEN = "s3cret-operator-token"
 
@@ -23,7 +24,6 @@ class Clock:
 def operator(tmp_path, auto_ack=False, clock=None):
     return Operator(
         "r0",
-        Tokens({"alice": TOKEN}),
         AuditLog(tmp_path / "audit.jsonl"),
         auto_ack,
         clock=clock or Clock(),
@@ -48,7 +48,8 @@ def test_short_tokens_and_missing_tokens_are_refused(tmp_path, monkeypatch):
         Tokens({"x": "short"})
     monkeypatch.delenv("SRRL_OPERATOR_TOKEN", raising=False)
     with pytest.raises(ValueError, match="SRRL_OPERATOR_TOKEN"):
-        Operator("r0", Tokens.load(None), AuditLog(None), auto_ack=False)
+        operator_tokens(None, auto_ack=False)
+    assert not operator_tokens(None, auto_ack=True)  # simulation: no token needed
     with pytest.raises(ValueError, match="cannot read"):
         Tokens.load(tmp_path / "missing")
 

@@ -1,4 +1,4 @@
-"""The supervisor's outbox (services/supervisor/outbox.py) and `srrl inspect`."""
+"""The supervisor's outbox (shared/storage/outbox.py) and `srrl inspect`."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ import msgpack
 import pytest
 from test_wire import paper_transitions
 
-from services.supervisor.delivery import Delivery
-from services.supervisor.outbox import Outbox
-from shared import checkpoint
+from services.supervisor.learner_feed import LearnerFeed
 from shared.cli import main
-from shared.inspect import inspect_run, read_index
-from shared.keys import Keys
-from shared.wire import SCHEMA_VERSION, Decoder, encode
+from shared.storage import checkpoint
+from shared.storage.integrity import inspect_run
+from shared.storage.outbox import Outbox, read_index
+from shared.transport.keys import Keys
+from shared.transport.messages import SCHEMA_VERSION, Decoder, encode
 
 
 def test_outbox_keeps_until_confirmed_and_resends_in_order(tmp_path):
@@ -137,8 +137,8 @@ def test_a_run_whose_outbox_holds_another_wire_schema_is_refused(tmp_path):
     box = Outbox(tmp_path, "forward")
     box.append(1, encode(msg), 1, 0)
     box.close()
-    args = (_NoBus(), Keys("r0"), False, None, Decoder(), None, tmp_path)
-    Delivery(*args).close()  # the same schema: resumed
+    args = (_NoBus(), Keys("r0"), None, Decoder(), None, False, tmp_path)
+    LearnerFeed(*args).close()  # the same schema: resumed
     old = msgpack.packb({**msgpack.unpackb(encode(msg)), "v": SCHEMA_VERSION - 1})
     box = Outbox(tmp_path, "reset")
     box.append(1, old, 1, 0)
@@ -146,4 +146,4 @@ def test_a_run_whose_outbox_holds_another_wire_schema_is_refused(tmp_path):
     with pytest.raises(
         RuntimeError, match=f"reset transitions of wire schema {SCHEMA_VERSION - 1}"
     ):
-        Delivery(*args)
+        LearnerFeed(*args)

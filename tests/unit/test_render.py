@@ -1,4 +1,4 @@
-"""The bird's-eye renderer (shared/env/render.py) and the `srrl render` command (shared/cli.py)."""
+"""The bird's-eye renderer (shared/env/render.py) and `srrl render` (shared/cli/figures.py)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import pytest
 from PIL import Image
 
 from shared import cli
+from shared.cli import figures
 from shared.env import PRESETS, ChargingBayEnv
 from shared.env import render as R
 
@@ -129,7 +130,7 @@ def test_render_before_reset_is_a_clear_error():
 
 # --- the CLI, in process -----------------------------------------------------------------------
 def test_cli_presets_match_the_env():
-    assert cli.PRESETS == PRESETS
+    assert figures.PRESETS == PRESETS
 
 
 def test_cli_render_in_process_writes_the_envs_image(tmp_path, caplog):
@@ -139,7 +140,7 @@ def test_cli_render_in_process_writes_the_envs_image(tmp_path, caplog):
     assert cli.main(argv) == 0
     env = _env("carenv", seed=1)
     for _ in range(5):
-        env.step(cli.RENDER_ACTION)
+        env.step(figures.RENDER_ACTION)
     with Image.open(out) as im:  # same seed, same steps: the very same picture
         np.testing.assert_array_equal(np.asarray(im.convert("RGB")), env.render())
     assert any("wrote" in r.getMessage() and str(out) in r.getMessage() for r in caplog.records)

@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 from test_loop import Scripted  # tests/unit is on sys.path (no package)
 
-from services.supervisor.operator import AuditLog, Operator, Tokens
-from services.supervisor.snapshot import Snapshots, restore
+from services.supervisor.operator import AuditLog, Operator
+from services.supervisor.snapshot import Snapshots
+from shared.srrl.config import SRRLRunConfig
 from shared.srrl.loop import SRRLLoop
-from shared.srrl.trainer import SRRLRunConfig
 
 
 class Posed(Scripted):
@@ -52,7 +52,7 @@ def test_a_restored_loop_goes_on_exactly_as_the_original(tmp_path):
     b_robot = Posed({5, 17, 30})
     b_robot.n = a_robot.n  # the robot is where it was
     b = make(b_robot)
-    restore(b, state)
+    b.load_state_dict(state)
     assert b.machine.role is a.machine.role and b.steps == a.steps
     assert b.machine.counters.snapshot() == a.machine.counters.snapshot()
     a_robot.calls.clear()
@@ -82,7 +82,7 @@ def test_periodic_snapshots_are_written_in_the_background(tmp_path):
 
 
 def operator(path, auto_ack=False):
-    return Operator("r0", Tokens({"alice": "x" * 16}), AuditLog(path), auto_ack)
+    return Operator("r0", AuditLog(path), auto_ack)
 
 
 def test_the_operator_is_rebuilt_from_the_audit_log(tmp_path):

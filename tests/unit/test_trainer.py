@@ -10,14 +10,16 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
 from shared import cli
+from shared.cli.train import request_of
+from shared.config import ConfigError, resolve_train
+from shared.config.files import read_config
 from shared.rl import config as rl_config
-from shared.rl import trainer
-from shared.rl.config import agent_config
-from shared.rl.run_files import read_config
-from shared.rl.trainer import ActionMap, TrainConfig, train
+from shared.rl.config import TrainConfig, agent_config
+from shared.rl.envs import ActionMap
+from shared.storage import checkpoint
+from shared.train.standalone import DELTAS, train
 
 RUN = TrainConfig(
     env_id="Pendulum-v1",
@@ -85,7 +87,7 @@ def test_config_yaml_round_trips(pendulum_run):
 
 def test_buffer_keeps_agent_actions_and_terminated_only(pendulum_run):
     out, _ = pendulum_run
-    state = torch.load(out / "checkpoints" / "latest.pt", weights_only=False)
+    state = checkpoint.load(out / "checkpoints" / "latest.pt", checkpoint.TRAINER)
     actions = state["buffer"]["action"]
     assert actions.shape == (300, 1)
     assert np.abs(actions).max() <= 1.0 and np.abs(actions).max() > 0.9  # not Pendulum's ±2
@@ -142,7 +144,7 @@ def test_charging_bay_eval_reports_violations_and_deviations(tmp_path):
     argv += ["--set", "eval_every=80", "--set", "eval_episodes=2", "--set", "hidden=[32, 32]"]
     assert cli.main(argv) == 0
     (ev,) = [r for r in records(out) if r["kind"] == "eval"]
-    assert {"violations", "eval_violations", *trainer.DELTAS} <= set(ev)
+    assert {"violations", "eval_violations", *DELTAS} <= set(ev)
     episodes = [r for r in records(out) if r["kind"] == "episode"]
     assert ev["violations"] == sum(r["violation"] for r in episodes)
     run, agent = read_config(out / "config.yaml")
@@ -164,7 +166,7 @@ def test_ebsac_trains_on_success_examples(tmp_path):
     assert summary["updates"] == 20
     update = [r for r in records(tmp_path) if r["kind"] == "update"][-1]
     assert "q_example_mean" in update  # EBSAC's critic saw the examples
-    state = torch.load(tmp_path / "checkpoints" / "latest.pt", weights_only=False)
+    state = checkpoint.load(tmp_path / "checkpoints" / "latest.pt", checkpoint.TRAINER)
     assert state["examples"]["observations"].shape == (16, 26)
 
 
@@ -210,9 +212,11 @@ def test_config_show_prints_the_table(capsys):
     assert "[128, 128]" in row
 
 
-def test_cli_constants_match_the_library():
-    assert set(cli.AGENTS) == set(rl_config.AGENTS)
-    assert cli.PROFILES == rl_config.PROFILES and cli.TRAINER_KEYS == trainer.TRAINER_KEYS
+def test_cli_choices_are_the_librarys():
+    train_parser = cli.build_parser()._subparsers._group_actions[0].choices["train"]
+    choices = {a.dest: a.choices for a in train_parser._actions if a.choices}
+    assert tuple(choices["agent"]) == rl_config.AGENTS
+    assert tuple(choices["profile"]) == rl_config.PROFILES
 
 
 def test_cli_help_does_not_import_torch():
@@ -222,7 +226,8 @@ def test_cli_help_does_not_import_torch():
 
 
 def resolve(*argv: str):
-    return cli._resolve_train(cli.build_parser().parse_args(["train", *argv]))
+    r = resolve_train(request_of(cli.build_parser().parse_args(["train", *argv])))
+    return r.run, r.agent, r.folder, r.resume
 
 
 def test_cli_config_file_then_set(pendulum_run, tmp_path):
@@ -236,7 +241,7 @@ def test_cli_config_file_then_set(pendulum_run, tmp_path):
     assert agent.agent == "dredq" and agent.utd == 2 and agent.hidden == (16, 16)  # --set wins
     assert run.log_every == 7 and run.steps == 9
     flat.write_text("utd: 3\nbogus: 1\n")
-    with pytest.raises(cli.UsageError, match="bogus"):
+    with pytest.raises(ConfigError, match="bogus"):
         resolve(*argv, "--config", str(flat))
 
 
@@ -247,7 +252,7 @@ def test_cli_resume_may_extend_steps_and_change_cadence_or_device(pendulum_run):
     )
     assert resume and where == out and run.steps == 900 and run.eval_every == 300
     assert agent.device == "cpu" and agent.model_copy(update={"device": "auto"}) == AGENT
-    with pytest.raises(cli.UsageError, match="only device"):
+    with pytest.raises(ConfigError, match="only device"):
         resolve("--resume", str(out), "--set", "utd=2")
 
 

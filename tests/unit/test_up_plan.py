@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from shared import cli
-from shared.up import LEARNER_NICE, plan
+from shared.cli.up import LEARNER_NICE, plan
 
 
 def children(*flags: str) -> dict[str, list[str]]:

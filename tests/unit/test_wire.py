@@ -1,4 +1,5 @@
-"""Unit tests of the wire codec (shared/wire.py): round trips, every refusal and its reason, fuzz.
+"""Unit tests of the wire codec (shared/transport/messages.py): round trips, every refusal and its
+reason, fuzz.
 
 The decoder's contract: bytes from the bus are untrusted (SPEC §4: any client can publish on any
 key), so `decode` either returns a valid message of an expected type or raises `WireError` with a
@@ -18,8 +19,8 @@ import msgpack
 import numpy as np
 import pytest
 
-from shared import wire
-from shared.wire import (
+from shared.transport import messages as wire
+from shared.transport.messages import (
     MAX_ARRAY_ELEMENTS,
     MAX_MESSAGE_BYTES,
     MAX_SMALL_BYTES,
@@ -101,7 +102,6 @@ def paper_transitions(rows: int = 1) -> Transitions:
         role="forward",
         train=True,
         role_steps=100,
-        reply=True,
     )
 
 
@@ -638,7 +638,7 @@ def test_decoder_counts_drops_by_reason(caplog):
     good = encode(sample(ActRequest))
     assert isinstance(dec(good, ActRequest, source="k"), ActRequest)
     assert dec.total == 0 and not dec.dropped
-    with caplog.at_level(logging.WARNING, logger="shared.wire"):
+    with caplog.at_level(logging.WARNING, logger="shared.transport.messages"):
         assert dec(good[:-3], ActRequest, source="srrl/r0/actor/forward/act") is None
         assert dec(good, Weights) is None
         assert dec(good, Weights) is None
@@ -652,7 +652,7 @@ def test_decoder_counts_drops_by_reason(caplog):
 
 def test_decoder_logging_is_bounded(caplog):
     dec = Decoder()
-    with caplog.at_level(logging.WARNING, logger="shared.wire"):
+    with caplog.at_level(logging.WARNING, logger="shared.transport.messages"):
         for _ in range(3000):
             assert dec(b"\xc1") is None
     assert dec.dropped["undecodable"] == 3000

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_wire import CLASSES, body_of, sample
 
-from shared.wire import REGISTRY, Decoder, encode
+from shared.transport.messages import REGISTRY, Decoder, encode
 
 SETTINGS = settings(
     max_examples=3500,  # × 3 tests: ≥ 10 000 inputs

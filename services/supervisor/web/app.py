@@ -1,0 +1,218 @@
+"""The supervisor's HTTP API and the operator's page (FastAPI; uvicorn in a thread beside the
+control loop). Every route reads the StatusBoard and the Operator; nothing here touches the bus.
+
+    GET  /                          the operator's page (static/; no external assets)
+    GET  /api/status                everything the page shows (robot, mode and why, counters, …)
+    GET  /api/history               series for the plots (return, hard resets, soft-reset share)
+    GET  /api/hard-resets           every hard reset: id, robot, cause, state, times, who acked
+    POST /api/hard-resets/{id}/ack  "Hard reset done" (Bearer token; idempotent)
+    POST /api/stop                  hold the robot now, with a reason (no token: anyone may stop)
+    POST /api/resume                release a Stop (Bearer token; refused while a reset is pending)
+    GET  /api/audit                 the recent audit log
+    GET  /api/events                server-sent events: the status, twice a second
+    GET  /health                    503 until every required service is alive, 200 after
+    GET  /metrics                   Prometheus text format
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import uvicorn
+from fastapi import FastAPI, Header, HTTPException, Request
+from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from shared.config.operators import Tokens
+
+from ..operator import Conflict, Operator
+from .auth import caller_name, operator_name
+from .metrics import CONTENT_TYPE, Metrics
+from .view import StatusBoard, status_of
+
+log = logging.getLogger("srrl.supervisor")
+STATIC = Path(__file__).parent / "static"
+EVENT_PERIOD_S = 0.5
+
+
+class HardResetOut(BaseModel):
+    id: str
+    robot: str
+    cause: str
+    step: int
+    state: str = Field(description="pending or done")
+    requested_at: float = Field(description="unix time")
+    acked_at: float | None = None
+    acked_by: str | None = Field(None, description="the token's name, or auto-ack")
+    waited_s: float | None = Field(None, description="time the robot was held for a human")
+
+
+class AckIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    note: str = Field("", max_length=500)
+
+
+class AckOut(BaseModel):
+    changed: bool = Field(description="false: it was acknowledged before; nothing changed")
+    message: str
+    hard_reset: HardResetOut
+
+
+class StopIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    reason: str = Field(min_length=1, max_length=500)
+
+
+class StopOut(BaseModel):
+    stopped: bool
+    reason: str | None = None
+    by: str | None = None
+    at: float | None = None
+
+
+class Message(BaseModel):
+    detail: str
+
+
+def make_app(
+    board: StatusBoard, op: Operator, tokens: Tokens, metrics: Metrics | None = None
+) -> FastAPI:
+    app = FastAPI(title="SRRL supervisor", version="1", description=__doc__)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        # A body that is not even UTF-8 JSON is malformed like any other: 422, not 400.
+        if exc.status_code == 400 and "parsing the body" in str(exc.detail):
+            error = {"loc": ["body"], "msg": "the body is not JSON", "type": "json_invalid"}
+            return JSONResponse({"detail": [error]}, status_code=422)
+        return JSONResponse(
+            {"detail": exc.detail},
+            status_code=exc.status_code,
+            headers=getattr(exc, "headers", None),
+        )
+
+    @app.middleware("http")
+    async def count_refused(request: Request, call_next: Any) -> Any:
+        response = await call_next(request)
+        if 400 <= response.status_code < 500:  # malformed, unauthorised, unknown: counted
+            board.count_refused(response.status_code)
+            log.info("refused %s %s: %d", request.method, request.url.path, response.status_code)
+        return response
+
+    metrics = metrics or Metrics(lambda: status_of(board, op))
+    closing = threading.Event()
+    app.state.closing = closing
+    errors = {401: {"model": Message}, 403: {"model": Message}}
+
+    @app.get("/", include_in_schema=False)
+    def page() -> FileResponse:
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/api/status")
+    def status() -> dict[str, Any]:
+        return status_of(board, op)
+
+    @app.get("/api/history")
+    def history() -> dict[str, list]:
+        return board.history()
+
+    @app.get("/api/hard-resets")
+    def hard_resets() -> list[HardResetOut]:
+        return [HardResetOut(**h) for h in op.listing()]
+
+    @app.post("/api/hard-resets/{reset_id}/ack", responses={**errors, 404: {"model": Message}})
+    def ack(
+        reset_id: str, body: AckIn | None = None, authorization: str | None = Header(None)
+    ) -> AckOut:
+        who = operator_name(tokens, authorization)
+        try:
+            changed, hr = op.ack(reset_id, who)
+        except KeyError:
+            raise HTTPException(404, f"no hard reset {reset_id!r}") from None
+        if body is not None and body.note and changed:
+            op.audit.append(event="note", id=reset_id, by=who, note=body.note, at=time.time())
+        message = "acknowledged: the robot resumes" if changed else "already acknowledged"
+        return AckOut(changed=changed, message=message, hard_reset=HardResetOut(**hr.public()))
+
+    @app.post("/api/stop")
+    def stop(body: StopIn | None = None, authorization: str | None = Header(None)) -> StopOut:
+        """Hold the robot now. No token and no body needed (`curl -X POST …/api/stop`)."""
+        who = caller_name(tokens, authorization)
+        reason = body.reason if body is not None else "stop requested"
+        return StopOut(stopped=True, **op.stop(reason, who))
+
+    @app.post("/api/resume", responses={**errors, 409: {"model": Message}})
+    def resume(authorization: str | None = Header(None)) -> StopOut:
+        who = operator_name(tokens, authorization)
+        try:
+            op.resume(who)
+        except Conflict as err:
+            raise HTTPException(409, str(err)) from None
+        return StopOut(stopped=False)
+
+    @app.get("/api/audit")
+    def audit(limit: int = 50) -> list[dict[str, Any]]:
+        limit = max(0, min(limit, 1000))
+        return list(op.audit.recent)[-limit:] if limit else []
+
+    @app.get("/api/events", include_in_schema=False)
+    async def events(request: Request) -> StreamingResponse:
+        async def stream():
+            yield "retry: 1000\n\n"  # the browser reconnects by itself after a restart
+            while not closing.is_set() and not await request.is_disconnected():
+                yield f"data: {json.dumps(status_of(board, op))}\n\n"
+                await asyncio.sleep(EVENT_PERIOD_S)
+
+        return StreamingResponse(
+            stream(), media_type="text/event-stream", headers={"Cache-Control": "no-cache"}
+        )
+
+    @app.get("/health", responses={503: {"model": dict[str, Any]}})
+    def health() -> JSONResponse:
+        missing, mismatched = board.missing(), board.mismatched()
+        ok = not missing and not mismatched
+        body = {"ok": ok, "missing": missing, "config_mismatch": mismatched}
+        return JSONResponse(body, status_code=200 if ok else 503)
+
+    @app.get("/metrics", response_class=Response)
+    def prometheus() -> Response:
+        return Response(metrics.render(), media_type=CONTENT_TYPE)
+
+    return app
+
+
+class HttpServer:
+    """uvicorn in a daemon thread; `stop()` asks it to exit and waits (bounded)."""
+
+    def __init__(self, app: FastAPI, host: str, port: int):
+        config = uvicorn.Config(
+            app, host=host, port=port, log_level="warning", timeout_graceful_shutdown=1
+        )
+        self.app = app
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, name="http", daemon=True)
+        self.url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{port}"
+
+    def start(self, timeout: float = 10.0) -> None:
+        """Serve, or raise ValueError when the port cannot be bound (uvicorn's thread ends)."""
+        self.thread.start()
+        deadline = time.monotonic() + timeout
+        while not self.server.started:
+            if not self.thread.is_alive() or time.monotonic() > deadline:
+                raise ValueError(f"cannot serve HTTP on {self.url}: is the port in use?")
+            time.sleep(0.02)
+
+    def stop(self) -> None:
+        self.app.state.closing.set()  # ends the event streams
+        self.server.should_exit = True
+        self.thread.join(timeout=5.0)

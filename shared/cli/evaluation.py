@@ -1,0 +1,122 @@
+"""`srrl experiment PLAN --out DIR` and `srrl report DIR`: the evaluation's commands (the
+work is in shared/eval/; heavy imports stay inside the commands)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+
+from .figures import _written
+
+log = logging.getLogger("srrl")
+
+EXECUTORS = ("processes", "submitit-local", "slurm")
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from shared.eval import experiment
+    from shared.eval.plan import jobs, load_plan
+
+    try:
+        plan = load_plan(args.plan)
+        todo = jobs(plan, args.out, args.only or None)
+    except ValueError as err:
+        log.error("%s", err)
+        return 2
+    changed = _changed_runs(args.out / "plan.yaml", plan)
+    if changed:
+        log.error(
+            "%s was started with another plan (%s differ): finished runs would not be rerun "
+            "and resumed ones keep their old settings; use a new --out",
+            args.out,
+            ", ".join(changed),
+        )
+        return 2
+    if args.dry_run:
+        sys.stdout.write(experiment.describe(plan, todo) + "\n")  # the listing is the output
+        return 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "plan.yaml").write_text(_plan_yaml(plan))
+    signal.signal(signal.SIGTERM, _interrupt)  # stop the children as Ctrl-C does
+    try:
+        if args.executor == "processes":
+            failed = experiment.run_local(todo, args.workers, args.progress_every)
+        else:
+            cluster = "local" if args.executor == "submitit-local" else "slurm"
+            params = {"timeout_min": args.timeout_min, "cpus_per_task": args.cpus_per_task}
+            if args.partition:
+                params["slurm_partition"] = args.partition
+            failed = experiment.run_submitit(todo, args.out, cluster, params, args.progress_every)
+    except KeyboardInterrupt:
+        log.warning("interrupted: the same command resumes from the runs' checkpoints")
+        return 130
+    if failed:
+        log.error("%d of %d runs failed", len(failed), len(todo))
+        return 1
+    log.info("all %d runs done in %s; next: srrl report %s", len(todo), args.out, args.out)
+    return 0
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _changed_runs(path: Path, plan) -> list[str]:
+    """What the plan in DIR (if any) sets differently: `steps`, or a run of the same name with
+    other arguments. More seeds or more runs are fine (they are new runs)."""
+    import yaml
+
+    if not path.is_file():
+        return []
+    old = yaml.safe_load(path.read_text()) or {}
+    new = yaml.safe_load(_plan_yaml(plan)) or {}
+    changed = ["steps"] if old.get("steps") != new.get("steps") else []
+    old_runs, new_runs = old.get("runs") or {}, new.get("runs") or {}
+    changed += [n for n in new_runs if n in old_runs and old_runs[n] != new_runs[n]]
+    return changed
+
+
+def _plan_yaml(plan) -> str:
+    import yaml
+
+    return yaml.safe_dump(plan.model_dump(mode="json", exclude_defaults=True), sort_keys=False)
+
+
+def add_experiment(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "experiment", help="train a plan's configurations × seeds (resumable, in parallel)"
+    )
+    p.add_argument("plan", help="PLAN.yaml, or a shipped plan: table1, tables23, *-small")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="DIR/<name>/seed-<s>/")
+    p.add_argument("--executor", choices=EXECUTORS, default="processes", help="(processes)")
+    p.add_argument("--workers", type=int, default=None, help="runs at once (processes: #cores)")
+    p.add_argument("--only", action="append", default=[], metavar="NAME", help="only these runs")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and their commands")
+    p.add_argument("--progress-every", type=float, default=30.0, metavar="S", help="(30 s)")
+    p.add_argument("--timeout-min", type=int, default=24 * 60, help="submitit: per job (1 day)")
+    p.add_argument("--cpus-per-task", type=int, default=4, help="submitit: cores per job (4)")
+    p.add_argument("--partition", default=None, help="slurm: the partition")
+    p.set_defaults(func=cmd_experiment)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from shared.eval.report import write_report
+
+    return _written(lambda: write_report(args.dir, args.out, reps=args.reps, paper=args.paper))
+
+
+def add_report(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("report", help="IQM and 95%% CIs, the paper's tables and figures")
+    p.add_argument("dir", type=Path, metavar="DIR", help="an experiment folder")
+    p.add_argument("--out", type=Path, default=None, help="(DIR/report)")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (2000)")
+    p.add_argument(
+        "--paper",
+        choices=("table1", "tables23", "none"),
+        default=None,
+        help="the paper's numbers to put beside (default: the plan's)",
+    )
+    p.set_defaults(func=cmd_report)

@@ -1,0 +1,143 @@
+"""`srrl train` (one agent with classic resets, or an SRRL pairing; `--resume DIR`) and
+`srrl config show`: flags → a `RunRequest` → the configuration layer → the trainer."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+from shared.rl.config import AGENTS, PROFILES, TRAINER_KEYS
+
+log = logging.getLogger("srrl")
+
+REPEATED: dict[str, Any] = dict(action="append", default=[], metavar="KEY=VALUE")
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def request_of(args: argparse.Namespace):
+    """The `srrl train` flags as the configuration layer's plain request."""
+    from shared.config import RunRequest
+
+    return RunRequest(
+        framework=args.framework,
+        agent=args.agent,
+        forward=args.forward,
+        reset=args.reset,
+        profile=args.profile,
+        env=args.env,
+        env_kwargs=args.env_kwargs,
+        env_set=tuple(args.env_set),
+        settings=tuple(args.set),
+        config=args.config,
+        steps=args.steps,
+        seed=args.seed,
+        out=args.out,
+        resume=args.resume,
+    )
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train one agent (classic resets) into --out, or an SRRL pairing (--framework srrl or
+    external), or continue the run in --resume DIR."""
+    from shared.config import ConfigError, resolve_srrl, resolve_train
+    from shared.config.files import is_srrl_run
+
+    srrl = args.framework != "standalone" or (args.resume is not None and is_srrl_run(args.resume))
+    try:
+        if not srrl and (args.forward is not None or args.reset is not None):
+            raise ConfigError("--forward/--reset need --framework srrl or external")
+        if srrl and args.resume is None and args.out is None:
+            raise ConfigError("train --framework srrl|external needs --steps N and --out DIR")
+        resolved = (resolve_srrl if srrl else resolve_train)(request_of(args))
+    except ValueError as err:  # ConfigError, or an unreadable config.yaml of --resume
+        log.error("%s", err)
+        return 2
+    try:
+        if srrl:
+            from shared.train.srrl_run import train_srrl
+
+            summary = train_srrl(
+                resolved.run, resolved.agent, resolved.reset, resolved.folder, resolved.resume
+            )
+        else:
+            from shared.train.standalone import train
+
+            summary = train(resolved.run, resolved.agent, resolved.folder, resolved.resume)
+    except ValueError as err:  # the env, its spaces, the folder, the checkpoint
+        log.error("%s", err, exc_info=log.isEnabledFor(logging.DEBUG))
+        return 2
+    log.info("done: %s", json.dumps(summary))
+    return 0
+
+
+def cmd_config_show(args: argparse.Namespace) -> int:
+    """Print the agent configuration as a table of field, value and meaning."""
+    from shared.config.resolve import parse_pairs, split_settings
+    from shared.rl.config import agent_config, describe
+
+    try:
+        agent_sets, _ = split_settings(args.agent, parse_pairs(args.set), "--set")
+        rows = describe(agent_config(args.agent, args.profile, **agent_sets))
+    except ValueError as err:
+        log.error("%s", err)
+        return 2
+    cells = [(k, json.dumps(v) if isinstance(v, list | tuple) else str(v), m) for k, v, m in rows]
+    wk, wv = (max(len(c[i]) for c in [("field", "value", ""), *cells]) for i in (0, 1))
+    lines = [f"{'field':<{wk}}  {'value':<{wv}}  meaning"]
+    lines += [f"{k:<{wk}}  {v:<{wv}}  {m}" for k, v, m in cells]
+    sys.stdout.write("\n".join(lines) + "\n")  # the table is the command's output, not a log line
+    return 0
+
+
+def add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train one agent, or an SRRL pairing (or --resume a run)")
+    add = p.add_argument
+    add(
+        "--framework",
+        choices=("standalone", "srrl", "external"),
+        default="standalone",
+        help="standalone: one agent, classic resets; srrl: forward + reset agent (paper §4.3); "
+        "external: SAC with a hard reset after every episode",
+    )
+    add("--agent", choices=AGENTS, help="agent to train (standalone)")
+    add("--forward", choices=AGENTS, help="forward agent (srrl: dredq; external: sac)")
+    add("--reset", choices=("ebsac", "lnt"), help="reset agent of --framework srrl (ebsac)")
+    add("--env", metavar="ENV_ID", help="gymnasium id: Pendulum-v1, srrl/ChargingBay-v0, …")
+    add("--steps", type=non_negative_int, metavar="N", help="environment steps in total")
+    add("--seed", type=non_negative_int, metavar="S", help="seed (0)")
+    add("--out", type=Path, metavar="DIR", help="run folder: config, metrics, tb, checkpoints")
+    add("--profile", choices=PROFILES, default="paper", help="agent sizes (paper)")
+    add("--config", type=Path, metavar="FILE.yaml", help="a run's config.yaml, or key: value")
+    add(
+        "--set",
+        **REPEATED,
+        help=f"an agent field or one of {', '.join(TRAINER_KEYS)}; "
+        "SRRL: forward.<field>, reset.<field> or a run field (q_min, reset_step_limit, …)",
+    )
+    add("--env-kwargs", metavar="JSON", help="gymnasium.make keyword arguments, a JSON object")
+    add("--env-set", **REPEATED, help="one gymnasium.make keyword argument")
+    add("--resume", type=Path, metavar="DIR", help="continue the run in DIR exactly")
+    p.set_defaults(func=cmd_train)
+
+
+def add_config(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("config", help="show agent configurations")
+    config_sub = p.add_subparsers(dest="config_command", metavar="ACTION", required=True)
+    show = config_sub.add_parser("show", help="a table of field, value and meaning")
+    show.add_argument("--agent", choices=AGENTS, required=True)
+    show.add_argument("--profile", choices=PROFILES, default="paper")
+    show.add_argument("--set", **REPEATED, help="an agent field, to see it resolved")
+    show.set_defaults(func=cmd_config_show)

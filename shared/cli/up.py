@@ -1,0 +1,317 @@
+"""`srrl up` — the whole system as separate processes — and `srrl router`.
+
+    srrl up --max-steps 300 --profile small --auto-ack     # all here, peers on loopback
+    srrl up --side learner --listen tcp/0.0.0.0:7447      # GPU host: a router + the learners
+    srrl up --side robot --connect tcp/gpu:7447 --auto-ack  # robot host: sim, actors, supervisor
+
+Each child is its own command (`python -m services.learner --role forward …`: `ps` shows who is
+who, and each can be started alone with the same flags), logs to OUT/logs/<name>.log, and gets
+the run flags unchanged, so every process resolves the same configuration (the supervisor
+compares their digests). On one machine the supervisor listens on a pinned loopback endpoint and
+the others connect to it as peers (no router); across machines every process is a client of a
+router (`--listen` starts one here, `--connect` names one elsewhere). Ctrl-C or SIGTERM stops the
+children (supervisor first: it holds the robot) within 10 s, exit 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from shared.runtime.flags import add_run_args, run_request
+from shared.runtime.net import fetch_json, free_port, port_free
+from shared.storage.run_folder import RunFolder
+from shared.transport.keys import service_name
+
+from .children import Children
+
+log = logging.getLogger("srrl.up")
+
+PROGRESS_S = 2.0
+LEARNER_NICE = 10  # realtime beside the robot: learners yield the cores to the control path
+
+
+def local_endpoint(endpoint: str) -> str:
+    """tcp/0.0.0.0:7447 → tcp/127.0.0.1:7447: where processes on this host connect."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if host in ("0.0.0.0", "[::]", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
+
+
+def run_flags(args: argparse.Namespace) -> list[str]:
+    """The run configuration flags, passed unchanged to every child."""
+    flags = ["--pacing", args.pacing, "--framework", args.framework, "--profile", args.profile]
+    flags += ["--seed", str(args.seed), "--robot", args.robot, "--prefix", args.prefix]
+    for name in ("forward", "reset", "env"):
+        if getattr(args, name):
+            flags += [f"--{name}", getattr(args, name)]
+    for pair in args.set:
+        flags += ["--set", pair]
+    for pair in args.env_set:
+        flags += ["--env-set", pair]
+    return [*flags, "--log-level", args.log_level]
+
+
+def plan(args: argparse.Namespace, out: Path) -> list[tuple[str, list[str]]]:
+    """(name, command) of every child, in start order; the router first, the supervisor last."""
+    py, flags, children = [sys.executable, "-m"], run_flags(args), []
+    with_reset = args.framework == "srrl"
+    roles = ["forward", "reset"] if with_reset else ["forward"]
+    tls = ["--tls", str(args.tls)] if args.tls else []
+    if args.listen:
+        children.append(("router", [*py, "shared.cli", "router", "--listen", args.listen, *tls]))
+        bus = ["--mode", "client", "--connect", local_endpoint(args.listen)]
+        hub = bus
+    elif args.connect:
+        bus = hub = ["--mode", "client", "--connect", args.connect]
+    else:  # one machine: peers meshed through the supervisor's pinned loopback endpoint
+        here = "tls/localhost" if args.tls else "tcp/127.0.0.1"  # TLS checks the name
+        endpoint = f"{here}:{free_port()}"
+        bus = ["--mode", "peer", "--connect", endpoint, "--listen", f"{here}:0"]
+        hub = ["--mode", "peer", "--listen", endpoint]
+    bus, hub = [*bus, *tls], [*hub, *tls]
+    if args.side in ("all", "learner"):
+        for role in roles:
+            extra = ["--device", args.device] if args.device else []
+            beside_robot = args.pacing == "realtime" and args.side == "all"
+            threads = args.learner_threads
+            if threads is None:  # realtime beside the robot: leave a core to the control path
+                threads = 1 if beside_robot else 0
+            extra += ["--threads", str(threads)]
+            if beside_robot:  # and let the control path run first whenever it wakes
+                extra += ["--nice", str(LEARNER_NICE)]
+            extra += ["--out", str(out), "--checkpoint-dir", str(RunFolder(out).checkpoints)]
+            extra += ["--checkpoint-every", str(args.checkpoint_every)]
+            children.append(
+                (
+                    service_name("learner", role),
+                    [*py, "services.learner", "--role", role, *bus, *flags, *extra],
+                )
+            )
+    if args.side in ("all", "robot"):
+        sim = [*py, "services.sim", *bus, *flags, "--out", str(out)]
+        children.append((service_name("sim", robot=args.robot), sim))
+        for role in roles:
+            children.append(
+                (
+                    service_name("actor", role, args.robot),
+                    [*py, "services.actor", "--role", role, *bus, *flags],
+                )
+            )
+        sup = [*py, "services.supervisor", *hub, *flags, "--max-steps", str(args.max_steps)]
+        sup += ["--out", str(out), "--http-host", args.http_host]
+        sup += ["--http-port", str(args.http_port)] + (["--auto-ack"] if args.auto_ack else [])
+        sup += ["--token-file", str(args.token_file)] if args.token_file else []
+        children.append((service_name("supervisor", robot=args.robot), sup))
+    return children
+
+
+def progress_line(status: dict[str, Any]) -> str:
+    c = status.get("counters") or {}
+    ret = c.get("forward_return_mean_last100")
+    share = c.get("soft_reset_share_last100")
+    parts = [f"step {status.get('steps', 0)}", f"mode {status.get('mode', '?')}"]
+    parts.append(f"return {ret:.2f}" if ret is not None else "return -")
+    parts.append(f"hard resets {status.get('hard_resets', 0)}")
+    parts.append(f"soft share {share:.2f}" if share is not None else "soft share -")
+    realtime = status.get("pacing") == "realtime"
+    for role, s in status.get("learner", {}).items():
+        lag = f" lag {s['policy_lag_steps']:.1f} steps" if realtime else ""
+        parts.append(f"{role}: {s['updates_per_s']:.0f} upd/s v{s['weights_version']}{lag}")
+    for role, s in status.get("actors", {}).items():
+        parts.append(f"actor {role} v{s['weights_version']}")
+    return " | ".join(parts)
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    try:
+        out = checked(args)
+    except ValueError as err:  # ConfigError among them
+        log.error("%s", err)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    children = Children(RunFolder(out).logs)
+    url = f"http://{'127.0.0.1' if args.http_host == '0.0.0.0' else args.http_host}"
+    url += f":{args.http_port}/api/status"
+    code = 0
+    try:
+        for name, command in plan(args, out):
+            children.start(name, command)
+        if args.side != "learner":
+            log.info("status: %s   (logs: %s)", url, RunFolder(out).logs)
+        last = 0.0
+        while not stop.wait(0.2):
+            dead = children.dead()
+            # The supervisor's exit ends the run when it finished (0) or refused its flags or
+            # its checkpoint (2); killed or crashed, it is restarted and resumes the run.
+            sup = [d for d in dead if d[0].startswith("supervisor") and d[1] in (0, 2)]
+            if sup:
+                code = sup[0][1]
+                log.info("the supervisor finished (exit %d)", code)
+                if code != 0:
+                    children.say_why(sup[0][0])
+                break
+            if not children.restart_or_give_up(dead, args.max_restarts):
+                code = 1
+                break
+            if args.side != "learner" and time.monotonic() - last >= PROGRESS_S:
+                last = time.monotonic()
+                status = fetch_json(url)
+                if status is not None:
+                    log.info("%s", progress_line(status))
+    finally:
+        children.stop()
+    log.info("all processes stopped; run folder: %s", out)
+    return code
+
+
+def checked(args: argparse.Namespace) -> Path:
+    """Everything that can be refused before a process starts (one line each, exit 2): the
+    sides and endpoints, the run configuration, the operator tokens, the HTTP port, the run
+    folder. Returns the run folder."""
+    from shared.config import run_spec
+    from shared.config.operators import operator_tokens
+
+    if args.side != "all" and not (args.connect or args.listen):
+        raise ValueError(
+            f"--side {args.side} runs on two machines: give --listen ENDPOINT or --connect"
+        )
+    if args.connect and args.listen:
+        raise ValueError("give --listen (start a router here) or --connect (use one), not both")
+    if args.tls is not None and not Path(args.tls).is_dir():
+        raise ValueError(f"--tls {args.tls}: no such folder (make one with `srrl certs DIR`)")
+    run_spec(run_request(args, args.max_steps), args.pacing, "up")  # the same as every child's
+    if args.side != "learner":
+        operator_tokens(args.token_file, args.auto_ack)
+    if args.http_port == 0:
+        args.http_port = free_port()
+    elif args.side != "learner" and not port_free(args.http_host, args.http_port):
+        raise ValueError(f"port {args.http_port} is in use: pass --http-port N (0: any free port)")
+    out = args.out or Path("runs") / time.strftime(f"up-{args.side}-%Y%m%d-%H%M%S")
+    if RunFolder(out).metrics.exists():
+        raise ValueError(f"{out} already holds a run: pick another --out")
+    return out
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from shared.transport.bus import run_router
+    from shared.transport.tls import access_control, link_config
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    tls = acl = None
+    if args.tls is not None:
+        tls = link_config(args.tls, "router")
+        acl = None if args.no_acl else access_control()
+    default = "tls/0.0.0.0:7447" if tls else "tcp/0.0.0.0:7447"
+    run_router(args.listen or [default], stop, tls, acl)
+    return 0
+
+
+def cmd_certs(args: argparse.Namespace) -> int:
+    from shared.transport.tls import make_certs
+
+    folder = make_certs(args.folder, args.host)
+    log.info("certificates in %s: ca.pem, and <kind>.pem/.key for each process kind", folder)
+    log.info("copy the folder to every host, without ca.key; pass --tls %s", folder)
+    return 0
+
+
+def add_up(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("up", help="start the whole system (sim, actors, learners, supervisor)")
+    add_run_args(p)
+    p.add_argument("--max-steps", type=int, default=1_500_000, help="executed steps (1.5e6)")
+    p.add_argument("--out", type=Path, default=None, help="run folder (runs/up-…)")
+    p.add_argument("--robot", default="r0", help="robot id (r0)")
+    p.add_argument("--prefix", default="srrl", help="Zenoh key prefix (srrl)")
+    p.add_argument("--http-host", default="127.0.0.1", help="status API host (127.0.0.1)")
+    p.add_argument("--http-port", type=int, default=8080, help="status API port (8080; 0: any)")
+    p.add_argument("--auto-ack", action="store_true", help="simulation: ack hard resets at once")
+    p.add_argument(
+        "--token-file",
+        type=Path,
+        default=None,
+        help="operator tokens (lines name:token); or env SRRL_OPERATOR_TOKEN",
+    )
+    p.add_argument(
+        "--side",
+        choices=("all", "robot", "learner"),
+        default="all",
+        help="all here, or the robot / learning side of a two-host setup",
+    )
+    p.add_argument(
+        "--listen",
+        default=None,
+        metavar="ENDPOINT",
+        help="start a router here on ENDPOINT (e.g. tcp/0.0.0.0:7447)",
+    )
+    p.add_argument(
+        "--connect",
+        default=None,
+        metavar="ENDPOINT",
+        help="the router to connect to (e.g. tcp/gpu-host:7447)",
+    )
+    p.add_argument("--device", default=None, help="the learners' device (their config: auto)")
+    p.add_argument(
+        "--tls",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="mutual TLS (and the router's access control) with `srrl certs DIR`'s files",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="the learners checkpoint every S seconds and at exit into OUT/checkpoints (60)",
+    )
+    p.add_argument(
+        "--max-restarts",
+        type=int,
+        default=10,
+        metavar="N",
+        help="a child that dies is restarted (backoff 1, 2, 4 … 30 s), at most N times (10)",
+    )
+    p.add_argument(
+        "--learner-threads",
+        type=int,
+        default=None,
+        metavar="N",
+        help="torch threads per learner (0: torch's default; default 1 for realtime "
+        "with --side all, where the robot's control path shares the cores)",
+    )
+    p.set_defaults(func=cmd_up)
+    r = sub.add_parser("router", help="a Zenoh router (a Python session; no zenohd needed)")
+    r.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint(s) to listen on (tcp/0.0.0.0:7447; tls/0.0.0.0:7447 with --tls)",
+    )
+    r.add_argument("--tls", type=Path, default=None, metavar="DIR", help="`srrl certs` folder")
+    r.add_argument(
+        "--no-acl", action="store_true", help="with --tls: no access control (not advised)"
+    )
+    r.set_defaults(func=cmd_router)
+    c = sub.add_parser("certs", help="make a CA and TLS certificates for every process kind")
+    c.add_argument("folder", type=Path, metavar="DIR", help="where to write them")
+    c.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        help="a name or IP the router is reached by (repeatable; localhost is always in)",
+    )
+    c.set_defaults(func=cmd_certs)

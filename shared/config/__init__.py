@@ -1,0 +1,27 @@
+"""The configuration layer: a run resolved from plain arguments (profiles, `--set` pairs, the
+SRRL presets, the digest; `resolve.py`) and a run folder's config.yaml (`files.py`). The command
+line, the services and `eval` depend on it; it depends on the core's typed configs only."""
+
+from .resolve import (
+    ConfigError,
+    Resolved,
+    RunRequest,
+    RunSpec,
+    digest_of,
+    parse_pairs,
+    resolve_srrl,
+    resolve_train,
+    run_spec,
+)
+
+__all__ = [
+    "ConfigError",
+    "Resolved",
+    "RunRequest",
+    "RunSpec",
+    "digest_of",
+    "parse_pairs",
+    "resolve_srrl",
+    "resolve_train",
+    "run_spec",
+]

@@ -1,0 +1,66 @@
+"""Did a run lose or duplicate experience? Per role, from the run folder alone: what the
+supervisor sent (`outbox/<role>.idx`, one line "seq rows bridges" per transitions message:
+executed steps and bridging rows) against what the learner holds in its newest checkpoint
+(`checkpoints/learner-<role>.ckpt`: the seqs it stored, the rows, its weights version).
+`missing`: messages sent that the learner does not hold (sent after its last stored seq, or
+skipped by it in realtime); `duplicates`: rows it holds beyond the rows of the messages it holds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from .outbox import read_index
+from .run_folder import RunFolder
+
+
+def inspect_role(run: Path, role: str, robot: str) -> dict[str, Any] | None:
+    from . import checkpoint  # torch: not at import (`srrl --help` stays fast)
+
+    folder = RunFolder(run)
+    sent = read_index(folder.outbox_index(role))
+    ckpt_path = folder.learner_checkpoint(role)
+    if not sent and not ckpt_path.exists():
+        return None
+    out: dict[str, Any] = {
+        "messages": len(sent),
+        "executed": sum(rows - bridges for _, rows, bridges in sent),
+        "bridges": sum(bridges for _, _, bridges in sent),
+    }
+    seqs = [seq for seq, _, _ in sent]
+    out["sent_duplicates"] = len(seqs) - len(set(seqs))
+    if not ckpt_path.exists():
+        out.update(replay_rows=None, duplicates=0, missing=len(sent), weights_version=None)
+        out["checkpoint"] = "none"
+        return out
+    state = checkpoint.load(ckpt_path, "learner")
+    last = int(state["last_seq"].get(robot, 0))
+    counts = state["counts"]
+    held_rows = sum(rows for seq, rows, _ in sent if seq <= last)
+    stored = int(counts["received"])
+    skipped = int(counts["missing"])  # realtime: seqs it never got (lockstep refuses gaps)
+    out.update(
+        replay_rows=int(state["buffer"]["size"]),
+        stored_rows=stored,
+        learner_last_seq=last,
+        missing=max(0, len(sent) - last) + skipped,
+        duplicates=max(0, stored - held_rows) if not skipped else 0,
+        weights_version=int(state["agent"]["updates"]),
+        resends_refused=int(counts["duplicates"]),
+        checkpoint=str(ckpt_path),
+    )
+    return out
+
+
+def roles_in(run: Path) -> list[str]:
+    """The roles a run folder has records of (an outbox index or a learner checkpoint)."""
+    folder = RunFolder(run)
+    sent = {p.stem for p in folder.outbox.glob("*.idx")}
+    held = {p.stem.removeprefix("learner-") for p in folder.checkpoints.glob("learner-*.ckpt")}
+    return sorted(sent | held)
+
+
+def inspect_run(run: Path, robot: str = "r0") -> dict[str, Any]:
+    roles = {r: v for r in roles_in(run) if (v := inspect_role(run, r, robot)) is not None}
+    return {"run": str(run), "robot": robot, "roles": roles}

@@ -1,0 +1,106 @@
+"""A run's records besides its checkpoints: metrics.jsonl and TensorBoard events, written
+together (both trainers and the supervisor: one JSON object per line, `kind` ∈ episode, update,
+eval, counters, hard_reset, …), and an SRRL run's trajectories.json (Fig. 5)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+from .run_folder import RunFolder, write_json_atomic
+
+log = logging.getLogger(__name__)
+
+
+class MetricsWriter:
+    """metrics.jsonl and TensorBoard, written together. Everything in the JSON lines is a function
+    of the seed alone (no wall-clock values), so a resumed run writes the very same file; speeds go
+    to TensorBoard and the log only."""
+
+    def __init__(
+        self, out_dir: Path, step: int = 0, updates: int = 0, resume_offset: int | None = None
+    ):
+        """A fresh file, or with `resume_offset` the file of a run resumed at `step`."""
+        folder = RunFolder(out_dir)
+        self.path = folder.metrics
+        if resume_offset is not None:
+            # Drop whatever the stopped run wrote after its last checkpoint: the resumed run
+            # writes those lines again, identically.
+            with self.path.open("r+b") as f:
+                f.truncate(resume_offset)
+        self._file = self.path.open("a", encoding="utf-8")
+        from torch.utils.tensorboard import SummaryWriter  # slow import: only when training
+
+        # purge_step drops TensorBoard events after the checkpoint for the same reason.
+        self._tb = SummaryWriter(
+            str(folder.tensorboard), purge_step=None if resume_offset is None else step + 1
+        )
+        self._clock = (time.perf_counter(), step, updates)  # for the speeds in `progress`
+
+    def write(self, kind: str, step: int, **values: Any) -> None:
+        """One JSON line `{"kind", "step", **values}`; numeric values also as TensorBoard scalars
+        `<kind>/<name>`."""
+        self._file.write(json.dumps({"kind": kind, "step": step, **values}) + "\n")
+        for name, value in values.items():
+            if isinstance(value, int | float):  # bool too: a violation is a 0/1 scalar
+                self._tb.add_scalar(f"{kind}/{name}", float(value), step)
+
+    def progress(
+        self, step: int, steps: int, updates: int, recent_returns: list[float], stats: dict
+    ) -> None:
+        """The periodic progress: an `update` line of mean agent stats (when there were updates),
+        the speeds since the last call to TensorBoard only, and one log line."""
+        now = time.perf_counter()
+        dt = max(now - self._clock[0], 1e-9)
+        sps, ups = (step - self._clock[1]) / dt, (updates - self._clock[2]) / dt
+        self._clock = (now, step, updates)
+        if stats:
+            self.write("update", step, updates=updates, **stats)
+        self._tb.add_scalar("perf/steps_per_s", sps, step)
+        self._tb.add_scalar("perf/updates_per_s", ups, step)
+        losses = " ".join(f"{k}={v:.4g}" for k, v in stats.items())
+        recent = ", ".join(f"{r:.1f}" for r in recent_returns)
+        log.info(
+            "step %d/%d  %.0f steps/s  %.1f updates/s  last returns [%s]  %s",
+            *(step, steps, sps, ups, recent, losses),
+        )
+
+    def offset(self) -> int:
+        """Bytes written so far, everything flushed: where a resume truncates the file to."""
+        self._file.flush()
+        self._tb.flush()
+        return self._file.tell()
+
+    def close(self) -> None:
+        self._file.close()
+        self._tb.close()
+
+
+class StepLines:
+    """The `episode` and `counters` lines of metrics.jsonl after each executed step of an SRRL
+    run (`run`: its SRRLRunConfig; `counters`: the machine's Counters), written alike by the
+    in-process trainer and the supervisor, so that their files can be compared line for line."""
+
+    def __init__(self, metrics: MetricsWriter, run: Any, counters: Any):
+        self.metrics, self.run, self.c = metrics, run, counters
+        self.seen = counters.forward_episodes
+
+    def after_step(self, steps: int, updates: int, total: int | None = None) -> None:
+        c = self.c
+        while self.seen < c.forward_episodes:  # one line per finished forward episode
+            ret = c.forward_returns[self.seen]
+            self.metrics.write("episode", steps, role="forward", **{"return": ret})
+            self.seen += 1
+        if steps % self.run.log_every == 0:
+            recent, hard = c.forward_returns[-5:], {"hard_resets": float(c.hard_resets)}
+            self.metrics.progress(steps, total or self.run.steps, updates, recent, hard)
+            self.metrics.write("counters", steps, **c.snapshot())
+
+
+def write_trajectories(folder: Path, trajectories: dict[str, Any]) -> None:
+    """RUN/trajectories.json: the kept forward and reset phases (`SRRLLoop.trajectories`)."""
+    data = {"walls_relative_to": "bay_x", **{r: list(d) for r, d in trajectories.items()}}
+    write_json_atomic(RunFolder(folder).trajectories, data)

@@ -1,0 +1,401 @@
+"""Every message the services exchange, and the one codec for them (msgpack; no pickle).
+
+    raw = encode(ActRequest(robot="r0", seq=7, role="forward", obs=obs, min_version=0))
+    msg = decode(raw, ActRequest)           # WireError on anything malformed: never trusted
+
+A message is a msgpack map: {"v": SCHEMA_VERSION, "type": <name>, <field>: <value>, ...}. Arrays
+travel as {"dtype": "float32", "shape": [...], "data": <bytes>}; the per-row float fields of a
+Transitions message as one such array, "block", with their "widths" (one copy and one finiteness
+pass for six fields: decoding one went from ~190 to ~75-90 µs on the 2-core VM). Decoding checks
+the schema version, the type, every field's kind, every array's dtype, rank, element count and
+finiteness, and the total size, before a message object exists; callers count and drop what
+fails (`Decoder`). Pure: no clock, no socket.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections import Counter
+from typing import Any, ClassVar
+
+import msgpack
+import numpy as np
+
+from shared.transport.codec import (
+    DTYPES,
+    MAX_ARRAY_ELEMENTS,
+    MAX_MESSAGE_BYTES,
+    MAX_RANK,
+    MAX_SMALL_BYTES,
+    MAX_TEXT,
+    Arr,
+    Map,
+    Num,
+    WireError,
+    check_finite,
+    decode_block,
+    decode_field,
+    encode_block,
+    encode_value,
+)
+
+__all__ = [
+    "DTYPES",
+    "MAX_ARRAY_ELEMENTS",
+    "MAX_MESSAGE_BYTES",
+    "MAX_RANK",
+    "MAX_SMALL_BYTES",
+    "MAX_TEXT",
+    "REGISTRY",
+    "SCHEMA_VERSION",
+    "ActReply",
+    "ActRequest",
+    "Arr",
+    "Command",
+    "Decoder",
+    "Examples",
+    "Heartbeat",
+    "LearnerAck",
+    "Map",
+    "Message",
+    "Num",
+    "Observation",
+    "ScoreReply",
+    "ScoreRequest",
+    "Transitions",
+    "Weights",
+    "WireError",
+    "decode",
+    "encode",
+    "schema_of",
+]  # fmt: skip
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 3  # 2: Transitions' per-row arrays travel as one block; 3: no `reply` field
+
+
+# --- the messages --------------------------------------------------------------------------------
+class Message:
+    """Base of every message: `robot` names the robot, `seq` orders messages of one stream."""
+
+    TYPE: ClassVar[str]
+    FIELDS: ClassVar[dict[str, Arr | Num | Map]]
+    KEYS: ClassVar[frozenset[str]]  # the map keys of its wire form
+    BLOCK: ClassVar[tuple[str, ...]] = ()  # fields sent together as one array (`_message`)
+    MAX_BYTES: ClassVar[int] = MAX_SMALL_BYTES
+
+
+def _message(
+    type_name: str,
+    max_bytes: int = MAX_SMALL_BYTES,
+    block: tuple[str, ...] = (),
+    **fields: Arr | Num | Map,
+):
+    """Declare a message class: `robot: str`, `seq: int` and the given fields, in that order.
+    `block`: float32 fields with one row per item (rank 2, or rank 1: one column) that travel
+    as one array, "block" (rows × the sum of their widths), with "widths": one buffer to copy
+    and one finiteness pass instead of one per field (a Transitions message has six)."""
+
+    def wrap(cls):
+        cls.TYPE, cls.MAX_BYTES, cls.BLOCK = type_name, max_bytes, block
+        cls.FIELDS = {"robot": Num(str), "seq": Num(int), **fields}
+        for name in block:
+            spec = cls.FIELDS[name]
+            assert isinstance(spec, Arr) and spec.dtype == "float32" and spec.rank in (1, 2)
+            assert spec.finite and not spec.optional, name
+        cls.KEYS = (frozenset(cls.FIELDS) - set(block)) | {"v", "type"}
+        if block:
+            cls.KEYS |= {"block", "widths"}
+        cls = dataclasses.dataclass(frozen=True, eq=False)(cls)
+        REGISTRY[type_name] = cls
+        return cls
+
+    return wrap
+
+
+REGISTRY: dict[str, type[Message]] = {}
+_OBS = Arr("float32", 1)
+_ACTION = Arr("float32", 1)
+
+
+@_message(
+    "command",
+    kind=Num(str),
+    action=Arr(optional=True),
+    seed=Num(int, optional=True),
+    n_examples=Num(int),
+)
+class Command(Message):
+    """Supervisor → robot. kind: `start` (first reset, with `seed`; `n_examples` success
+    examples wanted), `step` (execute `action` ∈ [−1, 1]^A once), `reset` (a hard reset was
+    done: report the new state), `hold` (zero command: do not move)."""
+
+    robot: str
+    seq: int
+    kind: str
+    action: np.ndarray | None = None
+    seed: int | None = None
+    n_examples: int = 0
+
+    KINDS: ClassVar[tuple[str, ...]] = ("start", "step", "reset", "hold")
+
+
+@_message(
+    "observation",
+    MAX_MESSAGE_BYTES,
+    kind=Num(str),
+    obs=_OBS,
+    reward=Num(float),
+    terminated=Num(bool),
+    info=Map(),
+    examples=Arr("float32", 2, optional=True),
+    deadman=Num(int),
+)
+class Observation(Message):
+    """Robot → supervisor: the state after command `seq` (kind echoes the command's), the step's
+    reward and termination, the `info` fields the machine needs (collision, in_reset_set, cost,
+    pose, bay_x, delta_*), S* after a `start` that asked for it, and the robot's deadman count."""
+
+    robot: str
+    seq: int
+    kind: str
+    obs: np.ndarray
+    reward: float
+    terminated: bool
+    info: dict[str, Any]
+    examples: np.ndarray | None = None
+    deadman: int = 0
+
+
+@_message(
+    "transitions",
+    block=("obs", "action", "reward", "next_obs", "done", "cost"),
+    obs=Arr(rank=2),
+    action=Arr(rank=2),
+    reward=Arr(),
+    next_obs=Arr(rank=2),
+    done=Arr(),
+    cost=Arr(),
+    policy_version=Arr("int64"),
+    role=Num(str),
+    train=Num(bool),
+    role_steps=Num(int),
+)
+class Transitions(Message):
+    """Supervisor → learner of `role`: rows to store in order (seq numbers the messages of one
+    role), then, if `train`, the executed step's L updates; `role_steps` is the role's executed
+    steps so far (its warm-up). Sent as a query (lockstep), it is answered with a `LearnerAck`
+    after those updates; published (realtime), it is not answered."""
+
+    robot: str
+    seq: int
+    obs: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
+    done: np.ndarray
+    cost: np.ndarray
+    policy_version: np.ndarray
+    role: str
+    train: bool
+    role_steps: int
+
+
+@_message("examples", MAX_MESSAGE_BYTES, observations=Arr(rank=2))
+class Examples(Message):
+    """Robot side → the reset learner: EBSAC's success examples S* (drawn by the robot)."""
+
+    robot: str
+    seq: int
+    observations: np.ndarray
+
+
+@_message(
+    "learner_ack",
+    role=Num(str),
+    updates=Num(int),
+    weights_version=Num(int),
+    replay_size=Num(int),
+    error=Num(str, optional=True),
+    last_seq=Num(int, optional=True),
+    checkpoint_seq=Num(int, optional=True),
+)
+class LearnerAck(Message):
+    """Learner → supervisor: transitions (or examples) `seq` are stored and their updates done.
+    `last_seq`: the newest transitions seq it holds from this robot; `checkpoint_seq`: the newest
+    in its newest checkpoint (the supervisor's outbox may forget up to there). The error "gap"
+    says `seq` does not follow `last_seq` (a restart from a checkpoint): resend from there."""
+
+    robot: str
+    seq: int
+    role: str
+    updates: int
+    weights_version: int
+    replay_size: int
+    error: str | None = None
+    last_seq: int | None = None
+    checkpoint_seq: int | None = None
+
+
+@_message(
+    "weights",
+    MAX_MESSAGE_BYTES,
+    role=Num(str),
+    version=Num(int),
+    tensors=Map(Arr(rank=None), max_items=512),
+    config_digest=Num(str),
+    incarnation=Num(int),
+)
+class Weights(Message):
+    """Learner → actors: what acting needs (policy; the reset role adds its target critics),
+    `version` = the learner's update count when they were taken, `incarnation` = when that
+    learner process started (ns): a learner restarted from an older checkpoint counts from a
+    lower version, and its weights are still the newest (actors order by (incarnation, version))."""
+
+    robot: str
+    seq: int
+    role: str
+    version: int
+    tensors: dict[str, np.ndarray]
+    config_digest: str
+    incarnation: int = 0
+
+
+@_message("act_request", role=Num(str), obs=_OBS, min_version=Num(int))
+class ActRequest(Message):
+    """Supervisor → actor: an action for `obs`; wait (bounded) for weights ≥ `min_version`."""
+
+    robot: str
+    seq: int
+    role: str
+    obs: np.ndarray
+    min_version: int = 0
+
+
+@_message("act_reply", action=Arr(optional=True), version=Num(int), error=Num(str, optional=True))
+class ActReply(Message):
+    """Actor → supervisor: the action (None with `error`) and the weights version behind it."""
+
+    robot: str
+    seq: int
+    action: np.ndarray | None
+    version: int
+    error: str | None = None
+
+
+@_message("score_request", obs=_OBS, action=_ACTION, min_version=Num(int))
+class ScoreRequest(Message):
+    """Supervisor → reset actor: the early-abort score R(s, a) of Eq. 8."""
+
+    robot: str
+    seq: int
+    obs: np.ndarray
+    action: np.ndarray
+    min_version: int = 0
+
+
+@_message(
+    "score_reply", score=Num(float, optional=True), version=Num(int), error=Num(str, optional=True)
+)
+class ScoreReply(Message):
+    robot: str
+    seq: int
+    score: float | None
+    version: int
+    error: str | None = None
+
+
+@_message("heartbeat", service=Num(str), pid=Num(int), config_digest=Num(str), stats=Map())
+class Heartbeat(Message):
+    """Every process, twice a second: it is alive *and* its loop turns (liveliness alone misses
+    a stuck process). `stats` carries what /api/status shows of it."""
+
+    robot: str
+    seq: int
+    service: str
+    pid: int
+    config_digest: str
+    stats: dict[str, Any]
+
+
+def encode(msg: Message) -> bytes:
+    body = {"v": SCHEMA_VERSION, "type": msg.TYPE}
+    if msg.BLOCK:
+        body["block"], body["widths"] = encode_block(msg)
+    for name in msg.FIELDS:
+        if name not in msg.BLOCK:
+            body[name] = encode_value(getattr(msg, name))
+    return msgpack.packb(body, use_bin_type=True)
+
+
+def decode(raw: bytes | bytearray | memoryview, *expected: type[Message]) -> Message:
+    """Validate and build a message of one of the `expected` types; WireError otherwise."""
+    raw = bytes(raw)
+    limit = max(t.MAX_BYTES for t in expected) if expected else MAX_MESSAGE_BYTES
+    if len(raw) > limit:
+        raise WireError("oversize", f"{len(raw)} bytes > {limit}")
+    try:
+        body = msgpack.unpackb(raw, raw=False, strict_map_key=True, max_bin_len=limit)
+    except Exception as err:  # msgpack raises several types for truncated or garbage bytes
+        raise WireError("undecodable", f"{type(err).__name__}: {err}") from None
+    if not isinstance(body, dict):
+        raise WireError("undecodable", f"top level is {type(body).__name__}, not a map")
+    if body.get("v") != SCHEMA_VERSION:
+        raise WireError("schema_version", f"v={body.get('v')!r}, expected {SCHEMA_VERSION}")
+    type_name = body.get("type")
+    cls = REGISTRY.get(type_name) if isinstance(type_name, str) else None
+    if cls is None or (expected and cls not in expected):
+        names = ", ".join(t.TYPE for t in expected)
+        raise WireError("unexpected_type", f"type {type_name!r}, expected {names}")
+    if len(raw) > cls.MAX_BYTES:
+        raise WireError("oversize", f"{cls.TYPE}: {len(raw)} bytes > {cls.MAX_BYTES}")
+    unknown = body.keys() - cls.KEYS
+    if unknown:
+        raise WireError("bad_field", f"{cls.TYPE}: unknown fields {sorted(map(repr, unknown))}")
+    unchecked: list[tuple[str, np.ndarray]] = []
+    values = decode_block(cls, body, unchecked) if cls.BLOCK else {}
+    for name, spec in cls.FIELDS.items():
+        if name in values:
+            continue
+        if name not in body:
+            if getattr(spec, "optional", False):
+                values[name] = None
+                continue
+            raise WireError("bad_field", f"{cls.TYPE}: missing {name}")
+        values[name] = decode_field(name, body[name], spec, unchecked)
+    if unchecked:
+        check_finite(unchecked)
+    msg = object.__new__(cls)  # every field is in `values`: the frozen __init__'s per-field
+    msg.__dict__.update(values)  # object.__setattr__ calls are a third of a small decode
+    return msg
+
+
+def schema_of(raw: bytes) -> int | None:
+    """The schema version a message was encoded with (None: not a message of any)."""
+    try:
+        v = msgpack.unpackb(raw, raw=False).get("v")
+    except Exception:  # garbage: no version
+        return None
+    return v if type(v) is int else None
+
+
+class Decoder:
+    """Decode-or-drop with counts by reason: what /api/status shows as `dropped_messages`."""
+
+    def __init__(self) -> None:
+        self.dropped: Counter[str] = Counter()
+
+    def __call__(self, raw: Any, *expected: type[Message], source: str = "") -> Message | None:
+        try:
+            return decode(raw, *expected)
+        except WireError as err:
+            self.dropped[err.reason] += 1
+            if sum(self.dropped.values()) <= 20 or self.dropped[err.reason] % 1000 == 1:
+                log.warning("dropped a malformed message on %s: %s", source or "?", err)
+            return None
+
+    @property
+    def total(self) -> int:
+        return sum(self.dropped.values())
