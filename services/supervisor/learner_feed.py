@@ -80,6 +80,7 @@ class LearnerFeed:
         self.missed = 0  # acks that did not come, resends
         self.resent = 0  # messages resent after a learner restart
         self.next_out = {r: 1 for r in ROLES}  # realtime: the next seq to publish
+        self._published = {r: 0 for r in ROLES}  # realtime: the highest seq ever published
         self._rows: dict[str, list[tuple[Transition, float, int, bool]]] = {r: [] for r in ROLES}
         self._train: dict[str, int | None] = {r: None for r in ROLES}
         self._rewound_at = {r: 0.0 for r in ROLES}
@@ -212,8 +213,8 @@ class LearnerFeed:
             for seq in range(first, min(box.last, first + CATCH_UP - 1) + 1):
                 pub.put(box.get(seq))  # held: confirms never pass next_out
                 self.next_out[role] = seq + 1
-            if self.next_out[role] - first > 1:
-                self.resent += self.next_out[role] - first - 1
+            self.resent += max(0, min(self.next_out[role] - 1, self._published[role]) - first + 1)
+            self._published[role] = max(self._published[role], self.next_out[role] - 1)
 
     def _follow_learner(self, role: str) -> None:
         """Confirm what its checkpoint holds; go back when it reports a gap, or when it has
@@ -311,6 +312,7 @@ class LearnerFeed:
             self.seq[r] = max(int(state["seq"][r]), box.last)
             self.expected[r] = int(state["expected"][r])
             self.next_out[r] = next(iter(box.pending), box.last + 1)
+            self._published[r] = box.last  # (the previous supervisor may have sent them all)
 
     def close(self) -> None:
         for box in self.outbox.values():

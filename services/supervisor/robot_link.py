@@ -65,9 +65,10 @@ class RobotLink:
         self.start_args: tuple[int, int] = (0, 0)  # (seed, n_examples) of `start`
         self.missed = 0  # commands resent for want of an answer
         self.deadman = 0  # the robot's deadman count, from its newest Observation
-        self.latency_ms: list[float] = []  # observation received → next step command sent
+        self.latency_ms: list[float] = []  # a step's observation received → next step sent
         self.latency_total = 0
-        self._obs_at: float | None = None
+        self._obs_at: float | None = None  # when the newest step's observation came (the
+        # control path: a hold, start or reset in between ends it)
         self._sent: dict[int, bytes] = {}
 
     @property
@@ -101,7 +102,7 @@ class RobotLink:
         while True:
             obs = self._wait_obs(seq, self.timeout)
             if obs is not None:
-                self._obs_at = time.monotonic()
+                self._obs_at = time.monotonic() if kind == "step" else None
                 if self.watch is not None and kind == "step":
                     self.watch.driving()  # the robot's deadline runs until the next command
                 self.deadman = obs.deadman
@@ -169,7 +170,7 @@ class RobotLink:
             return
         self.seq += 1
         with contextlib.suppress(Exception):
-            self.pub.put(encode(Command(robot=self.keys.robot, seq=self.seq, kind="hold")))
+            self._put(encode(Command(robot=self.keys.robot, seq=self.seq, kind="hold")))
 
     def reset(self) -> tuple[np.ndarray, dict[str, Any]]:
         """A hard reset was done: the robot's new state."""
