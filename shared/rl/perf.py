@@ -3,8 +3,8 @@
 A DREDQ update at the paper's sizes allocates and frees tensors of ~80 MB many times. glibc serves
 blocks that large with fresh `mmap`s, so every update page-faults ~2 GB of memory in anew and hands
 it back; measured on the 2-core CPU here that is ~30 % of the update time. Keeping large blocks on
-the heap (no mmap) and never trimming it makes them reuse the same pages: DREDQ went from 0.90 to
-1.1–1.2 updates/s (benchmarks/learner.py). The price: a learner's peak memory stays reserved.
+the heap (no mmap) and never trimming it makes them reuse the same pages (without it DREDQ does
+~25 % fewer updates/s: benchmarks/learner.py). The price: a learner's peak memory stays reserved.
 """
 
 from __future__ import annotations

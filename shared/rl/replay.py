@@ -61,6 +61,11 @@ def _checked(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float32)
     if arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    return _finite(name, arr)
+
+
+def _finite(name: str, arr: np.ndarray) -> np.ndarray:
+    """`arr` itself, or ValueError naming the first element that is NaN or inf and where."""
     if not np.isfinite(arr).all():
         at = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise ValueError(f"{name} must be finite, got {arr[at]} at index {at}")
@@ -218,11 +223,7 @@ class ExampleBuffer:
             arr = np.array(observations, dtype=np.float32)  # a copy: the caller's edits are moot
         if arr.ndim != 2 or 0 in arr.shape:
             raise ValueError(f"observations must be (n >= 1, obs_dim >= 1), got {arr.shape}")
-        if not np.isfinite(arr).all():
-            raise ValueError(
-                f"observations must be finite, row {np.where(~np.isfinite(arr))[0][0]}"
-            )
-        return arr
+        return _finite("observations", arr)
 
     @property
     def obs_dim(self) -> int:

@@ -83,17 +83,16 @@ class Outbox:
             self.pending[seq], self._counts[seq] = raw, (rows, bridges)
         return max([last, *(seq for seq, *_ in records)])
 
-    def append(self, seq: int, raw: bytes, rows: int, bridges: int, keep: bool = True) -> None:
-        """Record a message sent (`keep`: hold it for a resend; else the index line only)."""
+    def append(self, seq: int, raw: bytes, rows: int, bridges: int) -> None:
+        """Record a message before it is sent: held for a resend, and its index line."""
         if seq <= self.last:
             raise ValueError(f"outbox {self.role}: seq {seq} after {self.last}")
         self.last, self.executed = seq, self.executed + rows - bridges
         with self._lock:
-            if keep:
-                self.pending[seq], self._counts[seq] = raw, (rows, bridges)
-                self._bin.write(_HEAD.pack(len(raw), seq, rows, bridges) + raw)
-                self._bin.flush()
-                self._size += _HEAD.size + len(raw)
+            self.pending[seq], self._counts[seq] = raw, (rows, bridges)
+            self._bin.write(_HEAD.pack(len(raw), seq, rows, bridges) + raw)
+            self._bin.flush()
+            self._size += _HEAD.size + len(raw)
             self._idx.write(f"{seq} {rows} {bridges}\n")
             self._idx.flush()
 

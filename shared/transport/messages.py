@@ -6,7 +6,7 @@
 A message is a msgpack map: {"v": SCHEMA_VERSION, "type": <name>, <field>: <value>, ...}. Arrays
 travel as {"dtype": "float32", "shape": [...], "data": <bytes>}; the per-row float fields of a
 Transitions message as one such array, "block", with their "widths" (one copy and one finiteness
-pass for six fields: decoding one went from ~190 to ~75-90 µs on the 2-core VM). Decoding checks
+pass for six fields instead of six: the learner decodes one per step). Decoding checks
 the schema version, the type, every field's kind, every array's dtype, rank, element count and
 finiteness, and the total size, before a message object exists; callers count and drop what
 fails (`Decoder`). Pure: no clock, no socket.

@@ -26,7 +26,7 @@ def test_srrl_up_demo_runs_learns_and_exits_cleanly(tmp_path):
     port, out = free_port(), tmp_path / "run"
     cmd = [SRRL, "up", "--max-steps", "300", "--profile", "small", "--auto-ack"]
     proc = start([*cmd, "--out", str(out), "--http-port", str(port)], tmp_path / "up.log")
-    seen_alive, answers, versions = set(), 0, []
+    seen_alive, answers, versions, healthy = set(), 0, [], False
     try:
         while proc.poll() is None:
             status = get_json(f"http://127.0.0.1:{port}/api/status")
@@ -34,12 +34,15 @@ def test_srrl_up_demo_runs_learns_and_exits_cleanly(tmp_path):
                 answers += 1
                 seen_alive |= {n for n, s in status["services"].items() if s["alive"]}
                 versions.append(status["actors"].get("forward", {}).get("weights_version", 0))
+                health = get_json(f"http://127.0.0.1:{port}/health")  # None while 503
+                healthy = healthy or (health is not None and health["ok"])
             time.sleep(0.2)
         assert proc.wait(timeout=180) == 0, (tmp_path / "up.log").read_text()[-3000:]
     finally:
         kill_group(proc)
     assert answers > 0, "/api/status never answered during the run"
     assert seen_alive >= SERVICES, f"never seen alive: {SERVICES - seen_alive}"
+    assert healthy, "/health never answered 200 while every service was alive"
     assert max(versions) > min(versions), "the forward actor's weights version never rose"
     for role in ("forward", "reset"):
         learner = json.loads((out / f"learner-{role}.json").read_text())
@@ -207,3 +210,41 @@ def test_without_auto_ack_a_token_is_required(tmp_path):
         res.returncode == 2 and "SRRL_OPERATOR_TOKEN" in res.stderr and "--token-file" in res.stderr
     )
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.timeout(60)
+def test_up_refuses_what_it_can_check_before_starting_anything(tmp_path):
+    """A short operator token, a bad --set key: refused at once, in one line, nothing started."""
+    env = {**os.environ, "SRRL_OPERATOR_TOKEN": "short"}
+    cases = [
+        ([SRRL, "up", "--profile", "small", "--max-steps", "10"], env, "too short"),
+        ([SRRL, "up", "--auto-ack", "--set", "bogus=1"], os.environ, "--set bogus: unknown"),
+    ]
+    for cmd, environ, why in cases:
+        out = tmp_path / why.split()[0].strip("-")
+        t0 = time.monotonic()
+        res = subprocess.run(
+            [*cmd, "--out", str(out)], env=environ, capture_output=True, text=True, timeout=30
+        )
+        assert res.returncode == 2 and why in res.stderr, res.stderr
+        assert "started" not in res.stderr and not out.exists()
+        assert time.monotonic() - t0 < 15
+
+
+@pytest.mark.timeout(120)
+def test_a_child_that_refuses_to_start_is_named_with_its_reason(tmp_path):
+    """A learner whose checkpoint is garbage exits 2; `srrl up` says why (its log's error line)
+    and exits non-zero, instead of only "exited with 2"."""
+    out = tmp_path / "run"
+    (out / "checkpoints").mkdir(parents=True)
+    (out / "checkpoints" / "learner-forward.ckpt").write_bytes(b"not a checkpoint")
+    cmd = [SRRL, "up", "--profile", "small", "--max-steps", "50", "--auto-ack"]
+    res = subprocess.run(
+        [*cmd, "--out", str(out), "--http-port", str(free_port())],
+        capture_output=True,
+        text=True,
+        timeout=100,
+    )
+    assert res.returncode != 0
+    assert "learner-forward refused to start" in res.stderr, res.stderr[-2000:]
+    assert "learner-forward| " in res.stderr and "not a readable checkpoint" in res.stderr

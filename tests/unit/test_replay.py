@@ -248,3 +248,10 @@ def test_example_buffer_determinism_and_roundtrip():
 def test_example_buffer_rejects_bad_observations(obs):
     with pytest.raises(ValueError):
         ExampleBuffer(obs)
+
+
+def test_both_buffers_say_the_same_of_a_non_finite_value():
+    with pytest.raises(ValueError, match=r"obs must be finite, got nan at index \(1,\)"):
+        ReplayBuffer(4, OBS, ACT).add(**{**row(1), "obs": [0.0, np.nan, 0.0]})
+    with pytest.raises(ValueError, match=r"observations must be finite, got inf at index \(1, 0\)"):
+        ExampleBuffer(np.array([[0.0, 0.0], [np.inf, 0.0]]))

@@ -179,7 +179,7 @@ def make_app(
 
     @app.get("/health", responses={503: {"model": dict[str, Any]}})
     def health() -> JSONResponse:
-        missing, mismatched = board.missing(), board.mismatched()
+        missing, mismatched = board.peers.missing(), board.peers.mismatched()
         ok = not missing and not mismatched
         body = {"ok": ok, "missing": missing, "config_mismatch": mismatched}
         return JSONResponse(body, status_code=200 if ok else 503)

@@ -10,6 +10,8 @@ from prometheus_client import CollectorRegistry, Histogram, generate_latest
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
 
+from shared.transport.keys import service_name
+
 CONTENT_TYPE = "text/plain; version=0.0.4; charset=utf-8"
 CAUSES = ("forward_violation", "reset_violation", "reset_timeout", "episode_end")
 
@@ -74,7 +76,7 @@ class _StatusCollector(Collector):
         )
         failures.add_metric(["supervisor"], s.get("checkpoint_failures") or 0)
         for role, ls in (s.get("learner") or {}).items():
-            failures.add_metric([f"learner-{role}"], ls.get("checkpoint_failures", 0))
+            failures.add_metric([service_name("learner", role)], ls.get("checkpoint_failures", 0))
         yield failures
         alive = GaugeMetricFamily(
             "srrl_service_alive", "1 while a service is alive", labels=["service"]

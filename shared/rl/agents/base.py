@@ -140,6 +140,27 @@ class Agent:
     def update(self, batch: TorchBatch, **kwargs: Any) -> dict[str, float]:
         raise NotImplementedError
 
+    def finish_update(
+        self,
+        critic_loss: torch.Tensor,
+        actor_loss: torch.Tensor,
+        alpha_loss: torch.Tensor,
+        log_pi: torch.Tensor,
+        **more: torch.Tensor,
+    ) -> dict[str, float]:
+        """The end of every agent's update: the target critics follow (Polyak), the update
+        count rises, and the step's stats come back as floats (one device sync)."""
+        self.soft_update(self.critic, self.critic_target)
+        self.updates += 1
+        return self.stats(
+            critic_loss=critic_loss,
+            actor_loss=actor_loss,
+            alpha_loss=alpha_loss,
+            alpha=self.alpha,
+            entropy=-log_pi.mean(),
+            **more,
+        )
+
     @staticmethod
     def stats(**values: torch.Tensor) -> dict[str, float]:
         """Named 0-d tensors → floats with a single device sync (not one `.item()` each)."""

@@ -77,16 +77,8 @@ class DREDQ(Agent):
         actor_loss = (self.alpha * log_pi - risk).mean()
         self.step_actor(actor_loss)
         alpha_loss = self.step_alpha(log_pi)
-        self.soft_update(self.critic, self.critic_target)
-        self.updates += 1
-        return self.stats(
-            critic_loss=critic_loss,
-            actor_loss=actor_loss,
-            alpha_loss=alpha_loss,
-            alpha=self.alpha,
-            entropy=-log_pi.mean(),
-            q_mean=z.mean(),
-            risk=risk.mean(),
+        return self.finish_update(
+            critic_loss, actor_loss, alpha_loss, log_pi, q_mean=z.mean(), risk=risk.mean()
         )
 
     @torch.no_grad()

@@ -52,15 +52,12 @@ class EBSAC(SAC):
         self.critic_optim.step()
         # --- actor and α exactly as SAC, on the replay observations
         actor_loss, alpha_loss, log_pi = self.update_actor(batch.obs)
-        self.soft_update(self.critic, self.critic_target)
-        self.updates += 1
         q = q.detach()
-        return self.stats(
-            critic_loss=critic_loss,
-            actor_loss=actor_loss,
-            alpha_loss=alpha_loss,
-            alpha=self.alpha,
-            entropy=-log_pi.mean(),
+        return self.finish_update(
+            critic_loss,
+            actor_loss,
+            alpha_loss,
+            log_pi,
             q_mean=q[:, :b].mean(),
             q_example_mean=q[:, b:].mean(),
         )

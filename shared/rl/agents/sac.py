@@ -59,16 +59,7 @@ class SAC(Agent):
         critic_loss.backward()
         self.critic_optim.step()
         actor_loss, alpha_loss, log_pi = self.update_actor(obs)
-        self.soft_update(self.critic, self.critic_target)
-        self.updates += 1
-        return self.stats(
-            critic_loss=critic_loss,
-            actor_loss=actor_loss,
-            alpha_loss=alpha_loss,
-            alpha=self.alpha,
-            entropy=-log_pi.mean(),
-            q_mean=q.mean(),
-        )
+        return self.finish_update(critic_loss, actor_loss, alpha_loss, log_pi, q_mean=q.mean())
 
     def update_actor(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Minimise α log π(a|s) − Q(s, a), a ~ π(·|s), Q the mean (REDQ) or min of the critics;

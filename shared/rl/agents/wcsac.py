@@ -159,19 +159,16 @@ class WCSAC(Agent):
         self.lagrange_optim.zero_grad(set_to_none=True)
         lagrange_loss.backward()
         self.lagrange_optim.step()
-        self.soft_update(self.critic, self.critic_target)
         self.soft_update(self.cost_critic, self.cost_critic_target)
-        self.updates += 1
-        return self.stats(
-            critic_loss=critic_loss,
+        return self.finish_update(
+            critic_loss,
+            actor_loss,
+            alpha_loss,
+            log_pi,
             cost_critic_loss=cost_critic_loss,
-            actor_loss=actor_loss,
-            alpha_loss=alpha_loss,
             lagrange_loss=lagrange_loss.detach(),
-            alpha=self.alpha,
             lagrange=self.lagrange,
             damp=damp,
-            entropy=-log_pi.mean(),
             q_mean=q.mean(),
             z_cost_mean=z_cost.mean(),
             cvar_cost=cvar_buffer.mean(),
