@@ -1,7 +1,8 @@
-"""Faults injected into a real `srrl up` (issue 9): a learner killed with SIGKILL mid-run is
-restarted by `srrl up`, resumes from its checkpoint and is caught up from the supervisor's
-outbox: over the whole run nothing is lost and nothing stored twice (`srrl inspect`), and in
-lockstep its replay and weights end exactly as in the same run without the kill."""
+"""Faults injected into a real `srrl up`: a learner killed with SIGKILL mid-run is restarted by
+`srrl up`, resumes from its checkpoint and is caught up from the supervisor's outbox: over the
+whole run nothing is lost and nothing stored twice (`srrl inspect`), and in lockstep its replay
+and weights end exactly as in the same run without the kill; in realtime a killed learner does
+not stop the robot and a killed actor holds it until it is back."""
 
 from __future__ import annotations
 
@@ -12,6 +13,9 @@ import subprocess
 from pathlib import Path
 
 import pytest
+
+from shared.srrl.digest import replay_digest, weights_digest
+from shared.storage import checkpoint
 
 from .helpers import SRRL, free_port, get_json, kill_group, start, wait_for
 
@@ -37,27 +41,26 @@ def pid_of(out: Path, role: str) -> int | None:
     return None
 
 
-def up(tmp_path: Path, name: str, kill_at: int | None) -> Path:
+def up(tmp_path: Path, name: str, kill_at: int) -> Path:
     out, port = tmp_path / name, free_port()
     cmd = [SRRL, "up", "--max-steps", str(STEPS), *RUN, "--checkpoint-every", "0.5"]
     proc = start([*cmd, "--out", str(out), "--http-port", str(port)], tmp_path / f"{name}.log")
     try:
-        if kill_at is not None:
-            url = f"http://127.0.0.1:{port}/api/status"
-            wait_for(
-                lambda: (get_json(url) or {}).get("steps", 0) >= kill_at,
-                150,
-                f"step {kill_at}",
-                interval=0.05,
-            )
-            victim = pid_of(out, "forward")
-            assert victim is not None
-            os.kill(victim, signal.SIGKILL)
-            wait_for(
-                lambda: (p := pid_of(out, "forward")) is not None and p != victim,
-                30,
-                "the restarted learner",
-            )
+        url = f"http://127.0.0.1:{port}/api/status"
+        wait_for(
+            lambda: (get_json(url) or {}).get("steps", 0) >= kill_at,
+            150,
+            f"step {kill_at}",
+            interval=0.05,
+        )
+        victim = pid_of(out, "forward")
+        assert victim is not None
+        os.kill(victim, signal.SIGKILL)
+        wait_for(
+            lambda: (p := pid_of(out, "forward")) is not None and p != victim,
+            30,
+            "the restarted learner",
+        )
         assert proc.wait(timeout=240) == 0, (tmp_path / f"{name}.log").read_text()[-3000:]
     finally:
         kill_group(proc)
@@ -85,13 +88,19 @@ def test_sigkill_of_the_forward_learner_loses_and_doubles_nothing(tmp_path):
     assert fwd["replay_rows"] == fwd["executed"] + fwd["bridges"]
     assert roles["reset"]["missing"] == 0 and roles["reset"]["duplicates"] == 0
 
-    clean = up(tmp_path, "clean", kill_at=None)
+    # The same run without the kill, in one process (test_lockstep.py: the services reproduce
+    # it exactly): the restarted learner's replay and weights end as they would have.
+    clean = tmp_path / "clean"
+    train = [SRRL, "train", "--framework", "srrl", "--steps", str(STEPS), "--out", str(clean)]
+    train += [f for f in RUN if f not in ("--auto-ack", "--pacing", "lockstep")]
+    done = subprocess.run(train, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr[-3000:]
+    state = checkpoint.load(clean / "checkpoints" / "latest.pt", checkpoint.TRAINER)["trainer"]
     for role in ("forward", "reset"):
         a = json.loads((killed / f"learner-{role}.json").read_text())
-        b = json.loads((clean / f"learner-{role}.json").read_text())
-        assert a["replay_digest"] == b["replay_digest"], role
-        assert a["weights_digest"] == b["weights_digest"], role
-        assert a["updates"] == b["updates"], role
+        assert a["replay_digest"] == replay_digest(state["buffers"][role]), role
+        assert a["weights_digest"] == weights_digest(state["agents"][role]["nets"]), role
+        assert a["updates"] == state["agents"][role]["updates"], role
 
 
 def actor_pid(out: Path, role: str) -> int | None:
@@ -109,19 +118,27 @@ def actor_pid(out: Path, role: str) -> int | None:
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_sigkill_of_the_active_actor_holds_the_robot_until_it_is_back(tmp_path):
-    """Realtime: the robot is held from the first unanswered request (within 2 control periods)
-    until `srrl up` has restarted the actor; then the run goes on by itself to its end."""
-    out, port = tmp_path / "run", free_port()
-    cmd = [SRRL, "up", "--max-steps", "500", "--profile", "small", "--auto-ack"]
-    cmd += ["--pacing", "realtime", "--out", str(out), "--http-port", str(port)]
-    proc = start(cmd, tmp_path / "up.log")
+def test_realtime_a_killed_learner_does_not_stop_the_robot_a_killed_actor_holds_it(tmp_path):
+    """Realtime, one run, two SIGKILLs. The forward learner: the robot does not wait for it; its
+    transitions wait in the outbox and the restarted learner is sent again, in order, what its
+    checkpoint lacks. Then the active actor: the robot is held from the first unanswered
+    request (within 2 control periods) until `srrl up` has restarted it, and the run goes on by
+    itself to its end. Nothing is lost or stored twice over the whole run."""
+    out, port, steps = tmp_path / "run", free_port(), 700
+    cmd = [SRRL, "up", "--max-steps", str(steps), "--profile", "small", "--auto-ack"]
+    cmd += ["--pacing", "realtime", "--checkpoint-every", "1", "--out", str(out)]
+    proc = start([*cmd, "--http-port", str(port)], tmp_path / "up.log")
     url = f"http://127.0.0.1:{port}/api/status"
     try:
+        wait_for(lambda: (get_json(url) or {}).get("steps", 0) >= 200, 150, "step 200", 0.05)
+        victim = pid_of(out, "forward")
+        assert victim is not None
+        os.kill(victim, signal.SIGKILL)
+        wait_for(lambda: pid_of(out, "forward") not in (None, victim), 30, "its restart")
         status = wait_for(
-            lambda: (s := get_json(url)) and s.get("steps", 0) >= 150 and s["mode"] != "hold" and s,
+            lambda: (s := get_json(url)) and s.get("steps", 0) >= 400 and s["mode"] != "hold" and s,
             150,
-            "step 150",
+            "step 400",
             interval=0.05,
         )
         role = status["mode"]
@@ -132,35 +149,13 @@ def test_sigkill_of_the_active_actor_holds_the_robot_until_it_is_back(tmp_path):
     finally:
         kill_group(proc)
     up_log = (tmp_path / "up.log").read_text()
+    assert "learner-forward exited with -9" in up_log
     assert f"actor-{role}-r0 exited with -9" in up_log and "restart #1" in up_log
     sup = (out / "logs" / "supervisor-r0.log").read_text()
-    assert f"holding the robot until actor-{role}-r0" in sup, sup[-3000:]
+    holds = [line for line in sup.splitlines() if "holding the robot until" in line]
+    assert holds and all(f"actor-{role}-r0" in line for line in holds), holds  # no learner
     assert "every process is back" in sup
-    assert json.loads((out / "summary.json").read_text())["steps"] == 500
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(300)
-def test_realtime_learner_sigkill_the_robot_goes_on_and_nothing_is_lost(tmp_path):
-    """Realtime: the robot does not wait for the learner; its transitions wait in the outbox
-    and the restarted learner is sent again, in order, what its checkpoint lacks."""
-    out, port = tmp_path / "run", free_port()
-    cmd = [SRRL, "up", "--max-steps", "700", "--profile", "small", "--auto-ack"]
-    cmd += ["--pacing", "realtime", "--checkpoint-every", "1", "--out", str(out)]
-    proc = start([*cmd, "--http-port", str(port)], tmp_path / "up.log")
-    url = f"http://127.0.0.1:{port}/api/status"
-    try:
-        wait_for(lambda: (get_json(url) or {}).get("steps", 0) >= 200, 150, "step 200", 0.05)
-        victim = pid_of(out, "forward")
-        assert victim is not None
-        os.kill(victim, signal.SIGKILL)
-        assert proc.wait(timeout=200) == 0, (tmp_path / "up.log").read_text()[-3000:]
-    finally:
-        kill_group(proc)
-    assert "learner-forward exited with -9" in (tmp_path / "up.log").read_text()
-    sup = (out / "logs" / "supervisor-r0.log").read_text()
-    assert "holding the robot" not in sup  # realtime: a learner outage does not stop the robot
-    assert json.loads((out / "summary.json").read_text())["steps"] == 700
+    assert json.loads((out / "summary.json").read_text())["steps"] == steps
     report = subprocess.run(
         [SRRL, "inspect", str(out), "--json"], capture_output=True, text=True, timeout=60
     )

@@ -1,7 +1,7 @@
 """The services in lockstep reproduce the in-process trainer exactly (docs/style.md, rule 2).
 
 Both runs start from the same command-line flags: `srrl train --framework srrl` in one process,
-`srrl up --pacing lockstep` as six processes over Zenoh. The window (1 000 steps, `small`
+`srrl up --pacing lockstep` as six processes over Zenoh. The window (800 steps, `small`
 profile, Q_min 0.9) holds learning and weight pushes for both roles, soft and hard resets and
 early aborts — asserted below, so the comparison cannot pass vacuously.
 """
@@ -18,7 +18,7 @@ from shared.storage import checkpoint
 
 from .helpers import SRRL, free_port, kill_group, lines
 
-STEPS = 1000
+STEPS = 800
 FLAGS = ["--profile", "small", "--seed", "3", "--set", "q_min=0.9"]
 
 

@@ -124,6 +124,7 @@ def test_operator_acks_a_hard_reset_and_stops_the_robot_in_a_browser(tmp_path):
     assert figures["click_to_moving_s"] < 5.0
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_the_page_reconnects_after_the_supervisor_restarts(tmp_path):
     from playwright.sync_api import expect, sync_playwright

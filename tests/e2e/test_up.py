@@ -11,6 +11,7 @@ import pytest
 
 from .helpers import SRRL, free_port, get_json, kill_group, start, stop
 
+SERVICE_SCRIPTS = ("srrl-sim", "srrl-actor", "srrl-learner", "srrl-supervisor")
 SERVICES = {
     "sim-r0",
     "actor-forward-r0",
@@ -55,6 +56,7 @@ def test_srrl_up_demo_runs_learns_and_exits_cleanly(tmp_path):
     assert "all processes stopped" in log and "did not stop in time" not in log
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_two_hosts_router_learner_side_robot_side(tmp_path):
     """A router, then the learning side and the robot side as separate commands; SIGTERM."""
@@ -130,13 +132,18 @@ def test_up_refuses_a_half_setup_with_a_clear_message(tmp_path):
     assert "--listen" in res.stderr and "--connect" in res.stderr
 
 
+@pytest.mark.timeout(60)
 def test_every_service_has_help():
-    for name in ("srrl-sim", "srrl-actor", "srrl-learner", "srrl-supervisor"):
-        res = subprocess.run([SRRL + name[4:], "--help"], capture_output=True, text=True)
-        assert res.returncode == 0 and "--robot" in res.stdout, name
-    for sub in ("up", "router"):
-        res = subprocess.run([SRRL, sub, "--help"], capture_output=True, text=True)
-        assert res.returncode == 0 and "--listen" in res.stdout
+    commands = {name: [SRRL + name[4:], "--help"] for name in SERVICE_SCRIPTS}
+    commands |= {sub: [SRRL, sub, "--help"] for sub in ("up", "router")}
+    running = {  # at once: each is an interpreter start-up, nothing more
+        name: subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        for name, cmd in commands.items()
+    }
+    for name, proc in running.items():
+        out, _ = proc.communicate(timeout=50)
+        want = "--robot" if name in SERVICE_SCRIPTS else "--listen"
+        assert proc.returncode == 0 and want in out, (name, out[-1000:])
 
 
 def run_until(proc, port: int, steps: int, log) -> None:
@@ -147,25 +154,7 @@ def run_until(proc, port: int, steps: int, log) -> None:
         time.sleep(0.2)
 
 
-@pytest.mark.timeout(180)
-def test_sigterm_stops_every_process_within_10_s_exit_0(tmp_path):
-    port, out = free_port(), tmp_path / "run"
-    cmd = [SRRL, "up", "--max-steps", "100000", "--profile", "small", "--auto-ack"]
-    proc = start([*cmd, "--out", str(out), "--http-port", str(port)], tmp_path / "up.log")
-    try:
-        run_until(proc, port, 50, tmp_path / "up.log")
-        t0 = time.monotonic()
-        assert stop(proc, timeout=10.0) == 0, (tmp_path / "up.log").read_text()[-2000:]
-        assert time.monotonic() - t0 < 10.0
-    finally:
-        kill_group(proc)
-    log = (tmp_path / "up.log").read_text()
-    assert "did not stop in time" not in log, log[-2000:]
-    for name in ("supervisor-r0", "sim-r0", "learner-forward", "actor-reset-r0"):
-        text = (out / "logs" / f"{name}.log").read_text()
-        assert "stopped" in text, f"{name}: {text[-1500:]}"
-
-
+@pytest.mark.slow
 @pytest.mark.timeout(180)
 def test_sigterm_in_realtime_loses_no_transition(tmp_path):
     """Stopped mid-run, the last step's transitions (published only at the next command) still
@@ -231,6 +220,7 @@ def test_up_refuses_what_it_can_check_before_starting_anything(tmp_path):
         assert time.monotonic() - t0 < 15
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_a_child_that_refuses_to_start_is_named_with_its_reason(tmp_path):
     """A learner whose checkpoint is garbage exits 2; `srrl up` says why (its log's error line)

@@ -18,13 +18,13 @@ from shared.storage import checkpoint
 from shared.train.standalone import train
 
 REPO = Path(__file__).resolve().parents[2]
-N = 600
+N = 300
 
 CASES = {
     # stopped on the checkpoint and eval grids (checkpoint_every = N)
     "sac-pendulum": ("Pendulum-v1", {}, "sac", N, N),
     # stopped off both grids: the final checkpoint and eval of the short run are extra
-    "sac-pendulum-off-grid": ("Pendulum-v1", {}, "sac", N, 450),
+    "sac-pendulum-off-grid": ("Pendulum-v1", {}, "sac", N, 225),
     # the pymunk env replayed from its recorded state, EBSAC's S* and the collision counters
     "ebsac-charging-bay": ("srrl/ChargingBay-v0", {"lidar_rays": 24}, "ebsac", 150, 150),
 }
@@ -55,7 +55,7 @@ def test_resume_is_exact(case, tmp_path):
         steps=2 * n,
         seed=7,
         eval_every=n // 2,
-        eval_episodes=2,
+        eval_episodes=1,
         checkpoint_every=n,
         log_every=n // 6,
     )

@@ -17,6 +17,8 @@ import pytest
 from shared.transport.bus import Bus, session_config
 from shared.transport.tls import kind_of, link_config, make_certs
 
+pytestmark = pytest.mark.xdist_group("tls")  # its module fixture, built once
+
 SRRL = str(Path(sys.executable).with_name("srrl"))
 
 

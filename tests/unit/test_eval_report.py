@@ -14,6 +14,8 @@ import yaml
 from shared import cli
 from shared.eval.stats import iqm_ci
 
+pytestmark = pytest.mark.xdist_group("eval_report")  # its module fixture, built once
+
 REPS = 200  # bootstrap resamples: enough for a CI that contains the IQM, fast
 
 

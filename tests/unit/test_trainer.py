@@ -21,6 +21,8 @@ from shared.rl.envs import ActionMap
 from shared.storage import checkpoint
 from shared.train.standalone import DELTAS, train
 
+pytestmark = pytest.mark.xdist_group("trainer")  # its module fixture, built once
+
 RUN = TrainConfig(
     env_id="Pendulum-v1",
     steps=300,
