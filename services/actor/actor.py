@@ -41,7 +41,7 @@ VERSION_WAIT_S = 30.0  # lockstep: how long a request waits for the weights it a
 class Actor:
     """The role's acting agent and its weights version."""
 
-    def __init__(self, spec: Any, role: str, obs_dim: int, act_dim: int, robot: str = "r0"):
+    def __init__(self, spec: Any, role: str, obs_dim: int, act_dim: int, robot: str):
         cfg = spec.agent(role).model_copy(update={"device": "cpu"})
         seed = spec.run.seed + (1 if role == "reset" else 0)  # as the in-process trainer
         self.agent = make_agent(cfg, obs_dim, act_dim, seed)

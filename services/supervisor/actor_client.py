@@ -29,7 +29,7 @@ from shared.transport.messages import (
 from .peers import Peers
 from .robot_link import NoReply, Stopped
 
-LOCKSTEP_TIMEOUT_S = 60.0
+ACT_LOCKSTEP_S = 60.0  # lockstep: an actor may wait for its weights (it asks the learner)
 
 
 class ActorClient:
@@ -45,7 +45,7 @@ class ActorClient:
         act_dim: int,
     ):
         self.bus, self.keys, self.peers, self.decoder, self.stop = bus, keys, peers, decoder, stop
-        self.timeout = LOCKSTEP_TIMEOUT_S if lockstep else 2 * dt
+        self.timeout = ACT_LOCKSTEP_S if lockstep else 2 * dt
         self.act_dim = act_dim
         self.seq = 0  # requests, both roles
         self.missed = 0  # requests that got no fitting answer

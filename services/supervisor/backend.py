@@ -42,9 +42,9 @@ class RemoteBackend:
         return self.robot.reset()
 
     def step_robot(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, dict] | None:
-        if not self.robot.may_move():  # the operator's Stop since this decision began
-            return None
         seq = self.robot.send("step", action=np.asarray(action, np.float32))
+        if seq is None:  # the operator's Stop since this decision began: nothing was sent
+            return None
         self.feed.publish_due()  # realtime: the last step's transitions, behind the command
         obs = self.robot.wait(seq)
         self._executed = True

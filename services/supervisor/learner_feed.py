@@ -72,7 +72,7 @@ class LearnerFeed:
         try:
             for box in self.outbox.values():
                 _refuse_other_schemas(box)
-        except RuntimeError:
+        except ValueError:
             self.close()
             raise
         self.seq = {r: 0 for r in ROLES}
@@ -183,9 +183,11 @@ class LearnerFeed:
                 return ack
             self.missed += 1
             log.warning("%s learner did not acknowledge transitions %d: resending", role, seq)
-            while not self.peers.alive(name):  # once it is alive (again)
+            while True:  # after a pause (a restarted learner may not answer yet), once alive
                 if self.stop.wait(0.5):
                     raise Stopped()
+                if self.peers.alive(name):
+                    break
             pending = self._ask(role, raw)
 
     def _note(self, role: str, ack: LearnerAck) -> None:
@@ -321,10 +323,10 @@ class LearnerFeed:
 
 def _refuse_other_schemas(box: Outbox) -> None:
     """A run resumed by another srrl whose outbox holds messages the learner has not
-    checkpointed: refuse, lose nothing."""
+    checkpointed: refuse (a configuration error: exit 2, not restarted), lose nothing."""
     old = {str(schema_of(raw)) for raw in box.pending.values()} - {str(SCHEMA_VERSION)}
     if old:
-        raise RuntimeError(
+        raise ValueError(
             f"{box.folder} holds {box.role} transitions of wire schema {', '.join(sorted(old))} "
             f"that the learner has not checkpointed yet; this srrl sends schema "
             f"{SCHEMA_VERSION}: finish the run with the srrl that started it"

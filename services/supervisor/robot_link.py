@@ -76,8 +76,11 @@ class RobotLink:
         return 5.0 if self.lockstep else max(0.5, 4 * self.dt)
 
     # --- one command ----------------------------------------------------------------------------
-    def send(self, kind: str, **fields: Any) -> int:
-        """Send a command now; its number. NoReply when no robot is subscribed to the key."""
+    def send(self, kind: str, **fields: Any) -> int | None:
+        """Send a command now; its number. A step only while the operator's gate is open (else
+        nothing is sent: None). NoReply when no robot is subscribed to the key."""
+        if kind == "step" and not self.may_move():
+            return None
         self.seq += 1
         raw = encode(Command(robot=self.keys.robot, seq=self.seq, kind=kind, **fields))
         if not self.pub.matching and not self.pub.wait_matching(self.timeout, self.stop):
@@ -120,7 +123,11 @@ class RobotLink:
             self._put(self._sent[seq])
 
     def command(self, kind: str, **fields: Any) -> Observation:
-        return self.wait(self.send(kind, **fields), kind)
+        """Send and wait (the control loop's steps go by `send`, then `wait`)."""
+        seq = self.send(kind, **fields)
+        if seq is None:
+            raise NoReply("held by the operator")
+        return self.wait(seq, kind)
 
     def _wait_obs(self, seq: int, timeout: float) -> Observation | None:
         deadline = time.monotonic() + timeout

@@ -9,7 +9,7 @@ import signal
 import sys
 from pathlib import Path
 
-from .figures import _written
+from .figures import written
 
 log = logging.getLogger("srrl")
 
@@ -105,7 +105,7 @@ def add_experiment(sub: argparse._SubParsersAction) -> None:
 def cmd_report(args: argparse.Namespace) -> int:
     from shared.eval.report import write_report
 
-    return _written(lambda: write_report(args.dir, args.out, reps=args.reps, paper=args.paper))
+    return written(lambda: write_report(args.dir, args.out, reps=args.reps, paper=args.paper))
 
 
 def add_report(sub: argparse._SubParsersAction) -> None:

@@ -57,7 +57,7 @@ def add_render(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_render)
 
 
-def _written(make) -> int:
+def written(make) -> int:
     """Run a figure function; its refusal (a folder without what it needs) is one line, exit 2."""
     try:
         out = make()
@@ -71,13 +71,13 @@ def _written(make) -> int:
 def cmd_plot_trajectories(args: argparse.Namespace) -> int:
     from shared.srrl.plots import plot_trajectories
 
-    return _written(lambda: plot_trajectories(args.dir, args.out))
+    return written(lambda: plot_trajectories(args.dir, args.out))
 
 
 def cmd_plot_heatmap(args: argparse.Namespace) -> int:
     from shared.eval.heatmap import heatmaps
 
-    return _written(
+    return written(
         lambda: heatmaps(args.dir, args.out, args.nx, args.ny, args.bay_x, args.steps, args.seed)
     )
 

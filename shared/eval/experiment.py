@@ -38,7 +38,8 @@ def available_cores() -> int:
 
 def command(job: Job) -> tuple[str, ...]:
     """The `srrl train` arguments for the job's current state: resume, or start (over)."""
-    if RunFolder(job.folder).latest.is_file():  # written atomically: complete
+    folder = RunFolder(job.folder)
+    if folder.latest.is_file() or folder.step_checkpoints():  # the trainer finds an intact one
         return job.resume_argv()
     if job.folder.exists():  # interrupted before its first checkpoint: nothing to resume from
         shutil.rmtree(job.folder)

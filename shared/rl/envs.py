@@ -90,29 +90,33 @@ class Recorder(gym.Wrapper):
     reset's arguments, the actions and S* draws since — so that `state()` is plain data and
     `restore()` replays it into a fresh env of the same id and kwargs: the same env, bit for
     bit, with no pickle. Exact for any env that draws its randomness from `np_random` (the
-    gymnasium contract); `restore` checks the RNG ends where it was and refuses otherwise."""
+    gymnasium contract); `restore` checks that the RNG and the last observation end where they
+    were, and refuses otherwise. The log grows with the steps since the last reset (an SRRL
+    env resets at hard resets only: two floats a step, replayed at ~10⁴ steps/s)."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
         self._reset: dict[str, Any] | None = None
         self._actions: list[np.ndarray] = []
         self._draws: list[tuple[int, int]] = []  # (actions before it, n): sample_success_examples
+        self._last_obs: Any = None  # what the newest reset or step returned
 
     def _rng(self) -> dict[str, Any]:
         return self.env.unwrapped.np_random.bit_generator.state
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         rng = None if seed is not None else self._rng()
-        self._reset, self._actions, self._draws = (
-            {"seed": seed, "rng": rng, "options": options},
-            [],
-            [],
-        )
-        return self.env.reset(seed=seed, options=options)
+        self._reset = {"seed": seed, "rng": rng, "options": options}
+        self._actions, self._draws = [], []
+        out = self.env.reset(seed=seed, options=options)
+        self._last_obs = out[0]
+        return out
 
     def step(self, action: Any):
         self._actions.append(np.array(action, copy=True))
-        return self.env.step(action)
+        out = self.env.step(action)
+        self._last_obs = out[0]
+        return out
 
     def sample_success_examples(self, n: int) -> np.ndarray:
         self._draws.append((len(self._actions), int(n)))
@@ -125,6 +129,7 @@ class Recorder(gym.Wrapper):
             "actions": actions,
             "draws": [list(d) for d in self._draws],
             "rng": self._rng(),
+            "last_obs": None if self._last_obs is None else np.asarray(self._last_obs),
         }
 
     def restore(self, state: dict[str, Any]) -> None:
@@ -143,7 +148,10 @@ class Recorder(gym.Wrapper):
             self.step(action)
         for _, n in draws:
             self.sample_success_examples(n)
-        if self._rng() != state["rng"]:
+        same_obs = state["last_obs"] is None or np.array_equal(
+            np.asarray(self._last_obs), state["last_obs"]
+        )
+        if self._rng() != state["rng"] or not same_obs:
             raise ValueError(
                 f"{self.env.spec.id if self.env.spec else 'the env'} did not replay to its "
                 "checkpointed state (it draws randomness outside np_random): cannot resume it"

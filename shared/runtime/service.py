@@ -102,7 +102,7 @@ def run_service(
             before_bus(spec)
         dims = env_dims(spec.run)
         keys, stop = Keys(args.robot, args.prefix), install_stop()
-        bus = open_bus(args, spec.name, keys)
+        bus = open_bus(args, spec.name)
     except ValueError as err:  # the env's spaces, an endpoint, the certificates
         log.error("%s: %s", spec.name, err)
         return 2
@@ -116,20 +116,23 @@ def run_service(
         bus.close()
 
 
-def open_bus(args: argparse.Namespace, name: str, keys: Keys) -> Bus:
-    """The process's session from its flags; its liveliness token says it is up."""
+def open_bus(args: argparse.Namespace, name: str) -> Bus:
+    """The process's session from its flags (its liveliness token comes with its first
+    heartbeat: `Beat`)."""
     from ..transport.tls import kind_of, link_config
 
     tls = None if args.tls is None else link_config(args.tls, kind_of(name))
-    config = session_config(args.mode, args.listen, args.connect, tls)
-    return Bus(name, config, alive_key=keys.alive(name))
+    return Bus(name, session_config(args.mode, args.listen, args.connect, tls))
 
 
 class Beat:
     """The application heartbeat (liveliness misses a process that is alive but stuck): published
-    from the main loop, so it stops when the loop stops turning."""
+    from the main loop, so it stops when the loop stops turning. The first one also declares the
+    process's liveliness token: a process counts as up once its loop turns, not while it still
+    builds its agent or reads its checkpoint (its queries would go unanswered)."""
 
     def __init__(self, bus: Bus, keys: Keys, spec: RunSpec):
+        self._bus, self._alive_key = bus, keys.alive(spec.name)
         self._pub = bus.publisher(keys.heartbeat(spec.name), "heartbeat")
         self._robot, self._name, self._digest = keys.robot, spec.name, spec.digest
         self._seq, self._last = 0, 0.0
@@ -141,6 +144,8 @@ class Beat:
             return
         self._last = now
         stats = stats() if callable(stats) else stats
+        if self._seq == 0:
+            self._bus.declare_alive(self._alive_key)
         self._seq += 1
         msg = Heartbeat(
             robot=self._robot,

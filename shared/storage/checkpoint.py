@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .run_folder import RunFolder
+from .run_folder import LATEST, RunFolder
 
 log = logging.getLogger(__name__)
 
@@ -50,8 +50,13 @@ _PLAIN = frozenset((int, float, str, bool, type(None)))
 
 
 def _pack(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return {_ND: torch.from_numpy(np.ascontiguousarray(value).copy())}
+    """`value` as what `torch.load(weights_only=True)` reads back; TypeError for anything else
+    (found when the file is written, not when a resume fails to read it)."""
+    if type(value) in _PLAIN or isinstance(value, torch.Tensor | bytes):
+        return value
+    if isinstance(value, np.ndarray):  # shared, not copied (the caller's state is its own),
+        arr = np.ascontiguousarray(value)  # unless numpy cannot lend it (a decoded message's)
+        return {_ND: torch.from_numpy(arr if arr.flags.writeable else arr.copy())}
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, dict):
@@ -60,7 +65,10 @@ def _pack(value: Any) -> Any:
         if all(type(v) in _PLAIN for v in value):  # nothing to convert: kept as it is (no
             return value  # copy, no garbage: the supervisor's snapshot writer runs every 100 steps)
         return type(value)(_pack(v) for v in value)
-    return value
+    raise TypeError(
+        f"a checkpoint holds numbers, strings, arrays, tensors, lists, tuples and dicts; "
+        f"got a {type(value).__module__}.{type(value).__qualname__}"
+    )
 
 
 def _unpack(value: Any) -> Any:
@@ -115,7 +123,8 @@ def load(path: Path, kind: str) -> dict[str, Any]:
         body = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # truncated zip, garbage, a pickle with classes in it, ...
         raise CheckpointError(
-            f"{path} is not a readable checkpoint (truncated or corrupt?): "
+            f"{path} is not a readable checkpoint (truncated or corrupt, or an older srrl's "
+            "pickle, which is never unpickled): "
             f"{type(err).__name__}: {str(err).splitlines()[0][:200] if str(err) else ''}"
         ) from None
     if not isinstance(body, dict) or body.get("format") != FORMAT:
@@ -141,8 +150,8 @@ _AGENT_KEYS = ("step", "agent", "config")
 
 
 def save_trainer(run_dir: Path, step: int, state: dict[str, Any]) -> Path:
-    """step_<step>.pt ← the whole resume `state`, latest.pt ← a copy of it; the step file
-    before it keeps its agent alone from now on. So two whole copies of the newest state exist
+    """step_<step>.pt ← the whole resume `state`, latest.pt ← a copy of it; the step files
+    before it keep their agent alone from now on. So two whole copies of the newest state exist
     (a damaged latest.pt falls back to step_<step>.pt), and older steps cost their weights only:
     at the paper's sizes a whole state holds a ~0.7 GB replay buffer."""
     run = RunFolder(run_dir)
@@ -150,8 +159,10 @@ def save_trainer(run_dir: Path, step: int, state: dict[str, Any]) -> Path:
     path = save(run.step_checkpoint(step), TRAINER, {"step": step, **state})
     with open(path, "rb") as src:
         _atomic(run.latest, lambda f: shutil.copyfileobj(src, f, 1 << 20))
-    if older:
-        _thin(older[0])
+    whole = path.stat().st_size
+    for old in older:
+        if old.stat().st_size > whole // 2:  # still whole (a replay in it), not yet thinned
+            _thin(old)
     return run.latest
 
 
@@ -164,25 +175,26 @@ def _thin(path: Path) -> None:
 
 
 def load_trainer(run_dir: Path) -> tuple[dict[str, Any], Path]:
-    """The newest intact resume state: latest.pt, else the newest whole step_<N>.pt (each file
-    that cannot be used is logged with the reason); CheckpointError when none is intact."""
+    """The newest intact resume state: latest.pt or a whole step_<N>.pt, newest written first
+    (a crash between a step file and its copy leaves latest.pt the older); each file that
+    cannot be used is logged with the reason; CheckpointError when none is intact."""
     run = RunFolder(run_dir)
-    candidates = [run.latest, *(path for _, path in run.step_checkpoints())]
+    files = [run.latest, *(path for _, path in run.step_checkpoints())]
+    candidates = sorted((p for p in files if p.exists()), key=_written_at, reverse=True)
     reasons = []
     for path in candidates:
-        if not path.exists():
-            continue
         try:
             return load(path, TRAINER), path
         except WrongKind as err:
-            reasons.append(
-                f"{path.name} holds the agent's weights only"
-                if err.kind == AGENT_ONLY
-                else str(err)
-            )
+            only = f"{path.name} holds the agent's weights only"
+            reasons.append(only if err.kind == AGENT_ONLY else str(err))
         except CheckpointError as err:
             reasons.append(str(err))
             log.warning("%s: trying an older checkpoint", err)
     if not reasons:
         raise CheckpointError(f"nothing to resume in {run_dir}: {run.latest} does not exist")
     raise CheckpointError(f"no intact checkpoint to resume {run_dir} from: {'; '.join(reasons)}")
+
+
+def _written_at(path: Path) -> tuple[int, bool]:
+    return path.stat().st_mtime_ns, path.name == LATEST  # a tie: latest.pt first

@@ -177,17 +177,16 @@ class Pending:
 class Bus:
     """One process's session: publishers, inboxes, queryables, requests, liveliness, heartbeat."""
 
-    def __init__(self, name: str, config: zenoh.Config, alive_key: str | None = None):
+    def __init__(self, name: str, config: zenoh.Config):
         self.name = name
         self.session = zenoh.open(config)
         self._entities: list[Any] = []
         self._closed = False
-        if alive_key is not None:
-            try:
-                self._entities.append(self.session.liveliness().declare_token(alive_key))
-            except Exception:
-                self.session.close()  # an open session hangs the process at exit
-                raise
+
+    def declare_alive(self, key: str) -> None:
+        """The liveliness token that says this process is up (and ready: `Beat` declares it
+        with the first heartbeat, once the process's loop turns)."""
+        self._entities.append(self.session.liveliness().declare_token(key))
 
     def publisher(self, key: str, kind: str = "data") -> Publisher:
         pub = self.session.declare_publisher(key, **_CLASSES[kind])

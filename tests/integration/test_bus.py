@@ -43,10 +43,12 @@ def peers(n: int = 2, alive: list[str | None] | None = None) -> Iterator[list[Bu
     listen = endpoint()
     buses: list[Bus] = []
     try:
-        buses.append(Bus("peer-0", session_config("peer", listen=[listen]), alive[0]))
+        buses.append(Bus("peer-0", session_config("peer", listen=[listen])))
         for i in range(1, n):
-            config = session_config("peer", connect=[listen])
-            buses.append(Bus(f"peer-{i}", config, alive[i]))
+            buses.append(Bus(f"peer-{i}", session_config("peer", connect=[listen])))
+        for bus, key in zip(buses, alive, strict=True):
+            if key is not None:
+                bus.declare_alive(key)
         yield buses
     finally:
         for bus in reversed(buses):
@@ -237,8 +239,9 @@ def test_liveliness_of_a_connected_peer_joining_later(keys):
     supervisor = Bus("supervisor", session_config("peer", listen=[listen]))
     try:
         supervisor.watch_alive(keys.alive_all(), lambda k, up: events.append((k, up)))
-        learner = Bus("learner", session_config("peer", connect=[listen]), token)
+        learner = Bus("learner", session_config("peer", connect=[listen]))
         try:
+            learner.declare_alive(token)
             assert wait_for(lambda: (token, True) in events), events
         finally:
             learner.close()
@@ -253,8 +256,9 @@ def test_clients_through_a_router(keys):
     buses: list[Bus] = []
     try:
         buses.append(Bus("router", session_config("router", listen=[listen])))
-        sim = Bus("sim", session_config("client", connect=[listen]), keys.alive("sim-r0"))
+        sim = Bus("sim", session_config("client", connect=[listen]))
         buses.append(sim)
+        sim.declare_alive(keys.alive("sim-r0"))
         sup = Bus("supervisor", session_config("client", connect=[listen]))
         buses.append(sup)
 

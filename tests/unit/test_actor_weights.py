@@ -41,7 +41,7 @@ def first_param(actor: Actor) -> float:
 
 def test_actor_follows_a_restarted_learner_and_ignores_stale_copies():
     spec, obs_dim, act_dim = spec_and_dims("forward")
-    actor = Actor(spec, "forward", obs_dim, act_dim)
+    actor = Actor(spec, "forward", obs_dim, act_dim, "r0")
     old = Learner(spec, "forward", obs_dim, act_dim, "cpu", incarnation=1_000)
     actor.load(weights_of(old, 500))
     assert (actor.incarnation, actor.version) == (1_000, 500)
@@ -61,7 +61,7 @@ def test_actor_follows_a_restarted_learner_and_ignores_stale_copies():
 
 def test_refused_weights_leave_the_incarnation_unchanged():
     spec, obs_dim, act_dim = spec_and_dims("forward")
-    actor = Actor(spec, "forward", obs_dim, act_dim)
+    actor = Actor(spec, "forward", obs_dim, act_dim, "r0")
     learner = Learner(spec, "forward", obs_dim, act_dim, "cpu", incarnation=7)
     msg = weights_of(learner, 10)
     tensors = {"actor.nope": np.zeros(2, np.float32)}
@@ -82,7 +82,7 @@ def server_with_waiting_weights(min_version: int):
     """An actor at version 0; in its inbox a weights wake-up (version 5 waiting) and then an
     action query asking for at least `min_version`."""
     spec, obs_dim, act_dim = spec_and_dims("forward")
-    actor = Actor(spec, "forward", obs_dim, act_dim)
+    actor = Actor(spec, "forward", obs_dim, act_dim, "r0")
     learner = Learner(spec, "forward", obs_dim, act_dim, "cpu", incarnation=1)
     slot = [encode(weights_of(learner, 5))]
     latest = lambda: slot.pop() if slot else None  # noqa: E731  (a ring of 1)

@@ -1,9 +1,10 @@
 """Checkpoints (shared/storage/checkpoint.py) and the learner's state in them
-(services/learner/learner.py):
-atomic, versioned, loaded without unpickling code; a learner restored from one goes on exactly."""
+(services/learner/learner.py): atomic, versioned, loaded without unpickling code; a learner
+restored from one goes on exactly; the trainers' step files and their fallback."""
 
 from __future__ import annotations
 
+import os
 import pickle
 
 import numpy as np
@@ -161,3 +162,53 @@ def test_the_learner_does_not_start_on_a_corrupt_checkpoint(tmp_path, caplog):
     flags = ["--role", "forward", "--profile", "small", "--checkpoint-dir", str(tmp_path)]
     assert learner_main([*flags, "--connect", "tcp/127.0.0.1:1"]) == 2
     assert "cannot resume" in caplog.text and "truncated or corrupt" in caplog.text
+
+
+def test_a_state_that_could_not_be_read_back_is_refused_when_written(tmp_path):
+    class Thing:
+        pass
+
+    with pytest.raises(TypeError, match="Thing"):
+        checkpoint.save(tmp_path / "x.ckpt", "learner", {"ok": 1, "bad": [1, Thing()]})
+    assert not (tmp_path / "x.ckpt").exists()
+
+
+def trainer_state(step: int) -> dict:
+    replay = np.full((2000, 8), step, np.float32)  # what makes a whole state big
+    return {"agent": {"w": torch.full((3,), float(step))}, "config": {"s": step}, "buffer": replay}
+
+
+def test_trainer_step_files_the_newest_whole_older_ones_the_agent_alone(tmp_path):
+    for step in (100, 200, 300):
+        checkpoint.save_trainer(tmp_path, step, trainer_state(step))
+    ckpts = tmp_path / "checkpoints"
+    assert sorted(p.name for p in ckpts.iterdir()) == [
+        "latest.pt", "step_100.pt", "step_200.pt", "step_300.pt"
+    ]  # fmt: skip
+    for step in (100, 200):
+        older = checkpoint.load(ckpts / f"step_{step}.pt", checkpoint.AGENT_ONLY)
+        assert set(older) == {"step", "agent", "config"} and older["step"] == step
+    state, path = checkpoint.load_trainer(tmp_path)
+    assert path.name == "latest.pt" and state["step"] == 300 and state["buffer"][0, 0] == 300
+    assert checkpoint.load(ckpts / "step_300.pt", checkpoint.TRAINER)["step"] == 300
+
+
+def test_trainer_resume_takes_the_newest_written_whole_file(tmp_path):
+    checkpoint.save_trainer(tmp_path, 100, trainer_state(100))
+    ckpts = tmp_path / "checkpoints"
+    stale = (ckpts / "latest.pt").read_bytes()
+    checkpoint.save_trainer(tmp_path, 200, trainer_state(200))
+    (ckpts / "latest.pt").write_bytes(stale)  # as if the copy of step 200 never happened
+    past = (ckpts / "step_200.pt").stat().st_mtime_ns - 10**9
+    os.utime(ckpts / "latest.pt", ns=(past, past))
+    state, path = checkpoint.load_trainer(tmp_path)
+    assert (path.name, state["step"]) == ("step_200.pt", 200)
+    for p in ckpts.iterdir():
+        p.write_bytes(p.read_bytes()[:50])
+    with pytest.raises(CheckpointError, match="no intact checkpoint") as err:
+        checkpoint.load_trainer(tmp_path)
+    assert "latest.pt" in str(err.value) and "step_200.pt" in str(err.value)
+    for p in ckpts.iterdir():
+        p.unlink()
+    with pytest.raises(CheckpointError, match="nothing to resume"):
+        checkpoint.load_trainer(tmp_path)

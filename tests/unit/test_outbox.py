@@ -143,7 +143,5 @@ def test_a_run_whose_outbox_holds_another_wire_schema_is_refused(tmp_path):
     box = Outbox(tmp_path, "reset")
     box.append(1, old, 1, 0)
     box.close()
-    with pytest.raises(
-        RuntimeError, match=f"reset transitions of wire schema {SCHEMA_VERSION - 1}"
-    ):
+    with pytest.raises(ValueError, match=f"reset transitions of wire schema {SCHEMA_VERSION - 1}"):
         LearnerFeed(*args)

@@ -183,3 +183,18 @@ def test_hold_now_tells_the_watchdog_the_robot_was_commanded():
     assert watch.calls[-1] == "driving"
     link.hold_now()
     assert watch.calls[-1] == "commanded"  # its deadline no longer runs: no false stall
+
+
+def test_no_step_passes_a_closed_operator_gate_a_hold_does():
+    bus, peers, stop, watch = FakeBus(), all_up(), threading.Event(), FakeWatch()
+    FakeRobot(bus)
+    gate = {"open": True}
+    link = RobotLink(bus, KEYS, peers, Decoder(), stop, False, 0.05, lambda: gate["open"], watch)
+    pub = bus.pubs[KEYS.cmd()]
+    link.start(1, 0)
+    gate["open"] = False  # the operator pressed Stop
+    assert link.send("step", action=np.zeros(2, np.float32)) is None
+    with pytest.raises(NoReply, match="operator"):
+        link.command("step", action=np.zeros(2, np.float32))
+    assert link.command("hold").kind == "hold"
+    assert [c.kind for c in commands(pub)] == ["start", "hold"] and link.seq == 2
