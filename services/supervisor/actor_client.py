@@ -16,36 +16,25 @@ from typing import Any
 
 import numpy as np
 
-from shared.transport.keys import Keys, service_name
+from shared.transport.keys import service_name
 from shared.transport.messages import (
     ActReply,
     ActRequest,
-    Decoder,
     ScoreReply,
     ScoreRequest,
     encode,
 )
 
-from .peers import Peers
 from .robot_link import NoReply, Stopped
+from .wiring import Link, Wiring
 
 ACT_LOCKSTEP_S = 60.0  # lockstep: an actor may wait for its weights (it asks the learner)
 
 
-class ActorClient:
-    def __init__(
-        self,
-        bus: Any,
-        keys: Keys,
-        peers: Peers,
-        decoder: Decoder,
-        stop: Any,
-        lockstep: bool,
-        dt: float,
-        act_dim: int,
-    ):
-        self.bus, self.keys, self.peers, self.decoder, self.stop = bus, keys, peers, decoder, stop
-        self.timeout = ACT_LOCKSTEP_S if lockstep else 2 * dt
+class ActorClient(Link):
+    def __init__(self, wiring: Wiring, dt: float, act_dim: int):
+        super().__init__(wiring)
+        self.timeout = ACT_LOCKSTEP_S if self.lockstep else 2 * dt
         self.act_dim = act_dim
         self.seq = 0  # requests, both roles
         self.missed = 0  # requests that got no fitting answer

@@ -33,10 +33,9 @@ import numpy as np
 
 from shared.srrl import ROLES, Role, Transition
 from shared.storage.outbox import Outbox
-from shared.transport.keys import Keys, service_name
+from shared.transport.keys import service_name
 from shared.transport.messages import (
     SCHEMA_VERSION,
-    Decoder,
     Examples,
     LearnerAck,
     Transitions,
@@ -44,8 +43,8 @@ from shared.transport.messages import (
     schema_of,
 )
 
-from .peers import Peers
 from .robot_link import Stopped
+from .wiring import Link, Wiring
 
 log = logging.getLogger("srrl.supervisor")
 LOCKSTEP_TIMEOUT_S = 600.0  # one step's updates; a dead learner is noticed by liveliness first
@@ -54,19 +53,10 @@ REWIND_GUARD_S = 1.5  # realtime: a heartbeat is up to 0.5 s old: do not rewind 
 STALL_S = 3.0  # realtime: a learner behind that long without storing anything is sent it again
 
 
-class LearnerFeed:
-    def __init__(
-        self,
-        bus: Any,
-        keys: Keys,
-        peers: Peers,
-        decoder: Decoder,
-        stop: Any,
-        lockstep: bool,
-        outbox_dir: Path,
-    ):
-        self.bus, self.keys, self.peers, self.decoder, self.stop = bus, keys, peers, decoder, stop
-        self.lockstep = lockstep
+class LearnerFeed(Link):
+    def __init__(self, wiring: Wiring, outbox_dir: Path):
+        super().__init__(wiring)
+        bus, keys = self.bus, self.keys
         self.pubs = {r: bus.publisher(keys.transitions(r), "data") for r in ROLES}
         self.outbox = {r: Outbox(outbox_dir, r) for r in ROLES}
         try:

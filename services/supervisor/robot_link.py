@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from shared.transport.keys import Keys, service_name
-from shared.transport.messages import Command, Decoder, Observation, encode
+from shared.transport.keys import service_name
+from shared.transport.messages import Command, Observation, encode
 
-from .peers import Peers
+from .wiring import Link, Wiring
 
 log = logging.getLogger("srrl.supervisor")
 LATENCIES_KEPT = 20_000  # observation → next step command, ms; the newest are shown
@@ -39,21 +39,17 @@ class Stopped(RuntimeError):
     """The supervisor was asked to stop while waiting."""
 
 
-class RobotLink:
+class RobotLink(Link):
     def __init__(
         self,
-        bus: Any,
-        keys: Keys,
-        peers: Peers,
-        decoder: Decoder,
-        stop: Any,
-        lockstep: bool,
+        wiring: Wiring,
         dt: float,
         may_move: Callable[[], bool] = lambda: True,
         watch: Any = None,
     ):
-        self.keys, self.peers, self.decoder, self.stop = keys, peers, decoder, stop
-        self.lockstep, self.dt = lockstep, dt
+        super().__init__(wiring)
+        keys, bus = self.keys, self.bus
+        self.dt = dt
         self.may_move = may_move  # the operator's gate: False while a Stop holds the robot
         self.watch = watch  # realtime: a PeriodWatch (watchdog.py), told of every command
         self.inbox = bus.subscribe(keys.obs(), control=True)

@@ -52,6 +52,7 @@ from .watchdog import PeriodWatch
 from .web.app import HttpServer, make_app
 from .web.metrics import Metrics
 from .web.view import StatusBoard, status_of
+from .wiring import Wiring
 
 log = logging.getLogger("srrl.supervisor")
 DRAIN_S = 10.0
@@ -116,11 +117,10 @@ def serve(svc: Service) -> int:
     pump_stop = threading.Event()
     listen(svc.bus, keys, peers, pump_decoder, pump_stop)
     watch = PeriodWatch(1.6 * dt) if not lockstep else None  # 80 % of the robot's deadline
-    robot = RobotLink(
-        svc.bus, keys, peers, svc.decoder, stop, lockstep, dt, lambda: op.stopped is None, watch
-    )
-    actors = ActorClient(svc.bus, keys, peers, svc.decoder, stop, lockstep, dt, svc.dims.act_dim)
-    feed = LearnerFeed(svc.bus, keys, peers, svc.decoder, stop, lockstep, folder.outbox)
+    wiring = Wiring(svc.bus, keys, peers, svc.decoder, stop, lockstep)
+    robot = RobotLink(wiring, dt, lambda: op.stopped is None, watch)
+    actors = ActorClient(wiring, dt, svc.dims.act_dim)
+    feed = LearnerFeed(wiring, folder.outbox)
     backend = RemoteBackend(robot, actors, feed, lockstep)
     snaps, metrics = Snapshots(folder.root, keys.robot), None
     try:

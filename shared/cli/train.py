@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import sys
@@ -28,22 +29,15 @@ def non_negative_int(text: str) -> int:
 
 
 def request_of(args: argparse.Namespace):
-    """The `srrl train` flags as the configuration layer's plain request."""
-    from shared.config import RunRequest
+    """The `srrl train` flags as the configuration layer's plain request: the run flags every
+    command shares (shared/runtime/flags.py) and train's own."""
+    from shared.runtime.flags import run_request
 
-    return RunRequest(
-        framework=args.framework,
+    return dataclasses.replace(
+        run_request(args, args.steps),
         agent=args.agent,
-        forward=args.forward,
-        reset=args.reset,
-        profile=args.profile,
-        env=args.env,
         env_kwargs=args.env_kwargs,
-        env_set=tuple(args.env_set),
-        settings=tuple(args.set),
         config=args.config,
-        steps=args.steps,
-        seed=args.seed,
         out=args.out,
         resume=args.resume,
     )

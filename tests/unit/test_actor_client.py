@@ -19,6 +19,7 @@ from supervisor_fakes import (
 
 from services.supervisor.actor_client import ActorClient
 from services.supervisor.robot_link import NoReply, Stopped
+from services.supervisor.wiring import Wiring
 from shared.transport.messages import ActRequest, Decoder, ScoreRequest, decode
 
 OBS = np.array([0.1, 0.2, 0.3], np.float32)
@@ -28,7 +29,7 @@ def make(answer, lockstep=False, key=None):
     """A client whose queries on `key` are answered by `answer(request bytes)`."""
     bus, peers = FakeBus(), all_up()
     bus.answer[key or KEYS.act("forward")] = answer
-    client = ActorClient(bus, KEYS, peers, Decoder(), threading.Event(), lockstep, 0.05, 2)
+    client = ActorClient(Wiring(bus, KEYS, peers, Decoder(), threading.Event(), lockstep), 0.05, 2)
     return client, bus, peers
 
 

@@ -25,6 +25,7 @@ from services.supervisor.control import Control
 from services.supervisor.learner_feed import LearnerFeed
 from services.supervisor.operator import AuditLog, Operator
 from services.supervisor.robot_link import RobotLink
+from services.supervisor.wiring import Wiring
 from shared.srrl import Role
 from shared.srrl.config import SRRLRunConfig
 from shared.srrl.loop import SRRLLoop
@@ -59,9 +60,10 @@ def make(tmp_path):
         robot, actors = FakeRobot(bus, violate_at=set(violate_at)), FakeActors(bus)
         FakeLearners(bus)
         op = Operator("r0", AuditLog(tmp_path / "audit.jsonl"), auto_ack)
-        link = RobotLink(bus, KEYS, peers, dec, stop, lockstep, 0.05, lambda: op.stopped is None)
-        client = ActorClient(bus, KEYS, peers, dec, stop, lockstep, 0.05, 2)
-        feed = LearnerFeed(bus, KEYS, peers, dec, stop, lockstep, tmp_path / "outbox")
+        wiring = Wiring(bus, KEYS, peers, dec, stop, lockstep)
+        link = RobotLink(wiring, 0.05, lambda: op.stopped is None)
+        client = ActorClient(wiring, 0.05, 2)
+        feed = LearnerFeed(wiring, tmp_path / "outbox")
         feeds.append(feed)
         backend = RemoteBackend(link, client, feed, lockstep)
         run = SRRLRunConfig(steps=100, abort_min_reset_steps=10**6)

@@ -24,6 +24,7 @@ from supervisor_fakes import (
 from services.supervisor import learner_feed
 from services.supervisor.learner_feed import CATCH_UP, LearnerFeed
 from services.supervisor.robot_link import Stopped
+from services.supervisor.wiring import Wiring
 from shared.storage.outbox import read_index
 from shared.transport.messages import Decoder, Examples, Transitions, decode
 
@@ -38,7 +39,7 @@ def make(tmp_path):
         bus, peers = bus or FakeBus(), peers or all_up()
         bus.matching[FWD] = matching  # a learner subscribed to the forward transitions
         stop = threading.Event()
-        feed = LearnerFeed(bus, KEYS, peers, Decoder(), stop, lockstep, tmp_path / "outbox")
+        feed = LearnerFeed(Wiring(bus, KEYS, peers, Decoder(), stop, lockstep), tmp_path / "outbox")
         feeds.append(feed)
         return feed, bus, peers
 

@@ -11,6 +11,7 @@ import pytest
 from test_wire import paper_transitions
 
 from services.supervisor.learner_feed import LearnerFeed
+from services.supervisor.wiring import Wiring
 from shared.cli import main
 from shared.storage import checkpoint
 from shared.storage.integrity import inspect_run
@@ -137,7 +138,7 @@ def test_a_run_whose_outbox_holds_another_wire_schema_is_refused(tmp_path):
     box = Outbox(tmp_path, "forward")
     box.append(1, encode(msg), 1, 0)
     box.close()
-    args = (_NoBus(), Keys("r0"), None, Decoder(), None, False, tmp_path)
+    args = (Wiring(_NoBus(), Keys("r0"), None, Decoder(), None, False), tmp_path)
     LearnerFeed(*args).close()  # the same schema: resumed
     old = msgpack.packb({**msgpack.unpackb(encode(msg)), "v": SCHEMA_VERSION - 1})
     box = Outbox(tmp_path, "reset")

@@ -11,6 +11,7 @@ from supervisor_fakes import KEYS, FakeBus, FakeRobot, FakeWatch, all_up, beat, 
 
 from services.supervisor import robot_link
 from services.supervisor.robot_link import NoReply, RobotLink, Stopped
+from services.supervisor.wiring import Wiring
 from shared.transport.messages import Decoder
 
 SIM = "sim-r0"  # its pid is 100 (all_up)
@@ -20,7 +21,7 @@ def make(lockstep=False, matching=True):
     bus, peers, stop, watch = FakeBus(), all_up(), threading.Event(), FakeWatch()
     bus.matching[KEYS.cmd()] = matching
     robot = FakeRobot(bus)
-    link = RobotLink(bus, KEYS, peers, Decoder(), stop, lockstep, 0.05, watch=watch)
+    link = RobotLink(Wiring(bus, KEYS, peers, Decoder(), stop, lockstep), 0.05, watch=watch)
     return link, robot, bus.pubs[KEYS.cmd()], peers, watch
 
 
@@ -189,7 +190,8 @@ def test_no_step_passes_a_closed_operator_gate_a_hold_does():
     bus, peers, stop, watch = FakeBus(), all_up(), threading.Event(), FakeWatch()
     FakeRobot(bus)
     gate = {"open": True}
-    link = RobotLink(bus, KEYS, peers, Decoder(), stop, False, 0.05, lambda: gate["open"], watch)
+    wiring = Wiring(bus, KEYS, peers, Decoder(), stop, False)
+    link = RobotLink(wiring, 0.05, lambda: gate["open"], watch)
     pub = bus.pubs[KEYS.cmd()]
     link.start(1, 0)
     gate["open"] = False  # the operator pressed Stop
