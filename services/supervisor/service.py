@@ -2,6 +2,7 @@
 module only wires; each concern has its own:
 
     peers.py        who is alive, what their heartbeats say (a pump thread feeds it)
+    wiring.py       what the three links below share (bus, keys, peers, decoder, stop, pacing)
     robot_link.py   commands out, observations back (resent until answered; the operator's
                     gate and the period watchdog given at construction)
     actor_client.py action and early-abort score queries (NoReply: hold, never guess)
