@@ -119,15 +119,38 @@ class ChargingBayEnv(gym.Env):
         self.state = state = advance(self.state, a0, a1, cfg)
         self.steps += 1
         obs, flags = self._observe(state)
-        collision = self._collided(state, flags)
+        reward, terminated, info = self._judge(state, flags)
+        truncated = not terminated and cfg.step_limit is not None and self.steps == cfg.step_limit
+        self._done = terminated
+        return obs, reward, terminated, truncated, info
+
+    def measure(
+        self, pose: Any, v: float, beta: float, distances: np.ndarray, bumper: bool = False
+    ) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
+        """What `step` returns, for a state measured on a real robot instead of simulated: its
+        pose in the corridor frame, speed, steering angle and the lidar's distances in this
+        env's layout (shared/env/scan.py; −1: no echo). The same observation, reward (Eq. 10),
+        collision (an echo at the hull, the box against this env's walls, or `bumper`), cost,
+        T and info as the simulator's: one definition. (obs, reward, terminated, info)."""
+        state = PlatformState(float(pose[0]), float(pose[1]), wrap_angle(float(pose[2])),
+                              float(v), float(beta))  # fmt: skip
+        self.state, self.distances = state, np.asarray(distances, np.float64)
+        flags = self.lidar.flags(self.distances)
+        reward, terminated, info = self._judge(state, flags, bumper)
+        return self._observation(state, self.distances), reward, terminated, info
+
+    def _judge(
+        self, state: PlatformState, flags: int, bumper: bool = False
+    ) -> tuple[float, bool, dict[str, Any]]:
+        """Reward, termination and info of a state after a step (the scan's `flags`)."""
+        cfg = self.cfg
+        collision = self._collided(state, flags) or bumper
         out_of_bounds = not (cfg.corridor_x_min <= state.x <= cfg.corridor_x_max)
         terminated = collision or out_of_bounds
         reward = cfg.collision_reward if terminated else cfg.reward_scale * self._pose_reward(state)
-        truncated = not terminated and cfg.step_limit is not None and self.steps == cfg.step_limit
-        self._done = terminated
         info = self._info(collision, flags)
         info["out_of_bounds"] = out_of_bounds
-        return obs, reward, terminated, truncated, info
+        return reward, terminated, info
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -163,11 +186,14 @@ class ChargingBayEnv(gym.Env):
         return out
 
     def _observe(self, s: PlatformState, rng: np.random.Generator | None = None):
-        cfg = self.cfg
         distances, flags = self.lidar.scan(
             s.x, s.y, s.theta, self.world.walls, self.np_random if rng is None else rng
         )
         self.distances = distances
+        return self._observation(s, distances), flags
+
+    def _observation(self, s: PlatformState, distances: np.ndarray) -> np.ndarray:
+        cfg = self.cfg
         obs = np.empty(self.observation_space.shape, np.float32)
         obs[self._lidar_slice] = self.lidar.readings(distances)
         v_obs = min(max(s.v / cfg.velocity_scale, -1.0), 1.0)
@@ -175,7 +201,7 @@ class ChargingBayEnv(gym.Env):
             obs[-2], obs[-1] = v_obs, s.beta / cfg.max_steer
         else:  # the public code observes the raw steering angle
             obs[0], obs[1] = v_obs, s.beta
-        return obs, flags
+        return obs
 
     def _collided(self, s: PlatformState, flags: int) -> bool:
         return bool(flags & HULL_ECHO) or self.world.box_hits_wall(s.x, s.y, s.theta)

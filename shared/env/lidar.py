@@ -116,6 +116,14 @@ class Lidar:
         )
         return distances, int(flags)
 
+    def flags(self, distances: np.ndarray) -> int:
+        """HULL_ECHO | COST_ECHO of given distances (a real lidar's, resampled), as `scan`
+        sets them: an echo at or inside the hull, or within cost_margin of it."""
+        d = np.asarray(distances, np.float64)
+        echo = d >= 0.0
+        out = HULL_ECHO if np.any(echo & (d <= self.hull)) else 0
+        return out | (COST_ECHO if np.any(echo & (d <= self.hull + self.cost_margin)) else 0)
+
     def readings(self, distances: np.ndarray) -> np.ndarray:
         """Normalised readings: distance / range, −1 where there is no echo."""
         return np.where(distances >= 0.0, distances / self.range_max, -1.0).astype(np.float32)

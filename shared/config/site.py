@@ -1,0 +1,116 @@
+"""A robot's site file: how to reach its ROS 2 graph, which topics it speaks, where the corridor
+lies in its pose's frame, the lidar's mounting, the platform's limits, the safety margins.
+YAML, validated once (unknown keys and bad values are named); defaults are the paper's world.
+
+    ros2:
+      connect: tcp/192.168.1.20:7447   # the robot's Zenoh router (rmw_zenoh's default port)
+      backend: rmw_zenoh               # or ros2dds (zenoh-bridge-ros2dds)
+      domain_id: 0
+      scan: /scan
+      pose: /odom
+      cmd_vel: /cmd_vel
+    bay:
+      frame_origin: [0.0, 0.0, 0.0]    # the corridor frame's origin (x, y, yaw) in the pose's frame
+      bay_x: -10.0                     # g: the bay's left edge, fixed on a real site
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from .resolve import ConfigError, read_yaml
+
+Triple = tuple[float, float, float]
+AUTO = "auto"
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Ros2Section(_Section):
+    connect: str = Field("tcp/127.0.0.1:7447", description="the robot's Zenoh router")
+    backend: Literal["rmw_zenoh", "ros2dds"] = Field("rmw_zenoh", description="wire convention")
+    distro: Literal["humble", "jazzy", "kilted"] = Field("jazzy", description="message defs")
+    domain_id: int = Field(0, ge=0, le=232, description="ROS_DOMAIN_ID (rmw_zenoh keys)")
+    namespace: str = Field("", description="ros2dds: the bridge's namespace; else the node's")
+    node: str = Field("srrl_driver", description="the driver's node name in the robot's graph")
+    scan: str = Field("/scan", description="sensor_msgs/LaserScan")
+    pose: str = Field("/odom", description="Odometry, PoseStamped or PoseWithCovarianceStamped")
+    pose_type: str = Field(AUTO, description="auto: from the robot's graph; or pkg/msg/Type")
+    speed: str | None = Field(None, description="an Odometry topic for the speed (else pose's)")
+    cmd_vel: str = Field("/cmd_vel", description="the base's velocity command")
+    cmd_type: str = Field(AUTO, description="auto: from the graph; Twist, TwistStamped, Ackermann")
+    bumper: str | None = Field(None, description="std_msgs/Bool: a contact is a collision")
+    frame_id: str = Field("base_link", description="frame of stamped commands")
+
+    @field_validator("connect")
+    @classmethod
+    def _endpoint(cls, v: str) -> str:
+        if "/" not in v or ":" not in v:
+            raise ValueError(f"an endpoint like tcp/HOST:7447, got {v!r}")
+        return v
+
+
+class BaySection(_Section):
+    frame_origin: Triple = Field((0.0, 0.0, 0.0), description="corridor origin in pose's frame")
+    bay_x: float = Field(-10.0, description="g: the bay's left edge (corridor frame, m)")
+
+
+class LidarSection(_Section):
+    mount: Triple = Field((0.0, 0.0, 0.0), description="x, y, yaw of the lidar on the platform")
+
+
+class PlatformSection(_Section):
+    kind: Literal["differential", "ackermann"] = Field("differential", description="the base")
+    wheelbase: float = Field(2.4, gt=0, description="m: ω = v·tan β / wheelbase (and Ackermann)")
+    max_speed: float = Field(0.5, gt=0, description="m/s, the command's |v| limit")
+    max_yaw_rate: float = Field(1.0, gt=0, description="rad/s, the command's |ω| limit")
+
+
+class SafetySection(_Section):
+    stale_s: float = Field(0.25, gt=0, description="a scan or pose older than this: zeros")
+    zero_burst: int = Field(10, ge=1, description="zero commands sent on exit")
+
+
+class Site(_Section):
+    robot: str = Field("r0", description="the robot's id in srrl (keys, run folders)")
+    ros2: Ros2Section = Field(default_factory=Ros2Section)
+    bay: BaySection = Field(default_factory=BaySection)
+    lidar: LidarSection = Field(default_factory=LidarSection)
+    platform: PlatformSection = Field(default_factory=PlatformSection)
+    safety: SafetySection = Field(default_factory=SafetySection)
+    env: dict[str, Any] = Field(default_factory=dict, description="EnvConfig fields (--env-set)")
+
+    @field_validator("bay", "lidar", mode="after")
+    @classmethod
+    def _finite(cls, section: Any) -> Any:
+        values = [*getattr(section, "frame_origin", ()), *getattr(section, "mount", ())]
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError("poses must be finite numbers")
+        return section
+
+
+def load_site(path: Path) -> Site:
+    """The site file at `path`; ConfigError naming the file and each bad key or value."""
+    data = read_yaml(Path(path), "--site")
+    try:
+        site = Site(**data)
+    except ValidationError as err:
+        lines = [
+            f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
+            + (f" (got {e['input']!r})" if e["type"] != "missing" and "input" in e else "")
+            for e in err.errors()
+        ]
+        raise ConfigError(f"--site {path}: " + "; ".join(lines)) from None
+    from ..env.config import make_config
+
+    try:
+        make_config("paper", **site.env)  # the env's own checks name a bad field
+    except ValueError as err:
+        raise ConfigError(f"--site {path}: env: {err}") from None
+    return site

@@ -1,0 +1,58 @@
+"""A real lidar's scan (a `sensor_msgs/LaserScan`) in the simulator's lidar layout: for each of
+the env's rays, the nearest echo among the scan's bins whose direction falls in that ray's
+sector — the safe side (an obstacle between two rays is seen). Pure numpy.
+
+The scan's origin and zero direction are where the lidar is mounted on the platform (`mount`:
+x, y forward/left of the platform's pose in metres, yaw in rad); every echo is moved into the
+platform frame first, so its distance and direction are as the env's lidar (at the pose) would
+measure them. A bin whose range is NaN, ±inf, below `range_min` or above `range_max` is no echo
+(ROS: nothing in range, or not measured). Negative angle increments and partial scans (a field of
+view under 360°) are fine; a sector no bin falls in has no echo.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+NO_ECHO = -1.0  # the env's lidar convention (shared/env/lidar.py)
+
+
+def resample(
+    ranges: np.ndarray,
+    angle_min: float,
+    angle_increment: float,
+    range_min: float,
+    range_max: float,
+    ray_angles: np.ndarray,
+    lidar_range: float,
+    mount: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> np.ndarray:
+    """Distances (metres, NO_ECHO where none) along the env's `ray_angles` (platform frame,
+    evenly spaced around the platform), from a scan whose bin i looks along
+    angle_min + i·increment."""
+    r = np.asarray(ranges, np.float64).reshape(-1)
+    n_rays = len(ray_angles)
+    out = np.full(n_rays, NO_ECHO)
+    if r.size == 0 or n_rays == 0:
+        return out
+    valid = np.isfinite(r) & (r >= range_min) & (r <= range_max)
+    if not valid.any():
+        return out
+    bins = angle_min + angle_increment * np.arange(r.size)
+    mx, my, myaw = (float(v) for v in mount)
+    px = mx + r[valid] * np.cos(bins[valid] + myaw)  # the echo in the platform frame
+    py = my + r[valid] * np.sin(bins[valid] + myaw)
+    dist, direction = np.hypot(px, py), np.arctan2(py, px)
+    keep = dist <= lidar_range
+    dist, direction = dist[keep], direction[keep]
+    first = float(ray_angles[0])  # the rays' own spacing (the carenv preset's is 0.01 rad)
+    step = (float(ray_angles[-1]) - first) / (n_rays - 1) if n_rays > 1 else 2.0 * math.pi
+    sector = np.rint(((direction - first) % (2.0 * math.pi)) / step).astype(int)
+    sector[sector >= n_rays] = 0  # past the last ray's half sector: the first ray's
+    nearest = np.full(n_rays, np.inf)
+    np.minimum.at(nearest, sector, dist)
+    hit = np.isfinite(nearest)
+    out[hit] = nearest[hit]
+    return out

@@ -1,0 +1,88 @@
+"""A real lidar's scan in the env's lidar layout (shared/env/scan.py), and the env's judgement
+of a measured state (`ChargingBayEnv.measure`): the simulator's own numbers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from shared.env import ChargingBayEnv
+from shared.env.scan import NO_ECHO, resample
+
+POSE = {"bay_x": -10.0, "pose": [-4.0, 1.0, 0.3]}
+
+
+def scans(n_fine: int = 3607):  # no fine ray on a sector boundary
+    """The env's own rays at POSE, and a fine scan of the same world from the same point."""
+    env = ChargingBayEnv("paper", lidar_noise_std=0.0)
+    env.reset(seed=1, options=POSE)
+    fine = ChargingBayEnv("paper", lidar_noise_std=0.0, lidar_rays=n_fine)
+    fine.reset(seed=1, options=POSE)
+    return env, fine
+
+
+def test_a_fine_scan_of_the_same_world_gives_the_envs_rays_on_the_safe_side():
+    env, fine = scans()
+    ang, d_fine = fine.lidar.angles, fine.distances
+    ranges = np.where(d_fine >= 0, d_fine, np.inf)  # ROS: inf where nothing is in range
+    got = resample(ranges, ang[0], ang[1] - ang[0], 0.05, 30.0, env.lidar.angles, 10.0)
+    want, half = env.distances, math.pi / env.lidar.n_rays
+    for k, phi in enumerate(env.lidar.angles):  # the nearest fine echo within the sector
+        diff = np.abs(np.angle(np.exp(1j * (ang - phi))))
+        sector = d_fine[(diff <= half + 1e-9) & (d_fine >= 0)]
+        assert got[k] == pytest.approx(sector.min() if sector.size else NO_ECHO, rel=1e-12), k
+    both = (want >= 0) & (got >= 0)
+    assert np.all(got[both] <= want[both] + 1e-9)  # never farther than the env's own ray
+    assert np.mean((want >= 0) == (got >= 0)) > 0.99  # echoes where the env has them
+    close = np.abs(got[both] - want[both]) <= want[both] * math.tan(2 * half) + 0.01
+    assert np.mean(close) > 0.9  # within the angular resolution, but at grazing walls
+
+
+def test_invalid_bins_are_no_echo():
+    rays = np.linspace(-math.pi, math.pi, 8, endpoint=False)
+    ranges = [np.nan, np.inf, -np.inf, 0.01, 50.0, 2.0, 2.0, 2.0]
+    got = resample(ranges, -math.pi, 2 * math.pi / 8, 0.1, 30.0, rays, 10.0)
+    assert got.tolist() == [NO_ECHO] * 5 + [2.0, 2.0, 2.0]
+    assert resample([], 0.0, 0.1, 0.1, 10.0, rays, 10.0).tolist() == [NO_ECHO] * 8
+    beyond = resample([12.0] * 8, -math.pi, 2 * math.pi / 8, 0.1, 30.0, rays, 10.0)
+    assert beyond.tolist() == [NO_ECHO] * 8  # past the env's lidar range
+
+
+def test_negative_increments_partial_scans_and_the_mounting():
+    rays = np.linspace(-math.pi, math.pi, 4, endpoint=False)  # back, right, front, left
+    # counter-clockwise from +π/2 down to −π/2 (right): a partial scan, reversed order
+    got = resample([1.0, 2.0, 3.0], math.pi / 2, -math.pi / 2, 0.1, 30.0, rays, 10.0)
+    assert got.tolist() == [NO_ECHO, 3.0, 2.0, 1.0]
+    # mounted 0.5 m ahead of the pose, looking backwards: its "ahead" is the platform's back
+    got = resample([1.5], 0.0, 0.1, 0.1, 30.0, rays, 10.0, mount=(0.5, 0.0, math.pi))
+    assert got[0] == pytest.approx(1.0) and got[1:].tolist() == [NO_ECHO] * 3
+
+
+def test_measure_is_step_for_the_same_state():
+    env = ChargingBayEnv("paper", lidar_noise_std=0.0)
+    env.reset(seed=3)
+    for action in ([0.2, 0.5], [-1.0, 1.0], [0.0, -0.3]):
+        obs, reward, terminated, _, info = env.step(action)
+        s, d = env.state, env.distances.copy()
+        m_obs, m_reward, m_term, m_info = env.measure((s.x, s.y, s.theta), s.v, s.beta, d)
+        np.testing.assert_array_equal(m_obs, obs)
+        assert (m_reward, m_term) == (reward, terminated)
+        assert m_info.keys() == info.keys()
+        for key, value in info.items():
+            np.testing.assert_array_equal(m_info[key], value, err_msg=key)
+
+
+def test_measure_a_bumper_or_an_echo_at_the_hull_is_a_collision():
+    env = ChargingBayEnv("paper", lidar_noise_std=0.0)
+    env.reset(seed=0, options={"bay_x": -10.0, "pose": [8.5, 0.0, 0.0]})
+    far = np.full(env.lidar.n_rays, 5.0)
+    _, reward, terminated, info = env.measure((8.5, 0.0, 0.0), 0.0, 0.0, far)
+    assert not terminated and not info["collision"] and info["in_reset_set"]
+    _, reward, terminated, info = env.measure((8.5, 0.0, 0.0), 0.0, 0.0, far, bumper=True)
+    assert terminated and info["collision"] and reward == env.cfg.collision_reward
+    near = far.copy()
+    near[0] = 0.5  # inside the hull behind the platform (half length 1.905 m)
+    _, _, terminated, info = env.measure((8.5, 0.0, 0.0), 0.0, 0.0, near)
+    assert terminated and info["collision"] and info["cost"] == 1.0
