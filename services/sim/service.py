@@ -8,7 +8,7 @@ the next control tick (every dt) and the deadman stops the robot when no command
 `--deadline-periods` control periods: on this simulator "stopped" means the simulation does not
 advance (a real robot's driver brakes to a halt); each miss is counted and logged. The contract a
 real robot's driver must meet: docs/robot-driver.md. The command handling and the pacing are
-robot.py's (no bus, no clock).
+robot.py's and shared/runtime/driver.py's (no bus, no clock).
 """
 
 from __future__ import annotations
@@ -18,13 +18,14 @@ import queue
 import time
 from pathlib import Path
 
+from shared.runtime.driver import Pacer
 from shared.runtime.latency import Latencies
 from shared.runtime.process import quiet_gc
 from shared.runtime.service import Service, make_run_env, run_service, service_parser
 from shared.storage.run_folder import RunFolder, write_json_atomic
 from shared.transport.messages import Command
 
-from .robot import Pacer, SimRobot
+from .robot import SimRobot
 
 log = logging.getLogger("srrl.sim")
 

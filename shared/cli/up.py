@@ -97,8 +97,12 @@ def plan(args: argparse.Namespace, out: Path) -> list[tuple[str, list[str]]]:
                 )
             )
     if args.side in ("all", "robot"):
-        sim = [*py, "services.sim", *bus, *flags, "--out", str(out)]
-        children.append((service_name("sim", robot=args.robot), sim))
+        if args.robot_driver == "ros2":  # a real robot in the simulator's place
+            driver = [*py, "services.ros2", *bus, *flags, "--site", str(args.site)]
+            children.append((service_name("ros2", robot=args.robot), [*driver, "--out", str(out)]))
+        else:
+            sim = [*py, "services.sim", *bus, *flags, "--out", str(out)]
+            children.append((service_name("sim", robot=args.robot), sim))
         for role in roles:
             children.append(
                 (
@@ -182,6 +186,7 @@ def checked(args: argparse.Namespace) -> Path:
     from shared.config import run_spec
     from shared.config.operators import operator_tokens
 
+    with_site(args)
     if args.side != "all" and not (args.connect or args.listen):
         raise ValueError(
             f"--side {args.side} runs on two machines: give --listen ENDPOINT or --connect"
@@ -201,6 +206,33 @@ def checked(args: argparse.Namespace) -> Path:
     if RunFolder(out).metrics.exists():
         raise ValueError(f"{out} already holds a run: pick another --out")
     return out
+
+
+def with_site(args: argparse.Namespace) -> None:
+    """--robot-driver ros2 --site FILE: the site's env joins the run flags (every process, the
+    learner host's too, resolves the same env), its robot id is the run's, and the pacing must
+    be realtime (a real robot cannot wait for a learner)."""
+    from shared.config.resolve import parse_pairs
+    from shared.config.site import load_site
+
+    if args.robot_driver == "ros2" and args.site is None and args.side != "learner":
+        raise ValueError("--robot-driver ros2 needs --site FILE (the robot's site file)")
+    if args.site is None:
+        return
+    site = load_site(args.site)
+    if args.robot_driver == "ros2" and args.pacing != "realtime" and args.side != "learner":
+        raise ValueError(
+            "--robot-driver ros2: a real robot runs in realtime pacing: pass --pacing realtime "
+            "(lockstep waits for the learners, and a robot cannot stop time)"
+        )
+    if args.robot != site.robot:
+        if args.robot != "r0":
+            raise ValueError(f"--robot {args.robot} but the site file is robot {site.robot!r}")
+        args.robot = site.robot
+    both = set(parse_pairs(args.env_set, "--env-set")) & set(site.env_settings())
+    if both:
+        raise ValueError(f"--env-set {', '.join(sorted(both))}: the site file sets it (--site)")
+    args.env_set = [*args.env_set, *site.env_pairs()]
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -238,6 +270,19 @@ def add_up(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--http-host", default="127.0.0.1", help="status API host (127.0.0.1)")
     p.add_argument("--http-port", type=int, default=8080, help="status API port (8080; 0: any)")
     p.add_argument("--auto-ack", action="store_true", help="simulation: ack hard resets at once")
+    p.add_argument(
+        "--robot-driver",
+        choices=("sim", "ros2"),
+        default="sim",
+        help="the robot: our simulator (sim) or a ROS 2 robot over Zenoh (ros2: needs --site)",
+    )
+    p.add_argument(
+        "--site",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the robot's site file (docs/ros2.md); on the learner host too: its env",
+    )
     p.add_argument(
         "--token-file",
         type=Path,

@@ -94,6 +94,17 @@ class Site(_Section):
             raise ValueError("poses must be finite numbers")
         return section
 
+    def env_settings(self) -> dict[str, Any]:
+        """The run's env on this site (every process of the run resolves it: `srrl up` passes
+        it as --env-set): the site's env fields, and g fixed where the bay is."""
+        return {**self.env, "bay_x_range": [self.bay.bay_x, self.bay.bay_x]}
+
+    def env_pairs(self) -> list[str]:
+        """`env_settings` as --env-set KEY=VALUE strings (JSON values: YAML reads them back)."""
+        import json
+
+        return [f"{k}={json.dumps(v)}" for k, v in self.env_settings().items()]
+
 
 def load_site(path: Path) -> Site:
     """The site file at `path`; ConfigError naming the file and each bad key or value."""
@@ -110,7 +121,7 @@ def load_site(path: Path) -> Site:
     from ..env.config import make_config
 
     try:
-        make_config("paper", **site.env)  # the env's own checks name a bad field
+        make_config("paper", **site.env_settings())  # the env's own checks name a bad field
     except ValueError as err:
         raise ConfigError(f"--site {path}: env: {err}") from None
     return site

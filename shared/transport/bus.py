@@ -92,8 +92,12 @@ class Publisher:
     def __init__(self, pub: Any):
         self._pub = pub
 
-    def put(self, payload: bytes) -> None:
-        self._pub.put(payload)
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+        """Publish `payload` (with `attachment`: rmw_zenoh's per-sample metadata)."""
+        if attachment is None:
+            self._pub.put(payload)
+        else:
+            self._pub.put(payload, attachment=attachment)
 
     @property
     def matching(self) -> bool:
@@ -212,6 +216,30 @@ class Bus:
         handler = zenoh.handlers.Callback(on_sample, indirect=not control)
         self._entities.append(self.session.declare_subscriber(key, handler))
         return inbox
+
+    def subscribe_samples(self, key: str, inbox: queue.Queue, tag: Any = None) -> queue.Queue:
+        """Every sample on `key` (a key expression: wildcards allowed) goes into `inbox` as
+        (tag, key, payload bytes, attachment bytes or None): a ROS 2 robot's topics."""
+
+        def on_sample(sample: Any) -> None:
+            extra = None if sample.attachment is None else sample.attachment.to_bytes()
+            inbox.put((tag, str(sample.key_expr), sample.payload.to_bytes(), extra))
+
+        self._entities.append(self.session.declare_subscriber(key, _direct(on_sample)))
+        return inbox
+
+    @property
+    def zid(self) -> str:
+        """This session's Zenoh id (hex): ROS 2's graph tokens name their session by it."""
+        return str(self.session.info.zid())
+
+    def tokens(self, key: str, timeout: float = 2.0) -> list[str]:
+        """The liveliness tokens alive now under `key` (a ROS 2 graph, at start)."""
+        found = []
+        for reply in self.session.liveliness().get(key, timeout=timeout):
+            if reply.ok is not None:
+                found.append(str(reply.ok.key_expr))
+        return found
 
     def subscribe_latest(
         self, key: str, wake: queue.Queue | None = None, tag: Any = None

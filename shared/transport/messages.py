@@ -69,6 +69,7 @@ __all__ = [
     "decode",
     "encode",
     "schema_of",
+    "wire_info",
 ]  # fmt: skip
 
 log = logging.getLogger(__name__)
@@ -399,3 +400,37 @@ class Decoder:
     @property
     def total(self) -> int:
         return sum(self.dropped.values())
+
+
+# --- the Observation's info: the env's fields as plain values -----------------------------------
+INFO_KEYS = (
+    "collision",
+    "out_of_bounds",
+    "in_reset_set",
+    "cost",
+    "pose",
+    "target_pose",
+    "bay_x",
+    "v",
+    "beta",
+    "delta_x",
+    "delta_y",
+    "delta_theta",
+    "delta_v",
+)
+
+
+def wire_info(info: dict[str, Any]) -> dict[str, Any]:
+    """The env's info as plain values (bools, floats, lists of floats) for the Observation."""
+    out: dict[str, Any] = {}
+    for key in INFO_KEYS:
+        if key not in info:
+            continue
+        value = info[key]
+        if isinstance(value, bool | np.bool_):
+            out[key] = bool(value)
+        elif np.ndim(value) == 0:
+            out[key] = float(value)
+        else:
+            out[key] = [float(v) for v in np.asarray(value, np.float64).ravel()]
+    return out

@@ -1,0 +1,167 @@
+"""The driver's end of the robot's ROS 2 graph, over a Zenoh session that is a client of the
+robot's router: which types the robot's topics have (from its graph's liveliness tokens, or the
+site file), the subscriptions to its scan, pose and bumper, the velocity command out (with
+rmw_zenoh's attachment), and the driver's own graph tokens, so that `ros2 node list` and
+`ros2 topic list` on the robot show it. Readings are decoded here, in the main loop, and turned
+into the env's layout and frame (robot.py); anything undecodable or non-finite is counted and
+dropped — never a guessed reading."""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import queue
+import time
+from typing import Any
+
+import numpy as np
+
+from shared.config.site import AUTO, Site
+from shared.env.scan import resample
+from shared.transport import ros2
+from shared.transport.ros2_types import (
+    ACKERMANN,
+    BOOL,
+    COMMAND_TYPES,
+    LASER_SCAN,
+    ODOMETRY,
+    POSE_STAMPED,
+    POSE_TYPES,
+    TWIST,
+    Ros2Types,
+)
+
+from .robot import Frame, Sensors, yaw_of
+
+log = logging.getLogger("srrl.ros2")
+
+
+def full_type(name: str, choices: tuple[str, ...]) -> str:
+    """`Twist` or `geometry_msgs/msg/Twist` → the full name, one of `choices`."""
+    for choice in choices:
+        if name in (choice, choice.rsplit("/", 1)[-1]):
+            return choice
+    raise ValueError(f"type {name!r} is none of {', '.join(choices)}")
+
+
+class RosLink:
+    def __init__(self, site: Site, types: Ros2Types, bus: Any, lidar: Any):
+        self.site, self.r, self.types, self.bus, self.lidar = site, site.ros2, types, bus, lidar
+        self.frame = Frame(site.bay.frame_origin)
+        self.pose_type = self.cmd_type = ""
+        self.cmd_hash = ""
+        self.cmd_pub: Any = None
+        self._seq = 0
+        self._gid = os.urandom(ros2.GID_BYTES)
+
+    # --- the robot's graph ------------------------------------------------------------------------
+    def discover(self, timeout: float = 2.0) -> dict[str, ros2.Entity]:
+        """The robot's publishers and subscriptions by topic (rmw_zenoh; the bridge's graph has
+        another form: the site file names the types there). Ours are left out."""
+        if self.r.backend != "rmw_zenoh":
+            return {}
+        found: dict[str, ros2.Entity] = {}
+        for key in self.bus.tokens(ros2.graph_key(self.r.domain_id), timeout):
+            entity = ros2.parse_token(key)
+            if entity is not None and entity.kind in ("MP", "MS") and entity.zid != self.bus.zid:
+                found[f"{entity.kind} {entity.topic}"] = entity
+        return found
+
+    def resolve_types(self, graph: dict[str, ros2.Entity]) -> None:
+        """The pose's and the command's types: the site's, else the robot's (its publisher of
+        the pose, its subscription of cmd_vel), else Odometry and Twist."""
+        r = self.r
+        pose = graph.get(f"MP {r.pose}")
+        cmd = graph.get(f"MS {r.cmd_vel}")
+        self.pose_type = full_type(
+            r.pose_type if r.pose_type != AUTO else (pose.type_name if pose else ODOMETRY),
+            POSE_TYPES,
+        )
+        self.cmd_type = full_type(
+            r.cmd_type if r.cmd_type != AUTO else (cmd.type_name if cmd else TWIST), COMMAND_TYPES
+        )
+        if self.site.platform.kind == "ackermann" and r.cmd_type == AUTO and cmd is None:
+            self.cmd_type = ACKERMANN
+        # Publish on the key the robot's subscription listens to: its hash, else ours.
+        self.cmd_hash = cmd.type_hash if cmd else self.types.type_hash(self.cmd_type)
+
+    def key(self, topic: str, type_name: str, type_hash: str = "*") -> str:
+        r = self.r
+        return ros2.data_key(r.backend, topic, type_name, type_hash, r.domain_id, r.namespace)
+
+    def open(self, inbox: queue.Queue) -> None:
+        """Subscriptions (any type hash: Humble has none), the command publisher, our tokens."""
+        r = self.r
+        topics = [("scan", r.scan, LASER_SCAN), ("pose", r.pose, self.pose_type)]
+        if r.speed:
+            topics.append(("speed", r.speed, ODOMETRY))
+        if r.bumper:
+            topics.append(("bumper", r.bumper, BOOL))
+        for kind, topic, type_name in topics:
+            self.bus.subscribe_samples(self.key(topic, type_name), inbox, kind)
+        self.cmd_pub = self.bus.publisher(self.key(r.cmd_vel, self.cmd_type, self.cmd_hash),
+                                          "control")  # fmt: skip
+        self._declare_graph(topics)
+
+    def _declare_graph(self, topics: list[tuple[str, str, str]]) -> None:
+        if self.r.backend != "rmw_zenoh":
+            return
+        r, zid = self.r, self.bus.zid
+        node = ros2.Entity(r.domain_id, zid, 0, 0, "NN", "/", r.namespace or "/", r.node)
+        self.bus.declare_alive(node.token())
+        entities = [("MP", r.cmd_vel, self.cmd_type, self.cmd_hash, ros2.QOS_RELIABLE)]
+        entities += [("MS", t, n, self.types.type_hash(n), ros2.QOS_SENSOR) for _, t, n in topics]
+        for i, (kind, topic, type_name, type_hash, qos) in enumerate(entities, start=1):
+            e = ros2.Entity(r.domain_id, zid, 0, i, kind, "/", r.namespace or "/", r.node, topic,
+                            type_name, type_hash, qos)  # fmt: skip
+            self.bus.declare_alive(e.token())
+
+    # --- out: the velocity command ----------------------------------------------------------------
+    def send(self, v: float, omega: float, steer: float) -> None:
+        raw = self.types.command(self.cmd_type, v, omega, steer, time.time_ns(), self.r.frame_id)
+        self._seq += 1
+        extra = None
+        if self.r.backend == "rmw_zenoh":  # its subscriptions drop a sample without it
+            extra = ros2.attachment(self._seq, time.time_ns(), self._gid)
+        self.cmd_pub.put(raw, extra)
+
+    # --- in: the readings -------------------------------------------------------------------------
+    def take(self, kind: str, raw: bytes, sensors: Sensors, now: float) -> None:
+        """One sample into `sensors`; a bad one is counted and logged, and changes nothing."""
+        try:
+            if kind == "scan":
+                sensors.distances, sensors.scan_at = self._scan(raw), now
+            elif kind == "pose":
+                pose, speed = self._pose(raw)
+                sensors.pose, sensors.pose_at = pose, now
+                if speed is not None and not self.r.speed:
+                    sensors.speed = speed
+            elif kind == "speed":
+                sensors.speed = self._pose(raw)[1] or 0.0
+            elif kind == "bumper":
+                sensors.bumper = bool(self.types.decode(raw, BOOL).data)
+            sensors.received[kind] += 1
+        except ValueError as err:
+            sensors.refused[kind] += 1
+            if sensors.refused[kind] <= 5 or sensors.refused[kind] % 100 == 0:
+                log.warning("%s sample refused (#%d): %s", kind, sensors.refused[kind], err)
+
+    def _scan(self, raw: bytes) -> np.ndarray:
+        m = self.types.decode(raw, LASER_SCAN)
+        ranges = np.asarray(m.ranges, np.float64)
+        numbers = (m.angle_min, m.angle_increment, m.range_min, m.range_max)
+        if ranges.size == 0 or not all(math.isfinite(v) for v in numbers):
+            raise ValueError(f"a scan of {ranges.size} ranges, angles/limits {numbers}")
+        lidar = self.lidar
+        return resample(ranges, m.angle_min, m.angle_increment, m.range_min, m.range_max,
+                        lidar.angles, lidar.range_max, self.site.lidar.mount)  # fmt: skip
+
+    def _pose(self, raw: bytes) -> tuple[tuple[float, float, float], float | None]:
+        m = self.types.decode(raw, self.pose_type)
+        pose = m.pose if self.pose_type == POSE_STAMPED else m.pose.pose
+        speed = m.twist.twist.linear.x if self.pose_type == ODOMETRY else None
+        values = (pose.position.x, pose.position.y, yaw_of(pose.orientation), speed or 0.0)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"a pose with non-finite values {values}")
+        return self.frame.to_corridor(*values[:3]), speed

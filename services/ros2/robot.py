@@ -1,0 +1,196 @@
+"""A ROS 2 robot behind the robot-driver contract, without a bus and without a clock: what the
+driver knows of the robot (`Sensors`: the newest scan in the env's lidar layout, the pose in the
+corridor frame, the speed, the bumper), how an action becomes a velocity command (`Drive`: the
+simulator's own steering and longitudinal models), and the supervisor's commands (`Ros2Robot`:
+each seq at most once, as the simulator; the observation, reward, collision, cost and info from
+the env's own code, `ChargingBayEnv.measure`). The service (service.py) feeds them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from shared.config.site import Site
+from shared.env.kinematics import accelerate, steer, wrap_angle
+from shared.runtime.driver import Replies
+from shared.transport.messages import Command, Observation, encode, wire_info
+
+ZERO = (0.0, 0.0, 0.0)  # (v m/s, ω rad/s, steering angle rad): stand still
+
+
+def yaw_of(q: Any) -> float:
+    """The yaw of a quaternion (x, y, z, w)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+class Frame:
+    """The corridor frame, whose origin (x, y, yaw) the site gives in the pose's frame."""
+
+    def __init__(self, origin: tuple[float, float, float]):
+        self.x0, self.y0, self.yaw0 = (float(v) for v in origin)
+        self._c, self._s = math.cos(self.yaw0), math.sin(self.yaw0)
+
+    def to_corridor(self, x: float, y: float, yaw: float) -> tuple[float, float, float]:
+        dx, dy = x - self.x0, y - self.y0
+        return (self._c * dx + self._s * dy, -self._s * dx + self._c * dy,
+                wrap_angle(yaw - self.yaw0))  # fmt: skip
+
+
+class Drive:
+    """The agent's action a = (steer, throttle) ∈ [−1, 1]² → the base's command, through the
+    simulator's steering controller and longitudinal model (shared/env/kinematics.py), so that an
+    action means on the robot what it meant in simulation: β follows β* at the env's rate, v' is
+    the model's next speed from the measured one; a differential base gets
+    (v', ω = v'·tan β / wheelbase, negated for rear steering), an Ackermann car (v', β); both
+    clamped to the site's limits. β is the model's (a differential base has none to measure)."""
+
+    def __init__(self, env_cfg: Any, site: Site):
+        self.cfg, self.platform = env_cfg, site.platform
+        self.beta = 0.0
+
+    def reset(self) -> None:
+        self.beta = 0.0
+
+    def command(self, action: np.ndarray, v: float) -> tuple[float, float, float]:
+        a0, a1 = (min(max(float(a), -1.0), 1.0) for a in action)
+        self.beta = steer(self.beta, a0, self.cfg)
+        p = self.platform
+        v_cmd = min(max(accelerate(float(v), a1, self.cfg), -p.max_speed), p.max_speed)
+        omega = v_cmd * math.tan(self.beta) / p.wheelbase
+        omega = omega if self.cfg.steer_axle == "front" else -omega
+        return v_cmd, min(max(omega, -p.max_yaw_rate), p.max_yaw_rate), self.beta
+
+
+@dataclasses.dataclass
+class Sensors:
+    """The newest of each reading and when it came (monotonic seconds)."""
+
+    distances: np.ndarray | None = None  # the env's lidar layout, metres, −1: no echo
+    scan_at: float = -math.inf
+    pose: tuple[float, float, float] | None = None  # corridor frame
+    pose_at: float = -math.inf
+    speed: float = 0.0
+    bumper: bool = False
+    received: Counter = dataclasses.field(default_factory=Counter)  # by topic kind
+    refused: Counter = dataclasses.field(default_factory=Counter)  # undecodable, NaN, empty
+
+    def stale(self, now: float, limit: float) -> str | None:
+        """Why the readings cannot be used now (None: they can)."""
+        if self.distances is None or self.pose is None:
+            return "no scan yet" if self.distances is None else "no pose yet"
+        if now - self.scan_at > limit:
+            return f"the scan is {now - self.scan_at:.2f} s old"
+        if now - self.pose_at > limit:
+            return f"the pose is {now - self.pose_at:.2f} s old"
+        return None
+
+
+class Ros2Robot:
+    """The supervisor's commands on a real robot. `handle` answers start, reset and hold at
+    once and begins a step (its velocity command goes out now); `finish_step` answers it from
+    the readings one control period later. No answer (None) when the readings are stale or a
+    command is refused: the supervisor resends, or holds the robot; the base gets zeros."""
+
+    def __init__(self, robot: str, env: Any, drive: Drive, stale_s: float):
+        self.robot, self.env, self.drive, self.stale_s = robot, env, drive, stale_s
+        self.replies = Replies()
+        self.started = False  # zeros until the supervisor's `start` (after any reconnect)
+        self.driving = ZERO  # the command the base gets each tick while it may move
+        self.pending: Command | None = None  # a step waiting for its observation
+        self.steps = 0
+        self.deadman = 0
+        self.stale_stops = 0
+        self.why_stale: str | None = None
+
+    @property
+    def last_seq(self) -> int:
+        return self.replies.last_seq
+
+    def handle(self, cmd: Command, sensors: Sensors, now: float) -> bytes | None:
+        resent = self.replies.resend_of(cmd)
+        if resent is not None:
+            return resent
+        if cmd.kind == "step":
+            if not self.started or cmd.action is None:
+                raise ValueError("step before start, or without an action")
+            if cmd.action.shape != (2,) or np.abs(cmd.action).max() > 1.0 + 1e-6:
+                raise ValueError("action must be 2 numbers in [-1, 1]")
+            if self._unusable(sensors, now):
+                return None
+            self.driving = self.drive.command(cmd.action, sensors.speed)
+            self.pending = cmd
+            return None
+        if cmd.kind not in Command.KINDS:
+            raise ValueError(f"unknown command kind {cmd.kind!r}")
+        if cmd.kind == "hold" and not self.started:
+            raise ValueError("hold before start")
+        self.driving, self.pending = ZERO, None
+        if self._unusable(sensors, now):
+            return None
+        examples = None
+        if cmd.kind in ("start", "reset"):  # a new episode: the wheels are straight
+            self.drive.reset()
+        if cmd.kind == "start":
+            self.started = True
+            if cmd.n_examples > 0:  # S*: drawn from ρ0 of this site's world, in simulation
+                examples = np.asarray(
+                    self.env.sample_success_examples(cmd.n_examples), np.float32
+                ).reshape(cmd.n_examples, -1)
+        return self._answer(cmd, sensors, examples=examples, stepped=False)
+
+    def finish_step(self, sensors: Sensors, now: float) -> bytes | None:
+        """The pending step's observation (None while the readings are stale: no answer)."""
+        cmd = self.pending
+        if cmd is None or self._unusable(sensors, now):
+            return None
+        self.pending = None
+        self.steps += 1
+        return self._answer(cmd, sensors, examples=None, stepped=True)
+
+    def stop(self) -> None:
+        """The deadman: no command in time while driving. The base gets zeros until the next."""
+        self.driving, self.pending = ZERO, None
+        self.deadman += 1
+
+    def command_now(self, sensors: Sensors, now: float) -> tuple[float, float, float]:
+        """What the base gets this tick: the step's command while started and fresh, else 0."""
+        if not self.started or self.stale_now(sensors, now):
+            return ZERO
+        return self.driving
+
+    def stale_now(self, sensors: Sensors, now: float) -> bool:
+        why = sensors.stale(now, self.stale_s)
+        if why is not None and self.why_stale is None and self.driving != ZERO:
+            self.stale_stops += 1  # a stop for staleness, counted once per episode of it
+        self.why_stale = why
+        return why is not None
+
+    def _unusable(self, sensors: Sensors, now: float) -> bool:
+        if self.stale_now(sensors, now):
+            self.driving = ZERO
+            return True
+        return False
+
+    def _answer(self, cmd: Command, sensors: Sensors, examples: Any, stepped: bool) -> bytes:
+        obs, reward, terminated, info = self.env.measure(
+            sensors.pose, sensors.speed, self.drive.beta, sensors.distances, sensors.bumper
+        )
+        if not stepped:  # as the simulator: a start, reset or hold reports, it does not score
+            reward, terminated = 0.0, False
+        reply = Observation(
+            robot=self.robot,
+            seq=cmd.seq,
+            kind=cmd.kind,
+            obs=obs,
+            reward=float(reward),
+            terminated=bool(terminated),
+            info=wire_info(info),
+            examples=examples,
+            deadman=self.deadman,
+        )
+        return self.replies.executed(cmd, encode(reply))
