@@ -130,9 +130,9 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
         "cmd_seq": robot.last_seq,
         "deadman": robot.deadman,
         "dropped": svc.decoder.total,
-        "driver": "ros2",  # flat numbers and strings (the heartbeat's stats)
+        "ros2": 1,  # a ROS 2 robot's driver (the heartbeat's stats: numbers only)
         **{f"{k}_hz": hz for k, hz in rates.update(sensors.received, time.monotonic()).items()},
-        "stale": robot.why_stale or "",
+        "stale_now": int(robot.why_stale is not None),
         "stale_stops": robot.stale_stops,
         "refused": sum(sensors.refused.values()),
         "zero_commands": ticks["zeros"],
@@ -182,6 +182,8 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                 except ValueError as err:  # no reply: the supervisor resends, or holds
                     log.error("command %d (%s) refused: %s", cmd.seq, cmd.kind, err)
                     continue
+                if cmd.kind == "start" and reply is not None:
+                    log.info("start (seq %d): the robot may move", cmd.seq)
                 if robot.pending is not None:
                     applied_at = now
                     send(robot.command_now(sensors, now))  # at once, not at the next tick

@@ -114,6 +114,19 @@ function render(s) {
   $("counters").replaceChildren(...rows.map(([k, v]) => {
     const d = document.createElement("div"); d.append(cell("dt", k), cell("dd", fmt(v))); return d;
   }));
+  const d = s.sim || {};  // a ROS 2 robot's driver reports its topics' health
+  $("driver-panel").hidden = d.ros2 !== 1;
+  if (d.ros2 === 1) {
+    const drows = [
+      ["scan", `${fmt(d.scan_hz, 1)} Hz`], ["pose", `${fmt(d.pose_hz, 1)} Hz`],
+      ["stale now", d.stale_now ? "yes: zero commands" : "no"], ["staleness stops", d.stale_stops],
+      ["samples refused", d.refused], ["zero commands", d.zero_commands], ["commands sent", d.commands],
+    ];
+    $("driver").replaceChildren(...drows.map(([k, v]) => {
+      const e = document.createElement("div"); e.append(cell("dt", k), cell("dd", fmt(v))); return e;
+    }));
+    $("driver").classList.toggle("down", Boolean(d.stale_now));
+  }
   const body = $("learners").querySelector("tbody");
   body.replaceChildren(...["forward", "reset"].filter((r) => (s.learner || {})[r] || (s.actors || {})[r]).map((r) => {
     const l = (s.learner || {})[r] || {}, a = (s.actors || {})[r] || {};

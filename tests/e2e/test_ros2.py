@@ -1,0 +1,195 @@
+"""A ROS 2 robot (the fake rmw_zenoh robot of tests/fake_ros2.py, our simulator's world behind
+it) trained with `srrl up --robot-driver ros2 --site FILE`, as a lab would: the operator moves
+the robot at each hard reset (here: a teleport) and acknowledges it with a token; and the
+driver's safety layers seen from the base: a missing topic, a stale scan and garbage CDR end in
+zero commands, a SIGKILLed driver leaves the base to its own timeout, and the driver `srrl up`
+restarts sends only zeros until the supervisor's `start`."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from shared.config.site import load_site
+from shared.env.charging_bay import ChargingBayEnv
+from shared.env.config import make_config
+
+from .helpers import SRRL, free_port, get_json, kill_group, start, stop, wait_for
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+TOKEN = "ros2-operator-token-0123456789"
+SITE = """\
+robot: r0
+ros2:
+  connect: tcp/127.0.0.1:{port}
+  backend: rmw_zenoh
+  scan: /scan
+  pose: /odom
+  cmd_vel: /cmd_vel
+bay:
+  frame_origin: [5.0, -2.0, 0.3]   # the corridor is not where odometry starts
+  bay_x: -10.0
+platform:
+  max_speed: 2.0
+  max_yaw_rate: 2.0
+"""
+
+
+class FakeRobot:
+    def __init__(self, tmp: Path, control: dict | None = None):
+        self.port = free_port()
+        self.site = tmp / "site.yaml"
+        self.site.write_text(SITE.format(port=self.port))
+        self.control, self.stats_file, self.n = tmp / "control.json", tmp / "fake.json", 0
+        if control:
+            self.set(**control)
+        cmd = [sys.executable, "-m", "tests.fake_ros2", "--listen", f"tcp/127.0.0.1:{self.port}"]
+        cmd += ["--site", str(self.site), "--control", str(self.control)]
+        self.proc = start([*cmd, "--stats", str(self.stats_file)], tmp / "fake.log")
+        wait_for(self.stats, 30, "the fake robot")
+        s = load_site(self.site)
+        self.env = ChargingBayEnv(config=make_config("paper", **s.env_settings()))
+        self.rng = np.random.default_rng(0)
+
+    def stats(self) -> dict:
+        try:
+            return json.loads(self.stats_file.read_text())
+        except (OSError, ValueError):
+            return {}
+
+    def set(self, **control) -> float:
+        """A fault or a teleport; returns when the fake applied it (its clock: time.time())."""
+        self.n += 1
+        self.control.write_text(json.dumps({**control, "n": self.n}))
+        if not hasattr(self, "proc"):
+            return time.time()
+        return wait_for(
+            lambda: self.stats().get("control_at") if self.stats().get("control_n") == self.n
+            else None, 10, "the fake to apply the control file", 0.05
+        )  # fmt: skip
+
+    def commands_after(self, t: float) -> list:
+        return [c for c in self.stats().get("commands", []) if c[0] > t]
+
+
+def up(tmp: Path, site: Path, port: int, steps: int) -> object:
+    cmd = [SRRL, "up", "--robot-driver", "ros2", "--site", str(site), "--pacing", "realtime"]
+    cmd += ["--profile", "small", "--max-steps", str(steps), "--out", str(tmp / "run")]
+    os.environ["SRRL_OPERATOR_TOKEN"] = TOKEN
+    try:
+        return start([*cmd, "--http-port", str(port)], tmp / "up.log")
+    finally:
+        del os.environ["SRRL_OPERATOR_TOKEN"]
+
+
+def status(port: int) -> dict:
+    return get_json(f"http://127.0.0.1:{port}/api/status") or {}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_srrl_up_trains_a_ros2_robot_and_the_operator_resets_it(tmp_path):
+    fake, port = FakeRobot(tmp_path), free_port()
+    proc = up(tmp_path, fake.site, port, 100_000)
+    acked = 0
+    try:
+        wait_for(lambda: status(port).get("steps", 0) > 0, 90, "the first steps on the robot")
+        deadline = time.monotonic() + 150
+        while time.monotonic() < deadline and (acked < 2 or status(port)["steps"] < 600):
+            for hr in status(port).get("pending_hard_resets") or []:
+                fake.set(teleport=list(fake.env.sample_start_pose(fake.rng)))  # the operator
+                r = httpx.post(
+                    f"http://127.0.0.1:{port}/api/hard-resets/{hr['id']}/ack",
+                    headers={"Authorization": f"Bearer {TOKEN}"},
+                )
+                assert r.status_code == 200, r.text
+                acked += 1
+            time.sleep(0.2)
+        s = status(port)
+        causes = [h["cause"] for h in get_json(f"http://127.0.0.1:{port}/api/hard-resets")]
+        assert acked >= 2 and s["steps"] >= 600, (acked, s["steps"], causes)
+        assert all(s["learner"][r]["updates"] > 0 for r in ("forward", "reset")), s["learner"]
+        assert s["sim"]["ros2"] == 1 and s["sim"]["scan_hz"] > 15, sorted(s["sim"].items())
+        assert s["sim"]["refused"] == 0 and s["deadman"] == 0, s
+        page_shows_the_driver(port)
+        f = fake.stats()
+        assert f["dropped_no_attachment"] == 0 and f["undecodable"] == 0, f
+        assert any(abs(c[1]) > 0.01 for c in f["commands"]), "the base never moved"
+        assert stop(proc) == 0
+    finally:
+        kill_group(proc)
+        stop(fake.proc)
+    summary = json.loads((tmp_path / "run" / "sim-r0.json").read_text())
+    assert summary["driver"] == "ros2" and summary["steps"] >= 600, summary
+
+
+def page_shows_the_driver(port: int) -> None:
+    """The operator's page (a real browser) shows the driver's health: the topics' rates."""
+    from playwright.sync_api import expect, sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        page = browser.new_page()
+        page.goto(f"http://127.0.0.1:{port}")
+        expect(page.locator("#driver-panel")).to_be_visible(timeout=20_000)
+        expect(page.locator("#driver")).to_contain_text("Hz")
+        expect(page.locator("#driver")).to_contain_text("staleness stops")
+        browser.close()
+
+
+def only_zeros(commands: list) -> bool:
+    return bool(commands) and all(c[1] == 0.0 and c[2] == 0.0 for c in commands)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_missing_stale_and_garbage_readings_and_a_killed_driver_give_the_base_zeros(tmp_path):
+    fake = FakeRobot(tmp_path, control={"scan": "off"})  # no /scan: a missing topic
+    port = free_port()
+    proc = up(tmp_path, fake.site, port, 100_000)
+    stale_s, margin = 0.25, 0.15
+    try:
+        # --- a missing topic: the driver runs, publishes, and the base gets zeros only ----------
+        wait_for(lambda: len(fake.stats().get("commands", [])) > 40, 90, "the driver's commands")
+        time.sleep(2.0)
+        assert only_zeros(fake.stats()["commands"]) and status(port).get("steps", 0) == 0
+        fake.set(scan="ok")
+        wait_for(lambda: status(port).get("steps", 0) > 60, 60, "steps once the scan is there")
+        for fault in ("off", "garbage"):  # a stale scan, then CDR that does not decode
+            wait_for(lambda: any(c[1] != 0.0 for c in fake.commands_after(time.time() - 1)),
+                     60, "the base driving")  # fmt: skip
+            at = fake.set(scan=fault)
+            time.sleep(1.5)
+            after = fake.commands_after(at + stale_s + margin)
+            assert len(after) > 15 and only_zeros(after), (fault, after[:5])  # at the rate, zero
+            fake.set(scan="ok")
+        assert status(port)["sim"]["refused"] > 0  # the garbage: counted, not a crash
+        # --- SIGKILL the driver: the base stops on its own timeout -----------------------------
+        wait_for(lambda: any(c[1] != 0.0 for c in fake.commands_after(time.time() - 1)),
+                 60, "the base driving again")  # fmt: skip
+        old_gid = fake.stats()["commands"][-1][3]
+        timeouts = fake.stats()["timeouts"]
+        os.kill(status(port)["services"]["sim-r0"]["pid"], signal.SIGKILL)
+        killed = time.time()
+        wait_for(lambda: fake.stats()["timeouts"] > timeouts, 5, "the base's own timeout")
+        # --- the restarted driver: zeros until the supervisor's start, then driving ----------
+        new = lambda: [c for c in fake.commands_after(killed) if c[3] != old_gid]  # noqa: E731
+        wait_for(lambda: any(c[1] != 0.0 for c in new()), 120, "the restarted driver driving")
+        first = new()
+        moving = next(i for i, c in enumerate(first) if c[1] != 0.0)
+        assert moving >= 1 and only_zeros(first[:moving]), first[: moving + 1]
+        log = (tmp_path / "run" / "logs" / "ros2-r0.log").read_text()
+        assert log.count("the robot may move") >= 2  # a start before each driver's first move
+        assert stop(proc) == 0
+    finally:
+        kill_group(proc)
+        stop(fake.proc)

@@ -1,0 +1,86 @@
+"""The ROS 2 driver's core without a bus (services/ros2/robot.py): the corridor frame, an action
+through the simulator's own models, and the zero-command rules."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.ros2.robot import ZERO, Drive, Frame, Ros2Robot, Sensors, yaw_of
+from shared.config.site import Site
+from shared.env.charging_bay import ChargingBayEnv
+from shared.env.kinematics import accelerate, steer
+from shared.transport.messages import Command, Observation, decode
+
+
+class Q:
+    def __init__(self, yaw: float):
+        self.x = self.y = 0.0
+        self.z, self.w = math.sin(yaw / 2), math.cos(yaw / 2)
+
+
+def test_yaw_of_a_quaternion_and_the_corridor_frame():
+    assert yaw_of(Q(0.7)) == pytest.approx(0.7)
+    f = Frame((5.0, -2.0, math.pi / 2))
+    x, y, th = f.to_corridor(5.0, 1.0, math.pi / 2 + 0.1)  # 3 m along the frame's x axis
+    assert (x, y, th) == pytest.approx((3.0, 0.0, 0.1))
+
+
+def test_an_action_means_what_it_meant_in_simulation():
+    env = ChargingBayEnv()
+    site = Site(platform={"max_speed": 10.0, "max_yaw_rate": 10.0, "wheelbase": 2.4})
+    drive = Drive(env.cfg, site)
+    v, omega, beta = drive.command(np.array([1.0, 1.0]), 1.0)
+    assert beta == pytest.approx(steer(0.0, 1.0, env.cfg))
+    assert v == pytest.approx(accelerate(1.0, 1.0, env.cfg))
+    sign = 1.0 if env.cfg.steer_axle == "front" else -1.0
+    assert omega == pytest.approx(sign * v * math.tan(beta) / 2.4)
+    slow = Drive(env.cfg, Site(platform={"max_speed": 0.2, "max_yaw_rate": 0.1}))
+    v, omega, _ = slow.command(np.array([1.0, 1.0]), 3.0)
+    assert v == 0.2 and abs(omega) <= 0.1  # the site's limits
+
+
+def fresh(env: ChargingBayEnv, now: float) -> Sensors:
+    s = Sensors(distances=np.full(env.lidar.n_rays, -1.0), scan_at=now, pose=(-2.0, 0.0, 0.0),
+                pose_at=now)  # fmt: skip
+    return s
+
+
+def cmd(kind: str, seq: int, action=None) -> Command:
+    a = None if action is None else np.asarray(action, np.float32)
+    return Command(robot="r0", seq=seq, kind=kind, action=a)
+
+
+def test_zeros_before_start_while_stale_and_after_the_deadman():
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    robot = Ros2Robot("r0", env, Drive(env.cfg, Site()), stale_s=0.25)
+    s = fresh(env, 0.0)
+    assert robot.command_now(s, 0.0) == ZERO
+    with pytest.raises(ValueError):
+        robot.handle(cmd("step", 1, [0.0, 1.0]), s, 0.0)  # before start
+    obs = decode(robot.handle(cmd("start", 1), s, 0.0), Observation)
+    assert obs.seq == 1 and obs.kind == "start"
+    assert robot.handle(cmd("step", 2, [0.5, 1.0]), s, 0.01) is None  # answered a tick later
+    assert robot.command_now(s, 0.02) != ZERO
+    reply = decode(robot.finish_step(s, 0.05), Observation)
+    assert reply.seq == 2 and robot.steps == 1
+    assert robot.handle(cmd("step", 2, [0.5, 1.0]), s, 0.06) is not None  # a resend: same reply
+    assert robot.steps == 1
+    assert robot.command_now(s, 0.5) == ZERO and robot.stale_stops == 1  # the scan is 0.5 s old
+    robot.handle(cmd("step", 3, [0.5, 1.0]), fresh(env, 0.6), 0.6)
+    assert robot.command_now(fresh(env, 0.6), 0.6) != ZERO
+    robot.stop()  # the deadman
+    assert robot.command_now(fresh(env, 0.7), 0.7) == ZERO and robot.pending is None
+    robot.handle(cmd("hold", 4), fresh(env, 0.8), 0.8)
+    assert robot.command_now(fresh(env, 0.8), 0.8) == ZERO
+
+
+def test_a_stale_reading_answers_nothing():
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    robot = Ros2Robot("r0", env, Drive(env.cfg, Site()), stale_s=0.25)
+    assert robot.handle(cmd("start", 1), Sensors(), 0.0) is None  # no scan yet: no guess
+    assert robot.why_stale == "no scan yet" and not robot.started
