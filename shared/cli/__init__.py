@@ -6,6 +6,7 @@ in shared/ or services/ imports it. Heavy imports stay inside the commands (`srr
     srrl config show   an agent's fields (train.py)
     srrl render, srrl plot trajectories|heatmap   figures (figures.py)
     srrl up, srrl router, srrl certs              the services (up.py)
+    srrl ros2 check                               a ROS 2 robot's first day (ros2.py)
     srrl inspect RUN   nothing lost, nothing twice (inspect_run.py)
     srrl experiment PLAN, srrl report DIR         the paper's evaluation (evaluation.py)
 """
@@ -26,7 +27,7 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import evaluation, figures, inspect_run, train, up
+    from . import evaluation, figures, inspect_run, ros2, train, up
 
     parser = argparse.ArgumentParser(
         prog="srrl", description="Safe Resetless RL: simulator, agents and services."
@@ -45,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_config(sub)
     figures.add_plot(sub)
     up.add_up(sub)
+    ros2.add_ros2(sub)
     inspect_run.add_inspect(sub)
     evaluation.add_experiment(sub)
     evaluation.add_report(sub)

@@ -193,3 +193,36 @@ def test_missing_stale_and_garbage_readings_and_a_killed_driver_give_the_base_ze
     finally:
         kill_group(proc)
         stop(fake.proc)
+
+
+@pytest.mark.timeout(120)
+def test_ros2_check_on_the_first_day(tmp_path):
+    import subprocess
+
+    def check(site: Path, *extra: str) -> subprocess.CompletedProcess:
+        return subprocess.run([SRRL, "ros2", "check", "--site", str(site), *extra],
+                              capture_output=True, text=True, timeout=60)  # fmt: skip
+
+    fake = FakeRobot(tmp_path)
+    try:
+        res = check(fake.site, "--json")
+        assert res.returncode == 0, res.stdout + res.stderr
+        report = json.loads(res.stdout)
+        assert report["topics"]["/scan"]["type"] == "sensor_msgs/msg/LaserScan"
+        assert report["topics"]["/scan"]["hz"] > 10 and report["problems"] == []
+        assert report["topics"]["/cmd_vel"]["subscriptions"] == 1
+        o = report["observation"]
+        assert o["rays"] == fake.env.lidar.n_rays and o["pose_corridor"] == pytest.approx(
+            [-2.0, 0.0, 0.0], abs=1e-3)  # the fake's start, through the site's frame  # fmt: skip
+        wrong = tmp_path / "wrong.yaml"
+        wrong.write_text(fake.site.read_text().replace("cmd_vel: /cmd_vel", "cmd_vel: /cmd_vel2"))
+        res = check(wrong)
+        assert res.returncode == 1 and "/cmd_vel2" in res.stdout, res.stdout
+        fake.set(scan="off")
+        res = check(fake.site)
+        assert res.returncode == 1 and "PROBLEM: scan" in res.stdout and "/scan" in res.stdout
+        assert fake.stats()["received"] == 0  # the check never sent a command
+    finally:
+        stop(fake.proc)
+    res = check(fake.site)  # nobody listens there any more
+    assert res.returncode == 1 and "cannot reach" in res.stdout, res.stdout

@@ -1,0 +1,154 @@
+"""`srrl ros2 check --site FILE`: the first day on a new robot. Connect to its router, list the
+ROS 2 topics it sees (type, hash, measured rate), check that the site's scan, pose and cmd_vel
+exist with usable types, and build the observation the driver would (rays, nearest echo, the
+pose in the corridor frame, in ρ0 or in T). It declares no publisher: it never sends a command.
+
+`check(site, seconds)` → a report (a dict: JSON as it is); `problems` empty means usable.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import time
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from shared.config.site import Site
+from shared.env.charging_bay import ChargingBayEnv
+from shared.env.config import make_config
+from shared.transport import ros2
+from shared.transport.bus import Bus, session_config
+from shared.transport.ros2_types import COMMAND_TYPES, LASER_SCAN, POSE_TYPES, Ros2Types
+
+from .link import RosLink
+from .robot import Sensors
+
+
+def _topic_of(key: str, site: Site) -> str | None:
+    """The ROS topic of a data key, None for keys that are not a topic's data."""
+    if key.startswith("@"):
+        return None
+    if site.ros2.backend == "rmw_zenoh":
+        parts = key.split("/")  # <domain>/<topic…>/<type>/<hash>
+        return "/" + "/".join(parts[1:-2]) if len(parts) >= 4 else None
+    ns = site.ros2.namespace.strip("/")
+    return "/" + (key[len(ns) + 1 :] if ns and key.startswith(ns + "/") else key)
+
+
+def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
+    r = site.ros2
+    report: dict[str, Any] = {"connect": r.connect, "backend": r.backend, "topics": {},
+                              "problems": [], "warnings": []}  # fmt: skip
+    problems = report["problems"]
+    try:
+        bus = Bus("ros2-check", session_config("client", [], [r.connect]))
+    except Exception as err:  # zenoh: nothing listens there
+        problems.append(f"cannot reach the robot's router at {r.connect}: {err}")
+        return report
+    try:
+        env = ChargingBayEnv(config=make_config("paper", **site.env_settings()))
+        env.reset(options={"bay_x": site.bay.bay_x})
+        link = RosLink(site, Ros2Types(r.distro), bus, env.lidar)
+        graph = link.discover(timeout=min(seconds, 2.0))
+        for entity in graph.values():
+            t = report["topics"].setdefault(entity.topic, {"type": entity.type_name,
+                                            "hash": entity.type_hash, "publishers": 0,
+                                            "subscriptions": 0, "hz": 0.0})  # fmt: skip
+            t["publishers" if entity.kind == "MP" else "subscriptions"] += 1
+        link.resolve_types(graph)
+        report["types"] = {"pose": link.pose_type, "cmd_vel": link.cmd_type}
+        inbox: queue.Queue = queue.Queue()
+        bus.subscribe_samples(f"{r.domain_id}/**" if r.backend == "rmw_zenoh" else "**", inbox)
+        counts: Counter = Counter()
+        newest: dict[str, bytes] = {}
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            try:
+                _, key, raw, _ = inbox.get(timeout=left)
+            except queue.Empty:
+                break
+            topic = _topic_of(key, site)
+            if topic is not None:
+                counts[topic] += 1
+                newest[topic] = raw
+        for topic, n in counts.items():
+            t = report["topics"].setdefault(topic, {"type": None, "hash": None, "publishers": 0,
+                                                    "subscriptions": 0})  # fmt: skip
+            t["hz"] = round(n / seconds, 1)
+        _judge_topics(site, link, report, newest)
+        if not problems:
+            report["observation"] = _observation(site, env, link, newest)
+    finally:
+        bus.close()
+    return report
+
+
+def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, bytes]) -> None:
+    r, topics, problems = site.ros2, report["topics"], report["problems"]
+    rmw = r.backend == "rmw_zenoh"
+    for what, topic, types in (("scan", r.scan, (LASER_SCAN,)), ("pose", r.pose, POSE_TYPES)):
+        t = topics.get(topic)
+        if t is None or (t["publishers"] == 0 and topic not in newest):
+            problems.append(f"{what}: no publisher of {topic} (ros2 topic list on the robot)")
+            continue
+        if rmw and t["type"] is not None and t["type"] not in types:
+            problems.append(f"{what}: {topic} is {t['type']}, not {' or '.join(types)}")
+            continue
+        if topic not in newest:
+            problems.append(f"{what}: {topic} has a publisher but sent nothing in the window")
+            continue
+        sensors = Sensors()
+        link.take(what, newest[topic], sensors, 0.0)
+        if sensors.refused[what]:
+            problems.append(f"{what}: {topic}'s samples do not decode as "
+                            f"{LASER_SCAN if what == 'scan' else link.pose_type}")  # fmt: skip
+        elif t["hz"] * site.safety.stale_s < 1.0:
+            limit = site.safety.stale_s
+            problems.append(f"{what}: {topic} at {t['hz']} Hz is too slow for safety.stale_s "
+                            f"{limit} s (most ticks would be stale)")  # fmt: skip
+    cmd = topics.get(r.cmd_vel)
+    if not rmw:
+        report["warnings"].append(
+            f"cmd_vel: through zenoh-bridge-ros2dds its subscription is not visible here; "
+            f"check `ros2 topic info {r.cmd_vel} -v` on the robot"
+        )
+    elif cmd is None or cmd["subscriptions"] == 0:
+        problems.append(f"cmd_vel: nothing subscribes to {r.cmd_vel} (is the base's driver up?)")
+    elif cmd["type"] not in COMMAND_TYPES:
+        problems.append(f"cmd_vel: {r.cmd_vel} takes {cmd['type']}, not one of {COMMAND_TYPES}")
+    elif cmd["hash"] not in (link.types.type_hash(cmd["type"]), ros2.NO_TYPE_HASH):
+        report["warnings"].append(
+            f"cmd_vel: the robot's {cmd['type']} hash {cmd['hash']} is not {r.distro}'s: "
+            f"set ros2.distro to the robot's ROS 2 distribution"
+        )
+
+
+def _observation(site: Site, env: ChargingBayEnv, link: RosLink, newest: dict) -> dict:
+    sensors = Sensors()
+    link.take("scan", newest[site.ros2.scan], sensors, 0.0)
+    link.take("pose", newest[site.ros2.pose], sensors, 0.0)
+    _, _, terminated, info = env.measure(sensors.pose, sensors.speed, 0.0, sensors.distances)
+    d = sensors.distances
+    echo = d >= 0
+    nearest = float(d[echo].min()) if echo.any() else None
+    angle = float(env.lidar.angles[echo][np.argmin(d[echo])]) if echo.any() else None
+    x, y, th = sensors.pose
+    cfg = env.cfg
+    in_rho0 = (cfg.start_x_range[0] <= x <= cfg.start_x_range[1]
+               and cfg.start_y_range[0] <= y <= cfg.start_y_range[1]
+               and abs(th) <= cfg.start_theta_max)  # fmt: skip
+    return {
+        "rays": int(d.size),
+        "echoes": int(echo.sum()),
+        "nearest_echo_m": nearest,
+        "nearest_echo_deg": None if angle is None else math.degrees(angle),
+        "pose_corridor": [round(v, 4) for v in sensors.pose],
+        "speed": sensors.speed,
+        "in_rho0": bool(in_rho0),
+        "in_T": bool(info["in_reset_set"]),
+        "collision": bool(info["collision"]),
+        "terminated": bool(terminated),
+    }
