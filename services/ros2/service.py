@@ -120,6 +120,8 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
     robot = Ros2Robot(svc.keys.robot, env, Drive(env.cfg, site), site.safety.stale_s)
     pacer = Pacer(True, dt, args.deadline_periods * dt)
     latency, rates, ticks = Latencies(), Rates(), {"sent": 0, "zeros": 0}
+    work = {k: Latencies() for k in ("scan", "pose", "tick", "scan_to_cmd")}  # ms each
+    observed_scan_at: float | None = None  # the scan in the newest step observation sent
     log.info(
         "robot %s over %s at %s: scan %s, pose %s (%s), cmd_vel %s (%s); %d topics seen",
         robot.robot, site.ros2.backend, site.ros2.connect, site.ros2.scan, site.ros2.pose,
@@ -146,8 +148,10 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
         ticks["zeros"] += command == ZERO
 
     def answer(reply: bytes | None, kind: str) -> None:
+        nonlocal observed_scan_at
         if reply is None:
             return
+        observed_scan_at = sensors.scan_at
         if not pub.matching:
             pub.wait_matching(2.0, svc.stop)
         pub.put(reply)
@@ -167,6 +171,8 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                 now = time.monotonic()
                 if tag != "cmd":
                     link.take(tag, raw, sensors, now)
+                    if tag in work:
+                        work[tag].add((time.monotonic() - now) * 1e3)  # decode, resample
                     continue
                 cmd = svc.decoder(raw, Command, source=key)
                 if cmd is None:
@@ -187,9 +193,12 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                 if robot.pending is not None:
                     applied_at = now
                     send(robot.command_now(sensors, now))  # at once, not at the next tick
+                    if observed_scan_at is not None:  # the robot's scan → its command
+                        work["scan_to_cmd"].add((time.monotonic() - observed_scan_at) * 1e3)
                 answer(reply, cmd.kind)
                 continue
             # --- a control tick ---------------------------------------------------------------
+            began = time.monotonic()
             if robot.pending is not None and applied_at is not None and now - applied_at >= dt / 2:
                 answer(robot.finish_step(sensors, now), "step")
             if pacer.missed(now):
@@ -197,6 +206,7 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                 log.warning("deadman: no command within %.0f ms (#%d): zero command",
                             pacer.deadline * 1e3, robot.deadman)  # fmt: skip
             send(robot.command_now(sensors, now))
+            work["tick"].add((time.monotonic() - began) * 1e3)  # observation, encode, put
             next_tick += dt
             if next_tick < now:  # more than a period behind (a stall): a new grid
                 next_tick = now + dt
@@ -216,6 +226,7 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                 "commands_sent": ticks["sent"],
                 "zero_commands": ticks["zeros"],
                 "commands_latency_ms": latency.stats(),
+                **{f"{k}_ms": w.stats() for k, w in work.items()},
                 "dropped": svc.decoder.total,
             }
             write_json_atomic(RunFolder(args.out).process_summary(svc.spec.name), summary,

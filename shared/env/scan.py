@@ -5,13 +5,14 @@ sector — the safe side (an obstacle between two rays is seen). Pure numpy.
 The scan's origin and zero direction are where the lidar is mounted on the platform (`mount`:
 x, y forward/left of the platform's pose in metres, yaw in rad); every echo is moved into the
 platform frame first, so its distance and direction are as the env's lidar (at the pose) would
-measure them. A bin whose range is NaN, ±inf, below `range_min` or above `range_max` is no echo
+measure them. A bin whose range is NaN, ±inf, 0, below `range_min` or above `range_max` is no echo
 (ROS: nothing in range, or not measured). Negative angle increments and partial scans (a field of
 view under 360°) are fine; a sector no bin falls in has no echo.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -37,22 +38,41 @@ def resample(
     out = np.full(n_rays, NO_ECHO)
     if r.size == 0 or n_rays == 0:
         return out
-    valid = np.isfinite(r) & (r >= range_min) & (r <= range_max)
+    valid = np.isfinite(r) & (r >= range_min) & (r <= range_max) & (r > 0.0)
     if not valid.any():
         return out
-    bins = angle_min + angle_increment * np.arange(r.size)
-    mx, my, myaw = (float(v) for v in mount)
-    px = mx + r[valid] * np.cos(bins[valid] + myaw)  # the echo in the platform frame
-    py = my + r[valid] * np.sin(bins[valid] + myaw)
-    dist, direction = np.hypot(px, py), np.arctan2(py, px)
-    keep = dist <= lidar_range
-    dist, direction = dist[keep], direction[keep]
     first = float(ray_angles[0])  # the rays' own spacing (the carenv preset's is 0.01 rad)
     step = (float(ray_angles[-1]) - first) / (n_rays - 1) if n_rays > 1 else 2.0 * math.pi
-    sector = np.rint(((direction - first) % (2.0 * math.pi)) / step).astype(int)
-    sector[sector >= n_rays] = 0  # past the last ray's half sector: the first ray's
+    mx, my, myaw = (float(v) for v in mount)
+    g = _geometry(r.size, float(angle_min), float(angle_increment), myaw, first, step, n_rays)
+    cos_b, sin_b, centred = g
+    if mx == 0.0 and my == 0.0:  # the lidar at the pose: each bin's ray is fixed
+        dist, sector = r[valid], centred[valid]
+    else:
+        px = mx + r[valid] * cos_b[valid]  # the echo in the platform frame
+        py = my + r[valid] * sin_b[valid]
+        dist = np.hypot(px, py)
+        sector = _sector(np.arctan2(py, px), first, step, n_rays)
+    keep = dist <= lidar_range
     nearest = np.full(n_rays, np.inf)
-    np.minimum.at(nearest, sector, dist)
+    np.minimum.at(nearest, sector[keep], dist[keep])
     hit = np.isfinite(nearest)
     out[hit] = nearest[hit]
     return out
+
+
+def _sector(direction: np.ndarray, first: float, step: float, n_rays: int) -> np.ndarray:
+    sector = np.rint(((direction - first) % (2.0 * math.pi)) / step).astype(np.intp)
+    sector[sector >= n_rays] = 0  # past the last ray's half sector: the first ray's
+    return sector
+
+
+@functools.lru_cache(maxsize=8)
+def _geometry(size: int, angle_min: float, increment: float, yaw: float, first: float,
+              step: float, n_rays: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """A scan layout's bin directions on the platform (cos, sin) and, for a lidar mounted at
+    the pose, each bin's ray: computed once per layout (a lidar's never changes)."""
+    direction = angle_min + increment * np.arange(size) + yaw
+    cos_b, sin_b = np.cos(direction), np.sin(direction)
+    centred = _sector(np.arctan2(sin_b, cos_b), first, step, n_rays)
+    return cos_b, sin_b, centred
