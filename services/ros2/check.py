@@ -4,19 +4,25 @@ exist with usable types, and build the observation the driver would (rays, neare
 pose in the corridor frame, in ρ0 or in T). It declares no publisher: it never sends a command.
 
 `check(site, seconds)` → a report (a dict: JSON as it is); `problems` empty means usable.
+`python -m services.ros2.check --site FILE [--json]` (what `srrl ros2 check` runs) prints it.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
 import queue
+import sys
 import time
 from collections import Counter
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from shared.config.site import Site
+from shared.config import ConfigError
+from shared.config.site import Site, load_site
 from shared.env.charging_bay import ChargingBayEnv
 from shared.env.config import make_config
 from shared.transport import ros2
@@ -152,3 +158,48 @@ def _observation(site: Site, env: ChargingBayEnv, link: RosLink, newest: dict) -
         "collision": bool(info["collision"]),
         "terminated": bool(terminated),
     }
+
+
+def table(report: dict) -> str:
+    lines = [f"router {report['connect']} ({report['backend']})"]
+    topics = report["topics"]
+    if topics:
+        lines.append(f"{'topic':<28} {'type':<42} {'hash':<16} pubs subs     Hz")
+        for name, t in sorted(topics.items()):
+            h = (t.get("hash") or "-")[:15]
+            lines.append(f"{name:<28} {t.get('type') or '?':<42} {h:<16} {t['publishers']:>4} "
+                         f"{t['subscriptions']:>4} {t.get('hz', 0.0):>6.1f}")  # fmt: skip
+    o = report.get("observation")
+    if o:
+        near = "no echo" if o["nearest_echo_m"] is None else (
+            f"nearest {o['nearest_echo_m']:.2f} m at {o['nearest_echo_deg']:.0f}°")  # fmt: skip
+        x, y, th = o["pose_corridor"]
+        lines.append(f"observation: {o['rays']} rays, {o['echoes']} echoes, {near}; pose in the "
+                     f"corridor x {x:.2f} m, y {y:.2f} m, θ {th:.3f} rad, v {o['speed']:.2f} m/s; "
+                     f"in ρ0: {'yes' if o['in_rho0'] else 'no'}, in T: "
+                     f"{'yes' if o['in_T'] else 'no'}"
+                     + ("; COLLISION" if o["collision"] else ""))  # fmt: skip
+    lines += [f"warning: {w}" for w in report["warnings"]]
+    lines += [f"PROBLEM: {p}" for p in report["problems"]]
+    lines.append("usable" if not report["problems"] else "NOT usable")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser("srrl ros2 check", description=__doc__.split("\n\n")[0])
+    p.add_argument("--site", type=Path, required=True, help="the robot's site file")
+    p.add_argument("--json", action="store_true", help="the report as JSON")
+    p.add_argument("--seconds", type=float, default=2.0, help="how long rates are measured (2)")
+    args = p.parse_args(argv)
+    try:
+        site = load_site(args.site)
+    except ConfigError as err:
+        print(f"srrl ros2 check: {err}", file=sys.stderr)
+        return 2
+    report = check(site, args.seconds)
+    print(json.dumps(report, indent=1) if args.json else table(report))
+    return 0 if not report["problems"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
