@@ -7,6 +7,7 @@ in shared/ or services/ imports it. Heavy imports stay inside the commands (`srr
     srrl render, srrl plot trajectories|heatmap   figures (figures.py)
     srrl up, srrl router, srrl certs              the services (up.py)
     srrl ros2 check                               a ROS 2 robot's first day (ros2.py)
+    srrl eval --run RUN                           a trained policy on the robot (robot_eval.py)
     srrl inspect RUN   nothing lost, nothing twice (inspect_run.py)
     srrl experiment PLAN, srrl report DIR         the paper's evaluation (evaluation.py)
 """
@@ -27,7 +28,7 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import evaluation, figures, inspect_run, ros2, train, up
+    from . import evaluation, figures, inspect_run, robot_eval, ros2, train, up
 
     parser = argparse.ArgumentParser(
         prog="srrl", description="Safe Resetless RL: simulator, agents and services."
@@ -47,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     figures.add_plot(sub)
     up.add_up(sub)
     ros2.add_ros2(sub)
+    robot_eval.add_eval(sub)
     inspect_run.add_inspect(sub)
     evaluation.add_experiment(sub)
     evaluation.add_report(sub)

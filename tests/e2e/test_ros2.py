@@ -46,6 +46,7 @@ platform:
 
 class FakeRobot:
     def __init__(self, tmp: Path, control: dict | None = None):
+        tmp.mkdir(parents=True, exist_ok=True)
         self.port = free_port()
         self.site = tmp / "site.yaml"
         self.site.write_text(SITE.format(port=self.port))
@@ -130,6 +131,46 @@ def test_srrl_up_trains_a_ros2_robot_and_the_operator_resets_it(tmp_path):
         stop(fake.proc)
     summary = json.loads((tmp_path / "run" / "sim-r0.json").read_text())
     assert summary["driver"] == "ros2" and summary["steps"] >= 600, summary
+    # --- the trained run's policy, evaluated on the robot and in simulation ---------------------
+    fake = FakeRobot(tmp_path / "again")  # a fresh robot (where its odometry starts)
+    try:
+        report = evaluate(tmp_path, fake, ["--robot-driver", "ros2", "--site", str(fake.site)])
+    finally:
+        stop(fake.proc)
+    sim = evaluate(tmp_path, None, ["--auto-ack"])
+    for r in (report, sim):
+        assert r["episodes"] == 2 and len(r["per_episode"]) == 2, r
+        assert {"delta_x", "delta_y", "delta_theta", "delta_v", "return"} <= set(r), r
+        assert r["violations"] <= r["hard_resets"]
+
+
+def evaluate(tmp: Path, fake: FakeRobot | None, flags: list[str]) -> dict:
+    """`srrl eval` with an operator at the terminal: at each HARD RESET prompt, the robot is
+    moved into ρ0 (the fake: a teleport) and Enter pressed."""
+    import subprocess
+
+    out = tmp / f"eval-{'ros2' if fake else 'sim'}"
+    log = tmp / f"{out.name}.log"
+    cmd = [SRRL, "eval", "--run", str(tmp / "run"), "--episodes", "2", "--out", str(out), *flags]
+    with open(log, "wb") as f:
+        proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=f, stderr=subprocess.STDOUT)
+    answered, deadline = 0, time.monotonic() + 150
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            asked = log.read_text().count("HARD RESET (")
+            if asked > answered:
+                assert fake is not None, "--auto-ack asked the operator"
+                fake.set(teleport=list(fake.env.sample_start_pose(fake.rng)))
+                proc.stdin.write(b"\n")
+                proc.stdin.flush()
+                answered += 1
+            time.sleep(0.1)
+        assert proc.wait(10) == 0, log.read_text()[-3000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "Δx [m]" in log.read_text()
+    return json.loads((out / "report.json").read_text())
 
 
 def page_shows_the_driver(port: int) -> None:

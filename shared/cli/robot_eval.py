@@ -1,0 +1,96 @@
+"""`srrl eval --run RUN_DIR [--robot-driver sim|ros2 --site FILE] [--episodes N]`: a trained
+run's forward policy on the robot with no learning — deterministic actions, the run's reset agent
+bringing the robot back between episodes, the operator asked (on this terminal) at a hard reset —
+and Table 3's figures for it: Δx, Δy, Δθ, Δv, the return, the violations. Two processes, as
+`srrl up` runs them: the robot's driver (services/sim or services/ros2, realtime) and the
+evaluator (services/evaluator), peers on loopback. With `--robot-driver sim` it evaluates in
+simulation (`--auto-ack`: the simulator's reset places the robot)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from shared.runtime.net import free_port
+from shared.storage.run_folder import RunFolder
+
+from .children import Children
+
+log = logging.getLogger("srrl.eval")
+
+
+def run_env_pairs(run_dir: Path) -> tuple[str, list[str], str]:
+    """The trained run's env (id and --env-set pairs) and robot id, from its config.yaml."""
+    import yaml
+
+    path = RunFolder(run_dir).config
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise ValueError(f"--run {run_dir}: cannot read {path}: {err}") from None
+    if not isinstance(data, dict) or "forward" not in data:
+        raise ValueError(f"--run {run_dir}: not an SRRL run (its config.yaml has no forward)")
+    run = data.get("run") or {}
+    pairs = [f"{k}={json.dumps(v)}" for k, v in (run.get("env_kwargs") or {}).items()]
+    robot = (data.get("services") or {}).get("robot", "r0")
+    return run.get("env_id", "srrl/ChargingBay-v0"), pairs, robot
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from shared.config.site import load_site
+
+    try:
+        env_id, pairs, robot = run_env_pairs(args.run)
+        site = None
+        if args.robot_driver == "ros2":
+            if args.site is None:
+                raise ValueError("--robot-driver ros2 needs --site FILE")
+            site = load_site(args.site)
+            pairs, robot = site.env_pairs(), site.robot  # the env the robot's site is
+    except ValueError as err:
+        log.error("%s", err)
+        return 2
+    out = args.out or RunFolder(args.run).root / time.strftime(f"eval-{args.robot_driver}-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    flags = ["--pacing", "realtime", "--robot", robot, "--env", env_id, "--seed", str(args.seed)]
+    flags += [x for p in pairs for x in ("--env-set", p)] + ["--log-level", args.log_level]
+    peer = ["--mode", "peer", "--connect", endpoint, "--listen", "tcp/127.0.0.1:0"]
+    py = [sys.executable, "-m"]
+    if site is not None:
+        driver = [*py, "services.ros2", *peer, *flags, "--site", str(args.site), "--out", str(out)]
+    else:
+        driver = [*py, "services.sim", *peer, *flags, "--out", str(out)]
+    evaluator = [*py, "services.evaluator", "--mode", "peer", "--listen", endpoint, *flags]
+    evaluator += ["--run", str(args.run), "--episodes", str(args.episodes)]
+    evaluator += ["--out", str(out / "report.json")] + (["--auto-ack"] if args.auto_ack else [])
+    children = Children(out / "logs")
+    try:
+        children.start(f"{args.robot_driver}-{robot}", driver)
+        log.info("evaluating %s on %s (%d episodes); logs: %s", args.run, args.robot_driver,
+                 args.episodes, out / "logs")  # fmt: skip
+        code = subprocess.call(evaluator)  # the terminal is the operator's (hard resets)
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        children.stop()
+    if code == 0:
+        log.info("report: %s", out / "report.json")
+    return code
+
+
+def add_eval(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="a trained run's forward policy on the robot (no learning)")
+    p.add_argument("--run", type=Path, required=True, help="the trained run's folder (srrl up)")
+    p.add_argument("--robot-driver", choices=("sim", "ros2"), default="sim", help="sim (default)")
+    p.add_argument("--site", type=Path, default=None, help="the robot's site file (ros2)")
+    p.add_argument("--episodes", type=int, default=10, help="forward episodes (10)")
+    p.add_argument("--seed", type=int, default=0, help="the simulator's seed (0)")
+    p.add_argument("--out", type=Path, default=None, help="folder (RUN/eval-<driver>-HHMMSS)")
+    p.add_argument("--auto-ack", action="store_true", help="simulation: no operator needed")
+    p.set_defaults(func=cmd_eval)
