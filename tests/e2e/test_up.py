@@ -11,7 +11,7 @@ import pytest
 
 from .helpers import SRRL, free_port, get_json, kill_group, start, stop
 
-SERVICE_SCRIPTS = ("srrl-sim", "srrl-actor", "srrl-learner", "srrl-supervisor")
+SERVICE_SCRIPTS = ("srrl-sim", "srrl-ros2", "srrl-actor", "srrl-learner", "srrl-supervisor")
 SERVICES = {
     "sim-r0",
     "actor-forward-r0",
