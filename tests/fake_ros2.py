@@ -1,6 +1,8 @@
 """A fake ROS 2 robot for the driver's tests: `python -m tests.fake_ros2 --listen tcp/…:PORT`.
 
-What a Jazzy robot with rmw_zenoh shows a Zenoh client, with our simulator's world behind it:
+What a Jazzy robot with rmw_zenoh shows a Zenoh client (or, with `backend: ros2dds` in the
+site, a DDS robot behind zenoh-bridge-ros2dds: topic keys, raw CDR, no attachment, no graph),
+with our simulator's world behind it:
 a Zenoh router (the robot's `rmw_zenohd`), the graph's liveliness tokens (a node, publishers of
 /scan and /odom, a subscription of /cmd_vel), `sensor_msgs/LaserScan` and `nav_msgs/Odometry`
 at the control rate as CDR (rosbags' type store) with rmw_zenoh's attachment, and a
@@ -113,6 +115,15 @@ def messages(types: Ros2Types, env: ChargingBayEnv, site: Site, base: Base, stam
     return types.encode(scan, LASER_SCAN), types.encode(odom, ODOMETRY)
 
 
+def declare_graph(bus: Bus, types: Ros2Types, d: int, zid: str, graph: list) -> None:
+    """rmw_zenoh's graph: the node and its entities' liveliness tokens."""
+    bus.declare_alive(ros2.Entity(d, zid, 0, 0, "NN", "/", "/", "fake_base").token())
+    for i, (kind, topic, name, qos) in enumerate(graph, start=1):
+        entity = ros2.Entity(d, zid, 0, i, kind, "/", "/", "fake_base", topic, name,
+                             types.type_hash(name), qos)  # fmt: skip
+        bus.declare_alive(entity.token())
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser("fake_ros2")
     p.add_argument("--listen", required=True)
@@ -130,16 +141,14 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     bus = Bus("fake-ros2", session_config("router", [args.listen], []))
     r, zid, d = site.ros2, bus.zid, site.ros2.domain_id
+    bridge = r.backend == "ros2dds"  # zenoh-bridge-ros2dds: topic keys, raw CDR, no attachment
     key = lambda topic, name: ros2.data_key(  # noqa: E731
-        "rmw_zenoh", topic, name, types.type_hash(name), d
+        r.backend, topic, name, types.type_hash(name), d, r.namespace
     )
-    bus.declare_alive(ros2.Entity(d, zid, 0, 0, "NN", "/", "/", "fake_base").token())
     graph = [("MP", r.scan, LASER_SCAN, ros2.QOS_SENSOR), ("MP", r.pose, ODOMETRY, ros2.QOS_SENSOR),
              ("MS", r.cmd_vel, TWIST, ros2.QOS_RELIABLE)]  # fmt: skip
-    for i, (kind, topic, name, qos) in enumerate(graph, start=1):
-        entity = ros2.Entity(d, zid, 0, i, kind, "/", "/", "fake_base", topic, name,
-                             types.type_hash(name), qos)  # fmt: skip
-        bus.declare_alive(entity.token())
+    if not bridge:
+        declare_graph(bus, types, d, zid, graph)
     scan_pub = bus.publisher(key(r.scan, LASER_SCAN))
     odom_pub = bus.publisher(key(r.pose, ODOMETRY))
     inbox: queue.Queue = queue.Queue()
@@ -159,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                 except queue.Empty:
                     break
                 att = ros2.parse_attachment(extra)
-                if att is None:
+                if att is None and not bridge:  # rmw_zenoh's subscriptions drop it
                     stats["dropped_no_attachment"] += 1
                     continue
                 try:
@@ -169,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 stats["received"] += 1
                 base.command(float(m.linear.x), float(m.angular.z), time.monotonic())
-                recent.append((time.time(), m.linear.x, m.angular.z, att.gid.hex()))
+                sender = att.gid.hex() if att is not None else "bridge"
+                recent.append((time.time(), m.linear.x, m.angular.z, sender))
                 del recent[:-400]
             now = time.monotonic()
             next_tick += dt
@@ -195,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
                 if mode == "garbage":
                     raw = os.urandom(7)
                 seq += 1
-                pub.put(raw, ros2.attachment(seq, time.time_ns(), gid))
+                pub.put(raw, None if bridge else ros2.attachment(seq, time.time_ns(), gid))
                 stats["published"] += 1
             if args.stats and now - last_stats >= 0.2:
                 last_stats = now

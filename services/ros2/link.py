@@ -54,6 +54,8 @@ class RosLink:
         self.cmd_pub: Any = None
         self._seq = 0
         self._gid = os.urandom(ros2.GID_BYTES)
+        self._last_pose: tuple[tuple[float, float, float], float] | None = None
+        self._last_speed = 0.0
 
     # --- the robot's graph ------------------------------------------------------------------------
     def discover(self, timeout: float = 2.0) -> dict[str, ros2.Entity]:
@@ -133,12 +135,14 @@ class RosLink:
             if kind == "scan":
                 sensors.distances, sensors.scan_at = self._scan(raw), now
             elif kind == "pose":
-                pose, speed = self._pose(raw)
+                pose, speed, stamp = self._pose(raw, self.pose_type)
+                if speed is None:  # a pose without a twist (AMCL, motion capture): differenced
+                    speed = self._differenced(pose, stamp if stamp > 0 else now)
                 sensors.pose, sensors.pose_at = pose, now
-                if speed is not None and not self.r.speed:
+                if not self.r.speed:
                     sensors.speed = speed
             elif kind == "speed":
-                sensors.speed = self._pose(raw)[1] or 0.0
+                sensors.speed = self._pose(raw, ODOMETRY)[1] or 0.0
             elif kind == "bumper":
                 sensors.bumper = bool(self.types.decode(raw, BOOL).data)
             sensors.received[kind] += 1
@@ -157,11 +161,27 @@ class RosLink:
         return resample(ranges, m.angle_min, m.angle_increment, m.range_min, m.range_max,
                         lidar.angles, lidar.range_max, self.site.lidar.mount)  # fmt: skip
 
-    def _pose(self, raw: bytes) -> tuple[tuple[float, float, float], float | None]:
-        m = self.types.decode(raw, self.pose_type)
-        pose = m.pose if self.pose_type == POSE_STAMPED else m.pose.pose
-        speed = m.twist.twist.linear.x if self.pose_type == ODOMETRY else None
+    def _differenced(self, pose: tuple[float, float, float], t: float) -> float:
+        """The speed along the heading between this pose and the last (0 for the first, or
+        when the two are too close in time to tell)."""
+        last, self._last_pose = self._last_pose, (pose, t)
+        if last is None or t - last[1] >= 1.0:  # the first, or after a gap: unknown
+            self._last_speed = 0.0
+            return 0.0
+        if t - last[1] <= 1e-3:  # the same instant again
+            return self._last_speed
+        (x0, y0, _), (x, y, th) = last[0], pose
+        self._last_speed = ((x - x0) * math.cos(th) + (y - y0) * math.sin(th)) / (t - last[1])
+        return self._last_speed
+
+    def _pose(self, raw: bytes, type_name: str) -> tuple[tuple[float, float, float], float | None,
+                                                        float]:  # fmt: skip
+        """(pose in the corridor frame, the twist's speed or None, the header's stamp in s)."""
+        m = self.types.decode(raw, type_name)
+        pose = m.pose if type_name == POSE_STAMPED else m.pose.pose
+        speed = m.twist.twist.linear.x if type_name == ODOMETRY else None
+        stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
         values = (pose.position.x, pose.position.y, yaw_of(pose.orientation), speed or 0.0)
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"a pose with non-finite values {values}")
-        return self.frame.to_corridor(*values[:3]), speed
+        return self.frame.to_corridor(*values[:3]), speed, stamp

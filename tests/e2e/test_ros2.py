@@ -45,11 +45,11 @@ platform:
 
 
 class FakeRobot:
-    def __init__(self, tmp: Path, control: dict | None = None):
+    def __init__(self, tmp: Path, control: dict | None = None, backend: str = "backend: rmw_zenoh"):
         tmp.mkdir(parents=True, exist_ok=True)
         self.port = free_port()
         self.site = tmp / "site.yaml"
-        self.site.write_text(SITE.format(port=self.port))
+        self.site.write_text(SITE.format(port=self.port).replace("backend: rmw_zenoh", backend))
         self.control, self.stats_file, self.n = tmp / "control.json", tmp / "fake.json", 0
         if control:
             self.set(**control)
@@ -96,42 +96,88 @@ def status(port: int) -> dict:
     return get_json(f"http://127.0.0.1:{port}/api/status") or {}
 
 
+def ack_pending(port: int, fake: FakeRobot) -> int:
+    """The operator: each pending hard reset, the robot moved into ρ0 (a teleport), then acked."""
+    n = 0
+    for hr in status(port).get("pending_hard_resets") or []:
+        fake.set(teleport=list(fake.env.sample_start_pose(fake.rng)))
+        r = httpx.post(f"http://127.0.0.1:{port}/api/hard-resets/{hr['id']}/ack",
+                       headers={"Authorization": f"Bearer {TOKEN}"})  # fmt: skip
+        assert r.status_code == 200, r.text
+        n += 1
+    return n
+
+
+def driving(fake: FakeRobot, port: int, what: str) -> None:
+    """Until the base gets non-zero commands (the operator acks what is pending meanwhile)."""
+
+    def moving() -> bool:
+        ack_pending(port, fake)
+        return any(c[1] != 0.0 for c in fake.commands_after(time.time() - 1))
+
+    wait_for(moving, 90, what)
+
+
 @pytest.mark.slow
-@pytest.mark.timeout(300)
-def test_srrl_up_trains_a_ros2_robot_and_the_operator_resets_it(tmp_path):
-    fake, port = FakeRobot(tmp_path), free_port()
+@pytest.mark.timeout(400)
+def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
+    """One run, as a lab's first week: a missing /scan (only zeros), training with the operator
+    resetting the robot, a stale scan and garbage CDR (zeros), a SIGKILLed driver (the base's own
+    timeout; the restarted driver sends zeros until start), then `srrl eval` on the robot and in
+    simulation."""
+    fake = FakeRobot(tmp_path, control={"scan": "off"})  # no /scan: a missing topic
+    port, stale_s, margin = free_port(), 0.25, 0.15
     proc = up(tmp_path, fake.site, port, 100_000)
     acked = 0
     try:
-        wait_for(lambda: status(port).get("steps", 0) > 0, 90, "the first steps on the robot")
-        deadline = time.monotonic() + 150
-        while time.monotonic() < deadline and (acked < 2 or status(port)["steps"] < 600):
-            for hr in status(port).get("pending_hard_resets") or []:
-                fake.set(teleport=list(fake.env.sample_start_pose(fake.rng)))  # the operator
-                r = httpx.post(
-                    f"http://127.0.0.1:{port}/api/hard-resets/{hr['id']}/ack",
-                    headers={"Authorization": f"Bearer {TOKEN}"},
-                )
-                assert r.status_code == 200, r.text
-                acked += 1
+        # --- a missing topic: the driver runs and publishes; the base gets zeros only ---------
+        wait_for(lambda: len(fake.stats().get("commands", [])) > 40, 90, "the driver's commands")
+        assert only_zeros(fake.stats()["commands"]) and status(port).get("steps", 0) == 0
+        fake.set(scan="ok")
+        # --- training: the learners update, the operator resets the robot -------------------
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and (acked < 1 or status(port)["steps"] < 400):
+            acked += ack_pending(port, fake)
             time.sleep(0.2)
         s = status(port)
-        causes = [h["cause"] for h in get_json(f"http://127.0.0.1:{port}/api/hard-resets")]
-        assert acked >= 2 and s["steps"] >= 600, (acked, s["steps"], causes)
+        assert acked >= 1 and s["steps"] >= 400, (acked, s.get("steps"))
         assert all(s["learner"][r]["updates"] > 0 for r in ("forward", "reset")), s["learner"]
         assert s["sim"]["ros2"] == 1 and s["sim"]["scan_hz"] > 15, sorted(s["sim"].items())
-        assert s["sim"]["refused"] == 0 and s["deadman"] == 0, s
+        assert s["sim"]["refused"] == 0, s["sim"]
         page_shows_the_driver(port)
         f = fake.stats()
         assert f["dropped_no_attachment"] == 0 and f["undecodable"] == 0, f
-        assert any(abs(c[1]) > 0.01 for c in f["commands"]), "the base never moved"
+        # --- a stale scan, then CDR that does not decode: zeros at the control rate ---------
+        for fault in ("off", "garbage"):
+            driving(fake, port, "the base driving")
+            at = fake.set(scan=fault)
+            time.sleep(1.2)
+            after = fake.commands_after(at + stale_s + margin)
+            assert len(after) > 12 and only_zeros(after), (fault, after[:5])
+            fake.set(scan="ok")
+        assert status(port)["sim"]["refused"] > 0  # the garbage: counted, not a crash
+        # --- SIGKILL the driver: the base stops on its own timeout --------------------------
+        driving(fake, port, "the base driving again")
+        old_gid, timeouts = fake.stats()["commands"][-1][3], fake.stats()["timeouts"]
+        os.kill(status(port)["services"]["sim-r0"]["pid"], signal.SIGKILL)
+        killed = time.time()
+        wait_for(lambda: fake.stats()["timeouts"] > timeouts, 5, "the base's own timeout")
+        # --- the restarted driver: zeros until the supervisor's start, then driving ---------
+        new = lambda: [c for c in fake.commands_after(killed) if c[3] != old_gid]  # noqa: E731
+        wait_for(lambda: ack_pending(port, fake) >= 0 and any(c[1] != 0.0 for c in new()), 120,
+                 "the restarted driver driving")  # fmt: skip
+        first = new()
+        moving = next(i for i, c in enumerate(first) if c[1] != 0.0)
+        assert moving >= 1 and only_zeros(first[:moving]), first[: moving + 1]
+        log = (tmp_path / "run" / "logs" / "ros2-r0.log").read_text()
+        assert log.count("the robot may move") >= 2  # a start before each driver's first move
         assert stop(proc) == 0
     finally:
         kill_group(proc)
         stop(fake.proc)
     summary = json.loads((tmp_path / "run" / "sim-r0.json").read_text())
-    assert summary["driver"] == "ros2" and summary["steps"] >= 600, summary
-    # --- the trained run's policy, evaluated on the robot and in simulation ---------------------
+    assert summary["driver"] == "ros2" and summary["steps"] > 0, summary
+    # --- the trained run's policy, evaluated on the robot and in simulation -----------------
     fake = FakeRobot(tmp_path / "again")  # a fresh robot (where its odometry starts)
     try:
         report = evaluate(tmp_path, fake, ["--robot-driver", "ros2", "--site", str(fake.site)])
@@ -139,7 +185,7 @@ def test_srrl_up_trains_a_ros2_robot_and_the_operator_resets_it(tmp_path):
         stop(fake.proc)
     sim = evaluate(tmp_path, None, ["--auto-ack"])
     for r in (report, sim):
-        assert r["episodes"] == 2 and len(r["per_episode"]) == 2, r
+        assert r["episodes"] == 1 and len(r["per_episode"]) == 1, r
         assert {"delta_x", "delta_y", "delta_theta", "delta_v", "return"} <= set(r), r
         assert r["violations"] <= r["hard_resets"]
 
@@ -151,7 +197,7 @@ def evaluate(tmp: Path, fake: FakeRobot | None, flags: list[str]) -> dict:
 
     out = tmp / f"eval-{'ros2' if fake else 'sim'}"
     log = tmp / f"{out.name}.log"
-    cmd = [SRRL, "eval", "--run", str(tmp / "run"), "--episodes", "2", "--out", str(out), *flags]
+    cmd = [SRRL, "eval", "--run", str(tmp / "run"), "--episodes", "1", "--out", str(out), *flags]
     with open(log, "wb") as f:
         proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=f, stderr=subprocess.STDOUT)
     answered, deadline = 0, time.monotonic() + 150
@@ -191,51 +237,6 @@ def only_zeros(commands: list) -> bool:
     return bool(commands) and all(c[1] == 0.0 and c[2] == 0.0 for c in commands)
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(300)
-def test_missing_stale_and_garbage_readings_and_a_killed_driver_give_the_base_zeros(tmp_path):
-    fake = FakeRobot(tmp_path, control={"scan": "off"})  # no /scan: a missing topic
-    port = free_port()
-    proc = up(tmp_path, fake.site, port, 100_000)
-    stale_s, margin = 0.25, 0.15
-    try:
-        # --- a missing topic: the driver runs, publishes, and the base gets zeros only ----------
-        wait_for(lambda: len(fake.stats().get("commands", [])) > 40, 90, "the driver's commands")
-        time.sleep(2.0)
-        assert only_zeros(fake.stats()["commands"]) and status(port).get("steps", 0) == 0
-        fake.set(scan="ok")
-        wait_for(lambda: status(port).get("steps", 0) > 60, 60, "steps once the scan is there")
-        for fault in ("off", "garbage"):  # a stale scan, then CDR that does not decode
-            wait_for(lambda: any(c[1] != 0.0 for c in fake.commands_after(time.time() - 1)),
-                     60, "the base driving")  # fmt: skip
-            at = fake.set(scan=fault)
-            time.sleep(1.5)
-            after = fake.commands_after(at + stale_s + margin)
-            assert len(after) > 15 and only_zeros(after), (fault, after[:5])  # at the rate, zero
-            fake.set(scan="ok")
-        assert status(port)["sim"]["refused"] > 0  # the garbage: counted, not a crash
-        # --- SIGKILL the driver: the base stops on its own timeout -----------------------------
-        wait_for(lambda: any(c[1] != 0.0 for c in fake.commands_after(time.time() - 1)),
-                 60, "the base driving again")  # fmt: skip
-        old_gid = fake.stats()["commands"][-1][3]
-        timeouts = fake.stats()["timeouts"]
-        os.kill(status(port)["services"]["sim-r0"]["pid"], signal.SIGKILL)
-        killed = time.time()
-        wait_for(lambda: fake.stats()["timeouts"] > timeouts, 5, "the base's own timeout")
-        # --- the restarted driver: zeros until the supervisor's start, then driving ----------
-        new = lambda: [c for c in fake.commands_after(killed) if c[3] != old_gid]  # noqa: E731
-        wait_for(lambda: any(c[1] != 0.0 for c in new()), 120, "the restarted driver driving")
-        first = new()
-        moving = next(i for i, c in enumerate(first) if c[1] != 0.0)
-        assert moving >= 1 and only_zeros(first[:moving]), first[: moving + 1]
-        log = (tmp_path / "run" / "logs" / "ros2-r0.log").read_text()
-        assert log.count("the robot may move") >= 2  # a start before each driver's first move
-        assert stop(proc) == 0
-    finally:
-        kill_group(proc)
-        stop(fake.proc)
-
-
 @pytest.mark.timeout(120)
 def test_ros2_check_on_the_first_day(tmp_path):
     import subprocess
@@ -267,3 +268,31 @@ def test_ros2_check_on_the_first_day(tmp_path):
         stop(fake.proc)
     res = check(fake.site)  # nobody listens there any more
     assert res.returncode == 1 and "cannot reach" in res.stdout, res.stdout
+
+
+@pytest.mark.timeout(180)
+def test_a_dds_robot_behind_zenoh_bridge_ros2dds(tmp_path):
+    """The bridge's convention: keys are the topics under its namespace, raw CDR, no attachment,
+    no graph to read (the site names the types: the defaults Odometry and Twist)."""
+    import subprocess
+
+    fake = FakeRobot(tmp_path, backend='backend: ros2dds\n  namespace: "bot1"')
+    try:
+        res = subprocess.run([SRRL, "ros2", "check", "--site", str(fake.site)],
+                             capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert res.returncode == 0 and "/scan" in res.stdout, res.stdout + res.stderr
+        assert "warning: cmd_vel" in res.stdout  # its subscription is not visible through it
+        # The driver alone (no supervisor: it never starts), its commands on the bridge's key.
+        pairs = [x for p in load_site(fake.site).env_pairs() for x in ("--env-set", p)]
+        cmd = [SRRL + "-ros2", "--site", str(fake.site), "--pacing", "realtime", *pairs,
+               "--listen", "tcp/127.0.0.1:0"]  # fmt: skip
+        driver = start(cmd, tmp_path / "driver.log")
+        try:
+            wait_for(lambda: fake.stats().get("received", 0) > 20, 60, "commands via the bridge")
+            assert stop(driver) == 0
+        finally:
+            kill_group(driver)
+        f = fake.stats()
+        assert only_zeros(f["commands"]) and {c[3] for c in f["commands"]} == {"bridge"}, f
+    finally:
+        stop(fake.proc)

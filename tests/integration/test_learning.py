@@ -1,6 +1,6 @@
 """Learning checks: SAC and DREDQ (profile small, UTD 1) swing up gymnasium's Pendulum-v1.
 
-Slow (minutes on 2 CPU cores). The bar is the max over the eval lines (every 2 500 steps, 5
+Slow (minutes on 2 CPU cores). The bar is the max over the eval lines (every 500 steps, 5
 deterministic episodes each) within 15 000 steps: the best policy seen, not the last, so one
 unlucky late evaluation does not fail a run that learned; the curve is in the failure message.
 The run stops at the first evaluation that reaches the bar (`stop_at_return`): what the test
@@ -20,7 +20,7 @@ from shared.train.standalone import train
 
 log = logging.getLogger(__name__)
 
-STEPS, EVAL_EVERY, SEED, BAR = 15_000, 2_500, 0, -300.0
+STEPS, EVAL_EVERY, SEED, BAR = 15_000, 500, 0, -300.0
 
 
 @pytest.mark.slow

@@ -1,0 +1,178 @@
+"""The driver's end of the robot's graph (services/ros2/link.py) with a stand-in session: types
+from the robot's tokens, the key the command goes out on, the attachment per backend, and bad
+samples counted and dropped (never a guessed reading)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.ros2.link import RosLink
+from services.ros2.robot import Sensors
+from shared.config.site import Site
+from shared.env.charging_bay import ChargingBayEnv
+from shared.transport import ros2
+from shared.transport.ros2_types import (
+    LASER_SCAN,
+    ODOMETRY,
+    POSE_COVARIANCE,
+    TWIST,
+    TWIST_STAMPED,
+    Ros2Types,
+)
+
+
+class Pub:
+    def __init__(self, key: str):
+        self.key, self.sent = key, []
+
+    def put(self, raw: bytes, attachment: bytes | None = None) -> None:
+        self.sent.append((raw, attachment))
+
+
+class StubBus:
+    zid = "aa" * 16
+
+    def __init__(self, tokens: list[str] = ()):
+        self._tokens, self.pubs, self.subs, self.alive = list(tokens), [], [], []
+
+    def tokens(self, key: str, timeout: float) -> list[str]:
+        return self._tokens
+
+    def publisher(self, key: str, kind: str) -> Pub:
+        self.pubs.append(Pub(key))
+        return self.pubs[-1]
+
+    def subscribe_samples(self, key: str, inbox, tag) -> None:
+        self.subs.append((tag, key))
+
+    def declare_alive(self, key: str) -> None:
+        self.alive.append(key)
+
+
+def token(kind: str, topic: str, type_name: str, type_hash: str) -> str:
+    return ros2.Entity(0, "bb" * 16, 0, 3, kind, "/", "/", "base", topic, type_name, type_hash,
+                       ros2.QOS_RELIABLE).token()  # fmt: skip
+
+
+def link_for(site: Site, bus: StubBus) -> RosLink:
+    env = ChargingBayEnv()
+    return RosLink(site, Ros2Types(site.ros2.distro), bus, env.lidar)
+
+
+def test_types_come_from_the_robots_graph_and_the_command_uses_its_hash():
+    types = Ros2Types("jazzy")
+    bus = StubBus(
+        [
+            token("MS", "/cmd_vel", TWIST_STAMPED, "RIHS01_" + "ab" * 32),
+            token("MP", "/odom", POSE_COVARIANCE, types.type_hash(POSE_COVARIANCE)),
+        ]
+    )
+    link = link_for(Site(), bus)
+    link.resolve_types(link.discover())
+    assert link.cmd_type == TWIST_STAMPED and link.pose_type == POSE_COVARIANCE
+    link.open(None)
+    assert bus.pubs[0].key.endswith("/cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/RIHS01_"
+                                     + "ab" * 32)  # fmt: skip
+    assert any("NN" in k for k in bus.alive) and any("/MP/" in k for k in bus.alive)
+    link.send(0.3, 0.1, 0.0)
+    raw, att = bus.pubs[0].sent[0]
+    assert ros2.parse_attachment(att).seq == 1 and types.decode(raw, TWIST_STAMPED).twist.linear.x
+    assert {tag for tag, _ in bus.subs} == {"scan", "pose"}
+
+
+def test_defaults_without_a_graph_and_the_bridges_plain_keys():
+    bus = StubBus()
+    site = Site(ros2={"backend": "ros2dds", "namespace": "bot1"})
+    link = link_for(site, bus)
+    link.resolve_types(link.discover())
+    assert (link.cmd_type, link.pose_type) == (TWIST, ODOMETRY)
+    link.open(None)
+    assert bus.pubs[0].key == "bot1/cmd_vel" and dict(bus.subs)["scan"] == "bot1/scan"
+    assert bus.alive == []  # the bridge's graph has another form: none of rmw_zenoh's tokens
+    link.send(0.0, 0.0, 0.0)
+    assert bus.pubs[0].sent[0][1] is None  # no attachment through the bridge
+
+
+def test_humble_has_no_type_hashes():
+    link = link_for(Site(ros2={"distro": "humble"}), StubBus())
+    link.resolve_types({})
+    assert link.cmd_hash == ros2.NO_TYPE_HASH
+
+
+def scan_bytes(types: Ros2Types, ranges, angle_min=-math.pi, inc=None) -> bytes:
+    t = types.store.types
+    r = np.asarray(ranges, np.float32)
+    inc = 2 * math.pi / max(r.size, 1) if inc is None else inc
+    msg = t[LASER_SCAN](
+        header=types.header(0, "laser"), angle_min=angle_min, angle_max=angle_min + inc * r.size,
+        angle_increment=inc, time_increment=0.0, scan_time=0.1, range_min=0.1, range_max=30.0,
+        ranges=r, intensities=np.zeros(0, np.float32),
+    )  # fmt: skip
+    return types.encode(msg, LASER_SCAN)
+
+
+def odom_bytes(types: Ros2Types, x: float, y: float, yaw: float, v: float) -> bytes:
+    t, g = types.store.types, "geometry_msgs/msg/"
+    pose = t[g + "Pose"](position=t[g + "Point"](x=x, y=y, z=0.0),
+                         orientation=t[g + "Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2),
+                                                         w=math.cos(yaw / 2)))  # fmt: skip
+    vec = t[g + "Vector3"]
+    twist = t[g + "Twist"](linear=vec(x=v, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=0.0))
+    msg = t[ODOMETRY](
+        header=types.header(0, "odom"),
+        child_frame_id="base_link",
+        pose=t[g + "PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+        twist=t[g + "TwistWithCovariance"](twist=twist, covariance=np.zeros(36)),
+    )
+    return types.encode(msg, ODOMETRY)
+
+
+def test_bad_samples_are_counted_and_change_nothing():
+    link = link_for(Site(), StubBus())
+    link.resolve_types({})
+    types, s = link.types, Sensors()
+    link.take("scan", scan_bytes(types, np.full(360, 5.0)), s, 1.0)
+    good = s.distances.copy()
+    assert s.scan_at == 1.0 and s.received["scan"] == 1 and (good > 0).any()
+    for bad in (b"\x00\x01\x00\x00garbage", scan_bytes(types, []),
+                scan_bytes(types, np.full(10, 5.0), angle_min=float("nan"))):  # fmt: skip
+        link.take("scan", bad, s, 2.0)
+    assert s.refused["scan"] == 3 and s.scan_at == 1.0 and np.array_equal(s.distances, good)
+    link.take("pose", odom_bytes(types, float("nan"), 0.0, 0.0, 0.0), s, 3.0)
+    assert s.refused["pose"] == 1 and s.pose is None
+    assert s.stale(3.0, 0.25) == "no pose yet"
+
+
+@pytest.mark.parametrize("frame", [(0.0, 0.0, 0.0), (5.0, -2.0, 0.3)])
+def test_the_pose_is_moved_into_the_corridor_frame(frame):
+    link = link_for(Site(bay={"frame_origin": frame}), StubBus())
+    link.resolve_types({})
+    x0, y0, yaw0 = frame  # 2 m along the corridor's x, heading along it
+    raw = odom_bytes(link.types, x0 + math.cos(yaw0) * 2.0, y0 + math.sin(yaw0) * 2.0, yaw0, 0.4)
+    s = Sensors()
+    link.take("pose", raw, s, 0.0)
+    assert s.pose == pytest.approx((2.0, 0.0, 0.0), abs=1e-9) and s.speed == pytest.approx(0.4)
+
+
+def test_a_pose_without_a_twist_gets_its_speed_from_differenced_poses():
+    from shared.transport.ros2_types import POSE_STAMPED
+
+    link = link_for(Site(ros2={"pose_type": "PoseStamped"}), StubBus())
+    link.resolve_types({})
+    assert link.pose_type == POSE_STAMPED
+    t, g = link.types.store.types, "geometry_msgs/msg/"
+    s = Sensors()
+    for i, x in enumerate((1.0, 1.05, 1.10)):  # 0.05 m per 0.1 s along the heading
+        sec, nsec = divmod(i * 100_000_000, 1_000_000_000)
+        pose = t[g + "Pose"](
+            position=t[g + "Point"](x=x, y=0.0, z=0.0),
+            orientation=t[g + "Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        )
+        hdr = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec + 10,
+                                       nanosec=nsec), frame_id="map")  # fmt: skip
+        link.take("pose", link.types.encode(t[POSE_STAMPED](header=hdr, pose=pose),
+                                            POSE_STAMPED), s, float(i))  # fmt: skip
+    assert s.pose[0] == pytest.approx(1.10) and s.speed == pytest.approx(0.5)
