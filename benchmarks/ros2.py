@@ -10,7 +10,8 @@ attachment. Goal: the driver adds < 1 ms p99 to a tick.
 Part 2 (`--system S`): the fake rmw_zenoh robot (tests/fake_ros2.py) and `srrl up --robot-driver
 ros2` in realtime for S seconds; the driver's own figures at exit (run/sim-r0.json), in ms: its
 work per tick, per scan sample, the observation out → the next step command in (supervisor +
-actor), and the robot's scan → the cmd_vel that answers it (p50 / p99).
+actor), and the robot's scan → the cmd_vel that answers it (p50 / p99). The tick's wall time
+includes the other processes' turns on the cores; its CPU time is what the driver adds.
 """
 
 from __future__ import annotations
@@ -121,7 +122,9 @@ def system(seconds: int) -> None:
             fake.wait(10)
         s = json.loads((tmp / "run" / "sim-r0.json").read_text())
     print(f"\nsystem: {s['steps']} steps at 20 Hz; ms (p50 / p99 / max)")
-    for name, key in (("driver work per tick", "tick_ms"), ("driver work per scan", "scan_ms"),
+    for name, key in (("driver work per tick (wall)", "tick_ms"),
+                      ("driver work per tick (its CPU time)", "tick_cpu_ms"),
+                      ("driver work per scan", "scan_ms"),
                       ("observation out → step command in", "commands_latency_ms"),
                       ("robot's scan → its cmd_vel", "scan_to_cmd_ms")):  # fmt: skip
         st = s[key]

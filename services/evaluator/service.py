@@ -3,8 +3,9 @@
 robot through the robot-driver contract as the supervisor does (the same commands, resends of
 the same seq, a step within the driver's deadman), and between forward episodes the run's reset
 agent brings the robot back into T. A forward violation, a reset violation or a reset agent that
-does not reach T is a hard reset: the operator is asked on this terminal to put the robot back
-in ρ0 and press Enter (`--auto-ack` in simulation: the simulator's own reset places it).
+does not reach T is a hard reset: as in training, the robot is held until an operator puts it
+back in ρ0 and says "Hard reset done" on the page (http://HOST:PORT/, a token: web.py);
+`--auto-ack` in simulation (the simulator's own reset places it).
 Writes the report (Table 3's figures, every episode) to --out as JSON and prints a table."""
 
 from __future__ import annotations
@@ -12,18 +13,19 @@ from __future__ import annotations
 import contextlib
 import logging
 import queue
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from shared.config.operators import operator_tokens
 from shared.runtime.service import Service, run_service, service_parser
 from shared.storage.run_folder import write_json_atomic
 from shared.transport.messages import Command, Observation, encode
 
 from .episodes import Policies, Tally, load_policies, table
+from .web import Asks, make_app, serve_http
 
 log = logging.getLogger("srrl.eval")
 
@@ -36,6 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=10, help="forward episodes (10)")
     p.add_argument("--out", type=Path, required=True, help="the report (JSON)")
     p.add_argument("--auto-ack", action="store_true", help="simulation: no operator needed")
+    p.add_argument("--http-host", default="127.0.0.1", help="the operator page's host")
+    p.add_argument("--http-port", type=int, default=8080, help="the operator page's port (8080)")
+    p.add_argument("--token-file", type=Path, default=None, help="operator tokens (name:token)")
     return run_service(p.parse_args(argv), "evaluator", serve)
 
 
@@ -70,33 +75,46 @@ class RobotClient:
         raise RuntimeError(f"the robot did not answer {kind} {self.seq} ({TRIES} tries)")
 
 
-def hard_reset(client: RobotClient, tally: Tally, why: str, auto: bool) -> Observation:
+class Operator:
+    """Who puts the robot back: nobody in simulation (`auto`), else the page's acknowledgement."""
+
+    def __init__(self, asks: Asks | None, url: str, svc: Service):
+        self.asks, self.url, self.svc = asks, url, svc
+
+    def wait(self, why: str) -> None:
+        if self.asks is None:
+            return
+        rid, acked = self.asks.ask(why)
+        log.warning("HARD RESET %s (%s): the robot is held; put it back in ρ0, then 'Hard reset "
+                    "done' on %s", rid, why, self.url)  # fmt: skip
+        while not acked.wait(0.2):
+            if self.svc.stop.is_set():
+                raise KeyboardInterrupt
+            self.svc.beat.tick({"episodes": self.asks.done, "held": 1})
+
+
+def hard_reset(client: RobotClient, tally: Tally, why: str, op: Operator) -> Observation:
     tally.hard_resets += 1
     client.send("hold")
-    if not auto:
-        print(f"\nHARD RESET ({why}): put the robot back in ρ0, then press Enter ", end="",
-              flush=True)  # fmt: skip
-        if sys.stdin.readline() == "":
-            raise RuntimeError("no operator on the terminal (stdin closed): pass --auto-ack "
-                               "only in simulation")  # fmt: skip
+    op.wait(why)
     log.info("hard reset %d (%s) done", tally.hard_resets, why)
     return client.send("reset")
 
 
 def bring_back(client: RobotClient, pol: Policies, obs: Observation, tally: Tally,
-               auto: bool) -> Observation:  # fmt: skip
+               op: Operator) -> Observation:  # fmt: skip
     """The reset agent drives into T (deterministic); else a hard reset."""
     if obs.info.get("in_reset_set") or pol.reset is None:
-        return obs if pol.reset is not None else hard_reset(client, tally, "no reset agent", auto)
+        return obs if pol.reset is not None else hard_reset(client, tally, "no reset agent", op)
     for _ in range(pol.reset_steps):
         obs = client.send("step", pol.reset.act(np.array(obs.obs), deterministic=True))
         if obs.terminated:
             tally.reset_violations += 1
-            return hard_reset(client, tally, "reset violation", auto)
+            return hard_reset(client, tally, "reset violation", op)
         if obs.info.get("in_reset_set"):
             return obs
     tally.reset_failures += 1
-    return hard_reset(client, tally, "reset timeout", auto)
+    return hard_reset(client, tally, "reset timeout", op)
 
 
 def serve(svc: Service) -> int:
@@ -105,12 +123,21 @@ def serve(svc: Service) -> int:
         raise ValueError("--episodes must be at least 1")
     pol = load_policies(args.run, svc.dims.obs_dim, svc.dims.act_dim)
     client, tally = RobotClient(svc), Tally()
+    asks, server = None, None
+    if not args.auto_ack:
+        tokens = operator_tokens(args.token_file, False)  # ConfigError: exit 2, one line
+        asks = Asks(svc.keys.robot, args.episodes)
+        server = serve_http(make_app(asks, tokens), args.http_host, args.http_port)
+    host = "127.0.0.1" if args.http_host in ("0.0.0.0", "") else args.http_host
+    op = Operator(asks, f"http://{host}:{args.http_port}/", svc)
+    if asks is not None:
+        log.info("the operator's page: %s", op.url)
     log.info("evaluating %s: %d forward episodes of ≤ %d steps", args.run, args.episodes,
              pol.forward_steps)  # fmt: skip
     obs = client.send("start", seed=svc.spec.run.seed)
     try:
         while len(tally.episodes) < args.episodes:
-            obs = bring_back(client, pol, obs, tally, args.auto_ack)
+            obs = bring_back(client, pol, obs, tally, op)
             ret, steps = 0.0, 0
             for steps in range(1, pol.forward_steps + 1):  # noqa: B007
                 obs = client.send("step", pol.forward.act(np.array(obs.obs), deterministic=True))
@@ -119,6 +146,8 @@ def serve(svc: Service) -> int:
                     break
                 svc.beat.tick({"episodes": len(tally.episodes)})
             tally.forward_done(ret, steps, obs.info, obs.terminated)
+            if asks is not None:
+                asks.done = len(tally.episodes)
             e = tally.episodes[-1]
             log.info(
                 "episode %d: return %.2f, Δx %.3f m, %s",
@@ -128,7 +157,7 @@ def serve(svc: Service) -> int:
                 "VIOLATION" if obs.terminated else "safe",
             )
             if obs.terminated:
-                obs = hard_reset(client, tally, "forward violation", args.auto_ack)
+                obs = hard_reset(client, tally, "forward violation", op)
     finally:
         with contextlib.suppress(RuntimeError, KeyboardInterrupt):
             client.send("hold")
@@ -136,4 +165,6 @@ def serve(svc: Service) -> int:
             report = {"run": str(args.run), **tally.report()}
             write_json_atomic(args.out, report, indent=1)
             print(table(report), flush=True)
+        if server is not None:
+            server.should_exit = True
     return 0

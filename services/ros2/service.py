@@ -120,7 +120,7 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
     robot = Ros2Robot(svc.keys.robot, env, Drive(env.cfg, site), site.safety.stale_s)
     pacer = Pacer(True, dt, args.deadline_periods * dt)
     latency, rates, ticks = Latencies(), Rates(), {"sent": 0, "zeros": 0}
-    work = {k: Latencies() for k in ("scan", "pose", "tick", "scan_to_cmd")}  # ms each
+    work = {k: Latencies() for k in ("scan", "pose", "tick", "tick_cpu", "scan_to_cmd")}  # ms
     observed_scan_at: float | None = None  # the scan in the newest step observation sent
     log.info(
         "robot %s over %s at %s: scan %s, pose %s (%s), cmd_vel %s (%s); %d topics seen",
@@ -198,7 +198,7 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                 answer(reply, cmd.kind)
                 continue
             # --- a control tick ---------------------------------------------------------------
-            began = time.monotonic()
+            began, began_cpu = time.monotonic(), time.thread_time()
             if robot.pending is not None and applied_at is not None and now - applied_at >= dt / 2:
                 answer(robot.finish_step(sensors, now), "step")
             if pacer.missed(now):
@@ -207,6 +207,7 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                             pacer.deadline * 1e3, robot.deadman)  # fmt: skip
             send(robot.command_now(sensors, now))
             work["tick"].add((time.monotonic() - began) * 1e3)  # observation, encode, put
+            work["tick_cpu"].add((time.thread_time() - began_cpu) * 1e3)  # its own CPU time
             next_tick += dt
             if next_tick < now:  # more than a period behind (a stall): a new grid
                 next_tick = now + dt

@@ -1,6 +1,7 @@
 """`srrl eval --run RUN_DIR [--robot-driver sim|ros2 --site FILE] [--episodes N]`: a trained
 run's forward policy on the robot with no learning — deterministic actions, the run's reset agent
-bringing the robot back between episodes, the operator asked (on this terminal) at a hard reset —
+bringing the robot back between episodes, the operator asked at a hard reset as in training (the
+page http://127.0.0.1:8080/ and its token) —
 and Table 3's figures for it: Δx, Δy, Δθ, Δv, the return, the violations. Two processes, as
 `srrl up` runs them: the robot's driver (services/sim or services/ros2, realtime) and the
 evaluator (services/evaluator), peers on loopback. With `--robot-driver sim` it evaluates in
@@ -42,9 +43,16 @@ def run_env_pairs(run_dir: Path) -> tuple[str, list[str], str]:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from shared.config.operators import operator_tokens
     from shared.config.site import load_site
+    from shared.runtime.net import port_free
 
     try:
+        operator_tokens(args.token_file, args.auto_ack)  # before anything starts
+        if args.http_port == 0:
+            args.http_port = free_port()
+        elif not args.auto_ack and not port_free(args.http_host, args.http_port):
+            raise ValueError(f"port {args.http_port} is in use: pass --http-port N (0: any)")
         env_id, pairs, robot = run_env_pairs(args.run)
         site = None
         if args.robot_driver == "ros2":
@@ -69,12 +77,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     evaluator = [*py, "services.evaluator", "--mode", "peer", "--listen", endpoint, *flags]
     evaluator += ["--run", str(args.run), "--episodes", str(args.episodes)]
     evaluator += ["--out", str(out / "report.json")] + (["--auto-ack"] if args.auto_ack else [])
+    evaluator += ["--http-host", args.http_host, "--http-port", str(args.http_port)]
+    evaluator += ["--token-file", str(args.token_file)] if args.token_file else []
     children = Children(out / "logs")
     try:
         children.start(f"{args.robot_driver}-{robot}", driver)
         log.info("evaluating %s on %s (%d episodes); logs: %s", args.run, args.robot_driver,
                  args.episodes, out / "logs")  # fmt: skip
-        code = subprocess.call(evaluator)  # the terminal is the operator's (hard resets)
+        code = subprocess.call(evaluator)
     except KeyboardInterrupt:
         code = 130
     finally:
@@ -93,4 +103,12 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="the simulator's seed (0)")
     p.add_argument("--out", type=Path, default=None, help="folder (RUN/eval-<driver>-HHMMSS)")
     p.add_argument("--auto-ack", action="store_true", help="simulation: no operator needed")
+    p.add_argument("--http-host", default="127.0.0.1", help="the operator page's host")
+    p.add_argument("--http-port", type=int, default=8080, help="its port (8080; 0: any free)")
+    p.add_argument(
+        "--token-file",
+        type=Path,
+        default=None,
+        help="operator tokens (lines name:token); or env SRRL_OPERATOR_TOKEN",
+    )
     p.set_defaults(func=cmd_eval)

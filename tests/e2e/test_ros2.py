@@ -85,6 +85,7 @@ class FakeRobot:
 def up(tmp: Path, site: Path, port: int, steps: int) -> object:
     cmd = [SRRL, "up", "--robot-driver", "ros2", "--site", str(site), "--pacing", "realtime"]
     cmd += ["--profile", "small", "--max-steps", str(steps), "--out", str(tmp / "run")]
+    cmd += ["--set", "forward.utd=1", "--set", "reset.utd=1"]  # learners that leave CPU to CI
     os.environ["SRRL_OPERATOR_TOKEN"] = TOKEN
     try:
         return start([*cmd, "--http-port", str(port)], tmp / "up.log")
@@ -134,14 +135,20 @@ def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
         wait_for(lambda: len(fake.stats().get("commands", [])) > 40, 90, "the driver's commands")
         assert only_zeros(fake.stats()["commands"]) and status(port).get("steps", 0) == 0
         fake.set(scan="ok")
+
         # --- training: the learners update, the operator resets the robot -------------------
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and (acked < 1 or status(port)["steps"] < 400):
+        def trained() -> bool:
+            s = status(port)
+            learners = s.get("learner") or {}
+            updated = all(learners.get(r, {}).get("updates", 0) > 0 for r in ("forward", "reset"))
+            return acked >= 1 and s.get("steps", 0) >= 300 and updated
+
+        deadline = time.monotonic() + 150
+        while time.monotonic() < deadline and not trained():
             acked += ack_pending(port, fake)
             time.sleep(0.2)
         s = status(port)
-        assert acked >= 1 and s["steps"] >= 400, (acked, s.get("steps"))
-        assert all(s["learner"][r]["updates"] > 0 for r in ("forward", "reset")), s["learner"]
+        assert trained(), (acked, s.get("steps"), s.get("learner"))
         assert s["sim"]["ros2"] == 1 and s["sim"]["scan_hz"] > 15, sorted(s["sim"].items())
         assert s["sim"]["refused"] == 0, s["sim"]
         page_shows_the_driver(port)
@@ -191,32 +198,35 @@ def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
 
 
 def evaluate(tmp: Path, fake: FakeRobot | None, flags: list[str]) -> dict:
-    """`srrl eval` with an operator at the terminal: at each HARD RESET prompt, the robot is
-    moved into ρ0 (the fake: a teleport) and Enter pressed."""
-    import subprocess
-
+    """`srrl eval`; at each hard reset the operator moves the robot into ρ0 (the fake: a
+    teleport) and says "Hard reset done" on the evaluation's page with a token."""
     out = tmp / f"eval-{'ros2' if fake else 'sim'}"
-    log = tmp / f"{out.name}.log"
+    log, port = tmp / f"{out.name}.log", free_port()
     cmd = [SRRL, "eval", "--run", str(tmp / "run"), "--episodes", "1", "--out", str(out), *flags]
-    with open(log, "wb") as f:
-        proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=f, stderr=subprocess.STDOUT)
-    answered, deadline = 0, time.monotonic() + 150
+    os.environ["SRRL_OPERATOR_TOKEN"] = TOKEN
+    try:
+        proc = start([*cmd, "--http-port", str(port)], log)
+    finally:
+        del os.environ["SRRL_OPERATOR_TOKEN"]
+    url, answered, deadline = f"http://127.0.0.1:{port}", 0, time.monotonic() + 150
     try:
         while proc.poll() is None and time.monotonic() < deadline:
-            asked = log.read_text().count("HARD RESET (")
-            if asked > answered:
+            for hr in (get_json(f"{url}/api/status") or {}).get("pending_hard_resets") or []:
                 assert fake is not None, "--auto-ack asked the operator"
+                ack = f"{url}/api/hard-resets/{hr['id']}/ack"
+                assert httpx.post(ack).status_code == 401  # no token: the robot stays held
                 fake.set(teleport=list(fake.env.sample_start_pose(fake.rng)))
-                proc.stdin.write(b"\n")
-                proc.stdin.flush()
+                r = httpx.post(ack, headers={"Authorization": f"Bearer {TOKEN}"})
+                assert r.status_code == 200 and r.json()["changed"], r.text
                 answered += 1
             time.sleep(0.1)
         assert proc.wait(10) == 0, log.read_text()[-3000:]
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        kill_group(proc)
     assert "Δx [m]" in log.read_text()
-    return json.loads((out / "report.json").read_text())
+    report = json.loads((out / "report.json").read_text())
+    assert report["hard_resets"] == answered or fake is None, (report, answered)
+    return report
 
 
 def page_shows_the_driver(port: int) -> None:

@@ -8,8 +8,8 @@ imports count), `importlib.import_module` and `__import__` too. Nothing is impor
   and the packages of one layer not from each other;
 - nothing in shared/ or services/ imports the command line (shared/cli/), the top;
 - a service never imports another service (services share shared/, not each other);
-- only shared/transport/bus.py imports zenoh; only services/supervisor/web/ imports the web
-  stack (fastapi, starlette, uvicorn);
+- only shared/transport/bus.py imports zenoh; only services/supervisor/web/ and the evaluation's
+  page (services/evaluator/web.py) import the web stack (fastapi, starlette, uvicorn);
 - the pure core (env, rl, srrl) imports no session, socket, process or clock.
 """
 
@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("shared", "services", "benchmarks")
 ZENOH_ONLY = {"shared/transport/bus.py"}
 WEB = {"fastapi", "starlette", "uvicorn"}
-WEB_ONLY = "services/supervisor/web/"
+WEB_ONLY = ("services/supervisor/web/", "services/evaluator/web.py")  # the operator's pages
 LAYERS = {  # shared/<package> → its layer; services/ is 7, the command line 8
     "storage": 0,
     "env": 1,

@@ -1,0 +1,125 @@
+"""The evaluation's operator page and API, as in training: a hard reset waits until an operator
+says "Hard reset done" with a token (the run's operator tokens: SRRL_OPERATOR_TOKEN or
+--token-file). FastAPI, uvicorn in a daemon thread.
+
+    GET  /                          the page: episodes, the pending hard reset, its button
+    GET  /api/status                episodes done and asked for, pending hard resets
+    POST /api/hard-resets/{id}/ack  "Hard reset done" (Bearer token; 401 none, 403 wrong, 404)
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import uvicorn
+from fastapi import FastAPI, Header, HTTPException
+from fastapi.responses import HTMLResponse
+
+from shared.config.operators import Tokens
+
+
+class Asks:
+    """Hard resets asked for and their acknowledgements (thread-safe)."""
+
+    def __init__(self, robot: str, episodes: int):
+        self.robot, self.episodes, self.done = robot, episodes, 0
+        self._lock, self._n = threading.Lock(), 0
+        self.pending: dict[str, dict[str, Any]] = {}
+        self.acked: list[dict[str, Any]] = []
+        self._events: dict[str, threading.Event] = {}
+
+    def ask(self, cause: str) -> tuple[str, threading.Event]:
+        with self._lock:
+            self._n += 1
+            rid = f"{self.robot}-e{self._n}"
+            self.pending[rid] = {"id": rid, "cause": cause, "requested_at": time.time()}
+            self._events[rid] = threading.Event()
+            return rid, self._events[rid]
+
+    def ack(self, rid: str, who: str) -> bool:
+        """True if this acknowledged it; False if it was acknowledged before; KeyError: none."""
+        with self._lock:
+            if rid not in self._events:
+                raise KeyError(rid)
+            entry = self.pending.pop(rid, None)
+            if entry is None:
+                return False
+            self.acked.append({**entry, "acked_by": who, "acked_at": time.time()})
+            self._events[rid].set()
+            return True
+
+    def status(self) -> dict[str, Any]:
+        with self._lock:
+            return {"robot": self.robot, "episodes_done": self.done, "episodes": self.episodes,
+                    "pending_hard_resets": list(self.pending.values()),
+                    "acked_hard_resets": list(self.acked)}  # fmt: skip
+
+
+PAGE = """<!doctype html><html lang="en"><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1"><title>srrl eval</title>
+<style>body{font:16px system-ui;margin:2em}#alarm{background:#c00;color:#fff;padding:1em}
+button{font-size:1.2em;padding:.5em 1em}</style>
+<h1>Evaluation of <span id="robot"></span></h1><p id="progress"></p>
+<section id="alarm" hidden><h2>HARD RESET PENDING</h2><p id="cause"></p>
+<p>Put the robot back in ρ0, then:</p><input id="token" type="password" placeholder="token">
+<button id="done">Hard reset done</button><p id="msg"></p></section>
+<script>
+const $ = (id) => document.getElementById(id);
+async function poll() {
+  const s = await (await fetch("/api/status")).json();
+  $("robot").textContent = s.robot;
+  $("progress").textContent = `${s.episodes_done} of ${s.episodes} forward episodes`;
+  const p = s.pending_hard_resets[0];
+  $("alarm").hidden = !p;
+  if (p) { $("cause").textContent = `${p.id}: ${p.cause}`; $("done").dataset.id = p.id; }
+}
+$("done").addEventListener("click", async () => {
+  const r = await fetch(`/api/hard-resets/${$("done").dataset.id}/ack`, {method: "POST",
+    headers: {Authorization: `Bearer ${$("token").value}`}});
+  $("msg").textContent = (await r.json()).detail || "acknowledged"; poll();
+});
+poll(); setInterval(poll, 1000);
+</script></html>"""
+
+
+def make_app(asks: Asks, tokens: Tokens) -> FastAPI:
+    app = FastAPI(title="srrl eval", docs_url=None, redoc_url=None)
+
+    @app.get("/", response_class=HTMLResponse)
+    def page() -> str:
+        return PAGE
+
+    @app.get("/api/status")
+    def status() -> dict[str, Any]:
+        return asks.status()
+
+    @app.post("/api/hard-resets/{reset_id}/ack")
+    def ack(reset_id: str, authorization: str | None = Header(None)) -> dict[str, Any]:
+        if not authorization or not authorization.startswith("Bearer "):
+            raise HTTPException(401, "operator token required: Authorization: Bearer <token>",
+                                headers={"WWW-Authenticate": "Bearer"})  # fmt: skip
+        who = tokens.who(authorization)
+        if who is None:
+            raise HTTPException(403, "this token is not an operator token")
+        try:
+            changed = asks.ack(reset_id, who)
+        except KeyError:
+            raise HTTPException(404, f"no hard reset {reset_id}") from None
+        return {"changed": changed, "acked_by": who}
+
+    return app
+
+
+def serve_http(app: FastAPI, host: str, port: int) -> uvicorn.Server:
+    """uvicorn in a daemon thread, started (ValueError: the port cannot be bound)."""
+    server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, name="http", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 10.0
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise ValueError(f"cannot serve HTTP on {host}:{port}: is the port in use?")
+        time.sleep(0.02)
+    return server
