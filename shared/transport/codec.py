@@ -55,7 +55,12 @@ class Map:
     max_items: int = 256
 
 
+_PLAIN = frozenset((float, int, str, bool, bytes, type(None)))  # exact types: sent as they are
+
+
 def encode_value(value: Any) -> Any:
+    if type(value) in _PLAIN:  # the common case first (an Observation's info: ~30 floats)
+        return value
     if isinstance(value, np.ndarray):
         name = _WIRE_DTYPES.get(value.dtype)  # dtype.name is a slow Python property
         if name is None:

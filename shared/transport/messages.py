@@ -429,7 +429,7 @@ def wire_info(info: dict[str, Any]) -> dict[str, Any]:
         value = info[key]
         if isinstance(value, bool | np.bool_):
             out[key] = bool(value)
-        elif np.ndim(value) == 0:
+        elif isinstance(value, int | float | np.number) or np.ndim(value) == 0:  # np.ndim: slow
             out[key] = float(value)
         else:
             out[key] = [float(v) for v in np.asarray(value, np.float64).ravel()]
