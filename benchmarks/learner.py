@@ -44,6 +44,24 @@ def matmul_peak(device: torch.device, dtype: torch.dtype, seconds: float = 2.0) 
     return best
 
 
+def bf16_is_native(device: torch.device) -> tuple[bool, float, float]:
+    """Does this device multiply bf16 at least half as fast as fp32? (native, fp32 and bf16
+    GFLOP/s of a 512² matmul, ~0.3 s). A CPU without AVX-512-BF16/AMX emulates it at a small
+    fraction (this project's AVX2 EPYC: ~1 GFLOP/s), and a bf16 peak there takes minutes."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported(), 0.0, 0.0
+    rates = []
+    for dtype in (torch.float32, torch.bfloat16):
+        a = torch.randn(512, 512, dtype=dtype)
+        a @ a
+        reps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < 0.15:
+            a @ a
+            reps += 1
+        rates.append(2 * 512**3 * reps / (time.perf_counter() - start) / 1e9)
+    return rates[1] >= 0.5 * rates[0], rates[0], rates[1]
+
+
 def random_batch(device: torch.device, seed: int = 0) -> TorchBatch:
     g = torch.Generator().manual_seed(seed)
     return TorchBatch(
@@ -103,24 +121,35 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=5.0, help="min timing per agent")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     parser.add_argument("--profile", default="paper", choices=("paper", "small"))
+    parser.add_argument("--force-bf16", action="store_true", help="bf16 variants even if emulated")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)
-    peak32 = matmul_peak(device, torch.float32)
-    peak16 = matmul_peak(device, torch.bfloat16)
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
     print(
         f"device {name}, threads {torch.get_num_threads()}, torch {torch.__version__}, "
         f"profile {args.profile}"
     )
-    print(f"matmul peak: fp32 {peak32:,.0f} GFLOP/s, bf16 {peak16:,.0f} GFLOP/s")
+    peak32 = matmul_peak(device, torch.float32)
+    variants = list(args.variants)
+    bf16 = [v for v in variants if VARIANTS[v].get("amp") == "bf16"]
+    peak = f"matmul peak: fp32 {peak32:,.0f} GFLOP/s"
+    if bf16:  # only measured when asked for, and only where bf16 is not emulated
+        native, r32, r16 = bf16_is_native(device)
+        if native or args.force_bf16:
+            peak += f", bf16 {matmul_peak(device, torch.bfloat16):,.0f} GFLOP/s"
+        else:
+            print(f"bf16 is emulated here ({r16:.1f} GFLOP/s against fp32's {r32:.0f} in a 512² "
+                  f"matmul): skipping {', '.join(bf16)} (--force-bf16 runs them)")  # fmt: skip
+            variants = [v for v in variants if v not in bf16]
+    print(peak)
     print(
         f"{'agent':7} {'variant':19} {'updates/s':>10} {'GFLOP/update':>13} {'GFLOP/s':>9} "
         f"{'% fp32 peak':>12}"
     )
     for agent in args.agents:
-        for v in args.variants:
+        for v in variants:
             try:
                 rate, flops = bench_agent(agent, device, VARIANTS[v], args.seconds, args.profile)
             except Exception as err:  # report the failed try, keep measuring the others
