@@ -18,7 +18,7 @@ import numpy as np
 from shared.config.site import Site
 from shared.env.kinematics import accelerate, steer, wrap_angle
 from shared.runtime.driver import Replies
-from shared.transport.messages import Command, Observation, encode, wire_info
+from shared.transport.messages import Command
 
 ZERO = (0.0, 0.0, 0.0)  # (v m/s, ω rad/s, steering angle rad): stand still
 
@@ -182,15 +182,5 @@ class Ros2Robot:
         )
         if not stepped:  # as the simulator: a start, reset or hold reports, it does not score
             reward, terminated = 0.0, False
-        reply = Observation(
-            robot=self.robot,
-            seq=cmd.seq,
-            kind=cmd.kind,
-            obs=obs,
-            reward=float(reward),
-            terminated=bool(terminated),
-            info=wire_info(info),
-            examples=examples,
-            deadman=self.deadman,
-        )
-        return self.replies.executed(cmd, encode(reply))
+        return self.replies.executed(cmd, self.robot, obs, reward, terminated, info, examples,
+                                     self.deadman)  # fmt: skip

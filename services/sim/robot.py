@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from shared.runtime.driver import Replies
-from shared.transport.messages import Command, Observation, encode, wire_info
+from shared.transport.messages import Command
 
 
 class SimRobot:
@@ -57,15 +57,5 @@ class SimRobot:
             raise ValueError(f"unknown command kind {cmd.kind!r}")
         self.obs = np.asarray(obs, np.float32).reshape(-1)
         self.info = info
-        reply = Observation(
-            robot=self.robot,
-            seq=cmd.seq,
-            kind=cmd.kind,
-            obs=self.obs,
-            reward=float(reward),
-            terminated=bool(terminated),
-            info=wire_info(info),
-            examples=examples,
-            deadman=self.deadman,
-        )
-        return self.replies.executed(cmd, encode(reply))
+        return self.replies.executed(cmd, self.robot, self.obs, reward, terminated, info,
+                                     examples, self.deadman)  # fmt: skip

@@ -4,7 +4,9 @@ pacing — a fixed control grid and the deadman (`Pacer`). Pure: the time is pas
 
 from __future__ import annotations
 
-from shared.transport.messages import Command
+from typing import Any
+
+from shared.transport.messages import Command, Observation, encode, wire_info
 
 
 class Replies:
@@ -23,9 +25,15 @@ class Replies:
             return self.last_reply
         return None
 
-    def executed(self, cmd: Command, reply: bytes) -> bytes:
-        self.last_seq, self.last_reply = cmd.seq, reply
-        return reply
+    def executed(self, cmd: Command, robot: str, obs: Any, reward: float, terminated: bool,
+                 info: dict[str, Any], examples: Any, deadman: int) -> bytes:  # fmt: skip
+        """`cmd` was executed: its Observation (the env's info as plain values), encoded and
+        kept for a resend."""
+        reply = Observation(robot=robot, seq=cmd.seq, kind=cmd.kind, obs=obs, reward=float(reward),
+                            terminated=bool(terminated), info=wire_info(info), examples=examples,
+                            deadman=deadman)  # fmt: skip
+        self.last_seq, self.last_reply = cmd.seq, encode(reply)
+        return self.last_reply
 
 
 class Pacer:
