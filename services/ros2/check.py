@@ -84,15 +84,17 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
             t = report["topics"].setdefault(topic, {"type": None, "hash": None, "publishers": 0,
                                                     "subscriptions": 0})  # fmt: skip
             t["hz"] = round(n / seconds, 1)
-        _judge_topics(site, link, report, newest)
+        sensors = Sensors()  # the newest scan and pose, decoded once: judged, then observed
+        _judge_topics(site, link, report, newest, sensors)
         if not problems:
-            report["observation"] = _observation(site, env, link, newest)
+            report["observation"] = _observation(env, sensors)
     finally:
         bus.close()
     return report
 
 
-def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, bytes]) -> None:
+def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, bytes],
+                  sensors: Sensors) -> None:  # fmt: skip
     r, topics, problems = site.ros2, report["topics"], report["problems"]
     rmw = r.backend == "rmw_zenoh"
     for what, topic, types in (("scan", r.scan, (LASER_SCAN,)), ("pose", r.pose, POSE_TYPES)):
@@ -106,7 +108,6 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
         if topic not in newest:
             problems.append(f"{what}: {topic} has a publisher but sent nothing in the window")
             continue
-        sensors = Sensors()
         link.take(what, newest[topic], sensors, 0.0)
         if sensors.refused[what]:
             problems.append(f"{what}: {topic}'s samples do not decode as "
@@ -132,10 +133,7 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
         )
 
 
-def _observation(site: Site, env: ChargingBayEnv, link: RosLink, newest: dict) -> dict:
-    sensors = Sensors()
-    link.take("scan", newest[site.ros2.scan], sensors, 0.0)
-    link.take("pose", newest[site.ros2.pose], sensors, 0.0)
+def _observation(env: ChargingBayEnv, sensors: Sensors) -> dict:
     _, _, terminated, info = env.measure(sensors.pose, sensors.speed, 0.0, sensors.distances)
     d = sensors.distances
     echo = d >= 0
