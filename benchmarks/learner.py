@@ -83,11 +83,14 @@ def bench_agent(
     agent = make_agent(cfg, OBS_DIM, ACT_DIM, seed=0)
     batch = TorchBatch(*(t.to(device) for t in random_batch(device)))
     kwargs = {"examples": batch.obs.clone()} if name == "ebsac" else {}
+    # FLOPs of one update, counted eagerly (a dispatch mode and a captured graph do not mix)
+    eager = make_agent(cfg.model_copy(update={"compile": False}), OBS_DIM, ACT_DIM, seed=0)
+    with FlopCounterMode(display=False) as counter:
+        eager.update(batch, **kwargs)
+    flops = counter.get_total_flops()
+    del eager
     for _ in range(3 if variant.get("compile") else 1):  # compile / warm caches
         agent.update(batch, **kwargs)
-    with FlopCounterMode(display=False) as counter:
-        agent.update(batch, **kwargs)
-    flops = counter.get_total_flops()
     sync(device)
     reps, start = 0, time.perf_counter()
     while reps < 2 or time.perf_counter() - start < min_seconds:

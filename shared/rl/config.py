@@ -44,7 +44,11 @@ class SACConfig(BaseModel):
     log_std_min: float = Field(-5.0, description="actor log-std clip, low")
     log_std_max: float = Field(2.0, description="actor log-std clip, high")
     device: str = Field("auto", description="auto (CUDA if present), cpu, cuda, cuda:1, …")
-    compile: bool = Field(False, description="torch.compile the critics (a speed setting)")
+    compile: bool = Field(
+        False,
+        description="capture the whole update as one torch.compile graph (~2x on a CPU; the "
+        "first update compiles, tens of seconds)",
+    )
     amp: Literal["off", "bf16"] = Field(
         "off", description="bf16 autocast inside the distributional critics' big layers"
     )
@@ -57,6 +61,12 @@ class SACConfig(BaseModel):
             )
         if self.log_std_min >= self.log_std_max:
             raise ValueError("log_std_min must be < log_std_max")
+        if self.compile and (self.optimizer, self.alpha_optimizer) != ("adabelief", "adam"):
+            raise ValueError(
+                "compile: the captured update has optimizer adabelief and alpha_optimizer adam"
+            )
+        if self.compile and self.agent == "wcsac":
+            raise ValueError("compile: WCSAC's update is not captured; run it with compile false")
         return self
 
 

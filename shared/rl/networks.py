@@ -82,17 +82,28 @@ class Actor(nn.Module):
         return self.mean(features), log_std
 
     def sample(
-        self, obs: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        obs: torch.Tensor,
+        generator: torch.Generator | None = None,
+        eps: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """a = tanh(u), u ~ N(mean, std²) (reparameterised); returns (a, log π(a|s)) with
-        log π summed over action dimensions."""
+        """a = tanh(u), u = mean + std·ε, ε ~ N(0, I) (reparameterised) drawn from `generator`
+        or given as `eps`; returns (a, log π(a|s)) with log π summed over action dimensions."""
         mean, log_std = self(obs)
-        eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-        u = mean + log_std.exp() * eps
-        return torch.tanh(u), tanh_gaussian_log_prob(u, mean, log_std)
+        if eps is None:
+            eps = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        return squash(mean, log_std, eps)
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self(obs)[0])
+
+
+def squash(
+    mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(a, log π(a|s)) for a = tanh(mean + std·ε): `Actor.sample` from given noise ε."""
+    u = mean + log_std.exp() * eps
+    return torch.tanh(u), tanh_gaussian_log_prob(u, mean, log_std)
 
 
 def tanh_gaussian_log_prob(

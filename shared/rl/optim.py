@@ -58,52 +58,113 @@ class AdaBelief(torch.optim.Optimizer):
             self._step_group(group)
         return loss
 
-    def _step_group(self, group: dict[str, Any]) -> None:
+    def prepare(self, group: dict[str, Any]) -> tuple[list, list, list, list, list[int]]:
+        """Count one more step for every parameter of `group` that has a gradient (creating its
+        state on the first); returns (params, grads, mus, nus, counts)."""
         params, grads, mus, nus, counts = [], [], [], [], []
         for p in group["params"]:
             if p.grad is None:
                 continue
             if p.grad.is_sparse:
                 raise RuntimeError("AdaBelief does not support sparse gradients")
-            state = self.state[p]
-            if not state:
-                # `step` is a Python int: exact bias corrections, no device sync, and
-                # load_state_dict leaves the "step" key untouched.
-                state["step"] = 0
-                state["mu"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                state["nu"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            state = self.init_state(p)
             state["step"] += 1
             params.append(p)
             grads.append(p.grad)
             mus.append(state["mu"])
             nus.append(state["nu"])
             counts.append(state["step"])
-        if not params:
-            return
-        lr, b1, b2 = group["lr"], group["b1"], group["b2"]
+        return params, grads, mus, nus, counts
 
-        if group["new_mu_in_belief"]:
-            torch._foreach_mul_(mus, b1)
-            torch._foreach_add_(mus, grads, alpha=1.0 - b1)
-            belief = torch._foreach_sub(grads, mus)  # g_t − mu_t
-        else:
-            belief = torch._foreach_sub(grads, mus)  # g_t − mu_{t-1} (optax 0.1.9)
-            torch._foreach_mul_(mus, b1)
-            torch._foreach_add_(mus, grads, alpha=1.0 - b1)
+    def init_state(self, p: torch.Tensor) -> dict[str, Any]:
+        state = self.state[p]
+        if not state:
+            # `step` is a Python int: exact bias corrections, no device sync, and
+            # load_state_dict leaves the "step" key untouched.
+            state["step"] = 0
+            state["mu"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            state["nu"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+        return state
 
-        torch._foreach_mul_(nus, b2)
-        torch._foreach_addcmul_(nus, belief, belief, value=1.0 - b2)
-        torch._foreach_add_(nus, group["eps_root"])
-        del belief
+    @staticmethod
+    def scalars(group: dict[str, Any], count: int) -> tuple[float, float]:
+        """(step size −lr/(1 − b1^t), bias correction 1 − b2^t) at step count t."""
+        return -group["lr"] / (1.0 - group["b1"] ** count), 1.0 - group["b2"] ** count
 
-        # Bias corrections per tensor (counts only differ for parameters added mid-run).
-        bc1 = [1.0 - b1**t for t in counts]
-        bc2 = [1.0 - b2**t for t in counts]
-        denom = torch._foreach_div(nus, bc2)  # nu_hat
-        torch._foreach_sqrt_(denom)
-        torch._foreach_add_(denom, group["eps"])
-        # p ← p − lr · (mu / bc1) / (sqrt(nu_hat) + eps)
-        torch._foreach_addcdiv_(params, mus, denom, [-lr / c for c in bc1])
+    def _step_group(self, group: dict[str, Any]) -> None:
+        params, grads, mus, nus, counts = self.prepare(group)
+        # Counts only differ for parameters added mid-run: one update per distinct count.
+        for count in sorted(set(counts)):
+            pick = [i for i, c in enumerate(counts) if c == count]
+            step_size, bc2 = self.scalars(group, count)
+            adabelief_(
+                [params[i] for i in pick],
+                [grads[i] for i in pick],
+                [mus[i] for i in pick],
+                [nus[i] for i in pick],
+                step_size,
+                bc2,
+                group,
+            )
+
+
+def adabelief_(params, grads, mus, nus, step_size, bc2, group: dict[str, Any]) -> None:
+    """AdaBelief's update of `params` in place (the formula in `AdaBelief`'s docstring).
+
+    `step_size` = −lr/(1 − b1^t) and `bc2` = 1 − b2^t are Python floats (eager) or 0-d tensors
+    (inside a captured update, where a float would be a constant of the graph)."""
+    b1, b2 = group["b1"], group["b2"]
+    if group["new_mu_in_belief"]:
+        torch._foreach_mul_(mus, b1)
+        torch._foreach_add_(mus, grads, alpha=1.0 - b1)
+        belief = torch._foreach_sub(grads, mus)  # g_t − mu_t
+    else:
+        belief = torch._foreach_sub(grads, mus)  # g_t − mu_{t-1} (optax 0.1.9)
+        torch._foreach_mul_(mus, b1)
+        torch._foreach_add_(mus, grads, alpha=1.0 - b1)
+    torch._foreach_mul_(nus, b2)
+    torch._foreach_addcmul_(nus, belief, belief, value=1.0 - b2)
+    torch._foreach_add_(nus, group["eps_root"])
+    del belief
+    denom = torch._foreach_div(nus, bc2)  # nu_hat
+    torch._foreach_sqrt_(denom)
+    torch._foreach_add_(denom, group["eps"])
+    # p ← p + (−lr / bc1) · mu / (sqrt(nu_hat) + eps): addcdiv's (value · t1) / t2, spelt out
+    step = torch._foreach_mul(mus, step_size)
+    torch._foreach_div_(step, denom)
+    torch._foreach_add_(params, step)
+
+
+def adam_(params, grads, exp_avgs, exp_avg_sqs, step_size, bc2_sqrt, group: dict[str, Any]) -> None:
+    """torch.optim.Adam's single-tensor update (no weight decay, amsgrad or maximize), for a
+    captured update: `step_size` = lr/(1 − b1^t), `bc2_sqrt` = √(1 − b2^t), both 0-d tensors."""
+    b1, b2 = group["betas"]
+    torch._foreach_lerp_(exp_avgs, grads, 1.0 - b1)
+    torch._foreach_mul_(exp_avg_sqs, b2)
+    torch._foreach_addcmul_(exp_avg_sqs, grads, grads, value=1.0 - b2)
+    denom = torch._foreach_sqrt(exp_avg_sqs)
+    torch._foreach_div_(denom, bc2_sqrt)
+    torch._foreach_add_(denom, group["eps"])
+    step = torch._foreach_mul(exp_avgs, step_size)
+    torch._foreach_div_(step, denom)
+    torch._foreach_sub_(params, step)
+
+
+def adam_prepare(optim: torch.optim.Adam, p: torch.Tensor) -> tuple[dict, float, float]:
+    """Count one more Adam step for `p` (creating its state as torch does on the first); returns
+    (state, lr/(1 − b1^t), √(1 − b2^t)) as torch.optim.Adam computes them."""
+    group = optim.param_groups[0]
+    if group["weight_decay"] or group["amsgrad"] or group["maximize"]:
+        raise ValueError("the captured Adam step has no weight decay, amsgrad or maximize")
+    state = optim.state[p]
+    if not state:
+        state["step"] = torch.tensor(0.0)
+        state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+        state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+    state["step"] += 1
+    t = state["step"].item()
+    b1, b2 = group["betas"]
+    return state, group["lr"] / (1 - b1**t), (1 - b2**t) ** 0.5
 
 
 def make_optimizer(name: str, params, lr: float) -> torch.optim.Optimizer:

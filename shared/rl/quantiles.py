@@ -27,6 +27,14 @@ def sample_taus(
     if not 0.0 < scale <= 1.0:
         raise ValueError(f"sample_taus: scale must lie in (0, 1], got {scale}")
     u = torch.rand((batch, n), generator=generator, device=device, dtype=dtype)  # (B, n)
+    return taus_from_uniform(u, scale)
+
+
+def taus_from_uniform(
+    u: torch.Tensor, scale: float = 1.0
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """`sample_taus` from its uniform draws u (B, n): what an update captured as one graph does
+    with draws made outside it."""
     weights = u + 0.1
     weights = weights / weights.sum(dim=-1, keepdim=True)  # (B, n), p
     taus = torch.cumsum(weights, dim=-1)  # (B, n)

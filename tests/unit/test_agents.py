@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from shared.rl.agents import make_agent
+from shared.rl.agents.step import ModuleNets
 from shared.rl.config import AGENTS, agent_config
 from shared.rl.replay import TorchBatch
 
@@ -44,10 +45,18 @@ class Fixed(torch.nn.Module):
 
 
 def deterministic_next_action(agent):
-    agent.actor.sample = lambda obs, gen=None: (
+    agent.actor.sample = lambda obs, generator=None, eps=None: (
         torch.zeros(obs.shape[0], ACT),
         torch.full((obs.shape[0],), -2.0),
     )
+
+
+def target(agent, b, subset=None, **kw):
+    """The agent's TD target on its own modules, with the draws of one update (subset fixed)."""
+    draws = agent.draw(b, **kw)
+    if subset is not None:
+        draws["subset"] = torch.tensor(subset)
+    return agent.td_target(ModuleNets(agent), b, draws, agent.alpha)
 
 
 @pytest.mark.parametrize("name", AGENTS)
@@ -75,10 +84,9 @@ def test_subset_is_drawn_without_replacement_and_covers_all_pairs():
 def test_sac_target_is_the_min_over_the_sampled_subset():
     agent = small("redq", n_critics=4, target_subset=2)
     agent.critic_target = Fixed(torch.tensor([5.0, 1.0, 3.0, 2.0]))
-    agent.sample_subset = lambda: torch.tensor([0, 2])
     deterministic_next_action(agent)
     b = batch(done=torch.tensor([0.0, 1.0] * (B // 2)))
-    y = agent.target_q(b.next_obs, b.reward, b.done)
+    y = target(agent, b, subset=[0, 2])["y"]
     alpha = agent.alpha.item()
     expected = b.reward + 0.99 * (1 - b.done) * (3.0 + 2.0 * alpha)  # min(5, 3) − α·(−2)
     torch.testing.assert_close(y, expected)
@@ -89,10 +97,10 @@ def test_dredq_target_is_the_elementwise_min_per_quantile():
     # member 0 is low on quantile 0, member 1 low on quantile 2: the min mixes members
     values = torch.tensor([[0.0, 5.0, 9.0], [4.0, 6.0, 1.0], [-9.0, -9.0, -9.0]])
     agent.critic_target = Fixed(values)
-    agent.sample_subset = lambda: torch.tensor([0, 1])
     deterministic_next_action(agent)
     b = batch()
-    y, weights = agent.target_quantiles(b.next_obs, b.reward, b.done)
+    t = target(agent, b, subset=[0, 1])
+    y, weights = t["y"], t["weights"]
     alpha = agent.alpha.item()
     expected = b.reward[:, None] + 0.99 * (torch.tensor([0.0, 5.0, 1.0]) + 2.0 * alpha)
     torch.testing.assert_close(y, expected)
@@ -108,7 +116,8 @@ def test_ebsac_targets_follow_eq_7():
     b = batch(done=done)
     b = b._replace(reward=torch.full((B,), 0.05)) if hasattr(b, "_replace") else b
     examples = torch.randn(5, OBS)
-    obs, actions, y = agent.critic_targets(b, examples)
+    t = target(agent, b, examples=examples)
+    obs, actions, y = t["obs"], t["action"], t["y"]
     assert obs.shape == (B + 5, OBS) and actions.shape == (B + 5, ACT)
     alpha = agent.alpha.item()
     torch.testing.assert_close(y[:4], torch.full((4,), -1.0))  # −1 on a violation, no bootstrap
@@ -160,6 +169,7 @@ def test_policy_state_moves_only_the_actor():
 CHILD = """
 import sys, torch, numpy as np
 from shared.rl.agents import make_agent
+from shared.rl.agents.step import ModuleNets
 from shared.rl.config import agent_config
 state = torch.load(sys.argv[1], weights_only=False)
 agent = make_agent(agent_config(state["name"], "small", device="cpu"), state["dims"][0],

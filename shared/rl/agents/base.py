@@ -21,6 +21,7 @@ from ..config import SACConfig
 from ..networks import Actor
 from ..optim import make_optimizer
 from ..replay import TorchBatch
+from .step import Update
 
 ACT_SEED_OFFSET = 7_919  # the acting generator's seed is the agent's seed + this
 
@@ -74,6 +75,7 @@ class Agent:
             "alpha": self.alpha_optim,
         }
         self.updates = 0  # gradient updates done: also the policy version
+        self._update = None  # step.Update, built on the first update (the critics exist then)
 
     def init_module(self, factory):
         """Build a module with weights drawn from the agent's own init generator."""
@@ -82,13 +84,15 @@ class Agent:
             return factory().to(self.device)
 
     def accelerate(self, *modules: torch.nn.Module) -> None:
-        """The speed settings, applied in place to critics: bf16 autocast inside their big layers
-        (distributional critics only) and/or torch.compile (`nn.Module.compile`)."""
+        """bf16 autocast inside the critics' big layers (distributional critics only), in place.
+        (`compile` captures the whole update instead: step.py.)"""
         for module in modules:
             if self.config.amp == "bf16" and hasattr(module, "amp_dtype"):
                 module.amp_dtype = torch.bfloat16
-            if self.config.compile:
-                module.compile()
+
+    def noise(self, batch: int) -> torch.Tensor:
+        """ε ~ N(0, I), (batch, |A|), for one `Actor.sample`: from the learner's generator."""
+        return torch.randn((batch, self.act_dim), generator=self.generator, device=self.device)
 
     def sample_subset(self) -> torch.Tensor:
         """M of the N critic indices, drawn without replacement, once per update (REDQ)."""
@@ -138,7 +142,11 @@ class Agent:
         torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), self.config.tau)
 
     def update(self, batch: TorchBatch, **kwargs: Any) -> dict[str, float]:
-        raise NotImplementedError
+        """One gradient update (step.py runs the agent's draw/td_target/critic_loss/actor_loss,
+        eagerly or captured); returns its stats as floats."""
+        if self._update is None:
+            self._update = Update(self)
+        return self._update(batch, **kwargs)
 
     def finish_update(
         self,

@@ -12,7 +12,7 @@ import torch
 from ..config import DREDQConfig
 from ..networks import EnsembleIQNCritic
 from ..optim import make_optimizer
-from ..quantiles import quantile_huber_loss, sample_taus
+from ..quantiles import quantile_huber_loss, sample_taus, taus_from_uniform
 from ..replay import TorchBatch
 from ..risk import risk_fractions
 from .base import Agent
@@ -35,51 +35,57 @@ class DREDQ(Agent):
     def taus(self, n: int, batch: int, scale: float = 1.0):
         return sample_taus(batch, n, self.generator, self.device, scale)
 
-    def target_quantiles(
-        self, next_obs: torch.Tensor, reward: torch.Tensor, done: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Eq. 3: y_j = r + γ(1 − d)·[min_{m∈M} Z̄_m(s′, a′; τ̂′_j) − α log π(a′|s′)] with the
-        min taken element-wise per quantile; returns (y (B, H′), the weights p′ (B, H′))."""
-        cfg = self.config
-        _, tau_hats_next, weights_next = self.taus(cfg.n_target_quantiles, next_obs.shape[0])
-        next_action, next_log_pi = self.actor.sample(next_obs, self.generator)
-        subset = self.sample_subset()  # M of N, without replacement
-        z_next = self.critic_target(next_obs, next_action, tau_hats_next)  # (N, B, H′)
-        z_next = z_next[subset].min(0).values - self.alpha * next_log_pi.unsqueeze(-1)
-        y = reward.unsqueeze(-1) + cfg.gamma * (1.0 - done).unsqueeze(-1) * z_next
-        return y, weights_next
+    def uniform(self, n: int, batch: int) -> torch.Tensor:
+        """The uniform draws (B, n) of one `sample_taus` (quantiles.taus_from_uniform)."""
+        return torch.rand((batch, n), generator=self.generator, device=self.device)
 
-    def update(self, batch: TorchBatch, **_) -> dict[str, float]:
+    def draw(self, batch: TorchBatch, **_) -> dict[str, torch.Tensor]:
+        """The update's random numbers, in the order it uses them: the target fractions τ′, a′,
+        the subset M, the critics' fractions τ, the actor's fractions, a ~ π(·|s)."""
+        cfg, b = self.config, batch.obs.shape[0]
+        u_next = self.uniform(cfg.n_target_quantiles, b)
+        eps_next, subset = self.noise(b), self.sample_subset()
+        u_critic = self.uniform(cfg.n_quantiles, b)
+        u_actor = self.uniform(cfg.n_actor_quantiles, b)
+        return {
+            "u_next": u_next,
+            "eps_next": eps_next,
+            "subset": subset,
+            "u_critic": u_critic,
+            "u_actor": u_actor,
+            "eps_pi": self.noise(b),
+        }
+
+    def td_target(self, nets, batch: TorchBatch, draws, alpha) -> dict[str, torch.Tensor]:
+        """Eq. 3: y_j = r + γ(1 − d)·[min_{m∈M} Z̄_m(s′, a′; τ̂′_j) − α log π(a′|s′)] with the
+        min taken element-wise per quantile; the target (B, H′) and its weights p′ (B, H′)."""
+        _, tau_hats_next, weights_next = taus_from_uniform(draws["u_next"])
+        next_action, next_log_pi = nets.sample(batch.next_obs, draws["eps_next"])
+        z_next = nets.critic_target(batch.next_obs, next_action, tau_hats_next)  # (N, B, H′)
+        z_next = z_next[draws["subset"]].min(0).values - alpha * next_log_pi.unsqueeze(-1)
+        not_done = (1.0 - batch.done).unsqueeze(-1)
+        y = batch.reward.unsqueeze(-1) + self.config.gamma * not_done * z_next
+        return {"y": y, "weights": weights_next}
+
+    def critic_loss(self, nets, batch: TorchBatch, draws, target):
+        """The quantile Huber loss (Eq. 4), κ = 0.01, the targets weighted by p′."""
+        _, tau_hats, _ = taus_from_uniform(draws["u_critic"])  # (B, H)
+        z = nets.critic(batch.obs, batch.action, tau_hats)  # (N, B, H)
+        loss = quantile_huber_loss(z, target["y"], tau_hats, target["weights"], self.config.kappa)
+        return loss, {"q_mean": z.detach().mean()}
+
+    def actor_loss(self, nets, batch: TorchBatch, draws, alpha):
+        """Eq. 5–6: α log π − Υ, Υ = Σ_k p_k Z′(s, a; τ′_k), Z′ the mean over the ensemble, τ′ the
+        risk measure's fractions (CVaR: K midpoints scaled into (0, η)); the critics' parameters
+        get no gradient. Returns (loss, (log π, stats))."""
         cfg = self.config
-        obs, action = batch.obs, batch.action
-        b = obs.shape[0]
-        # --- critics: quantile Huber loss (Eq. 4), κ = 0.01, targets weighted by p′
-        with torch.no_grad():
-            z_target, weights_next = self.target_quantiles(
-                batch.next_obs, batch.reward, batch.done
-            )  # (B, H′)
-        _, tau_hats, _ = self.taus(cfg.n_quantiles, b)  # (B, H)
-        z = self.critic(obs, action, tau_hats)  # (N, B, H)
-        critic_loss = quantile_huber_loss(z, z_target, tau_hats, weights_next, cfg.kappa)
-        self.critic_optim.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_optim.step()
-        # --- actor (Eq. 5–6): minimise α log π − Υ, Υ = Σ_k p_k Z′(s, a; τ′_k), Z′ the mean
-        # over the ensemble, τ′ the risk measure's fractions (CVaR: K midpoints scaled into (0, η))
-        _, tau_hats_actor, weights_actor = self.taus(cfg.n_actor_quantiles, b)
+        _, tau_hats_actor, weights_actor = taus_from_uniform(draws["u_actor"])
         taus_risk = risk_fractions(tau_hats_actor, cfg.risk_measure, cfg.risk_param)
-        a_pi, log_pi = self.actor.sample(obs, self.generator)
-        self.critic.requires_grad_(False)  # gradients flow to a, not into the critics
-        z_pi = self.critic(obs, a_pi, taus_risk)  # (N, B, K)
-        self.critic.requires_grad_(True)
+        a_pi, log_pi = nets.sample(batch.obs, draws["eps_pi"])
+        z_pi = nets.critic_frozen(batch.obs, a_pi, taus_risk)  # (N, B, K)
         z_pi = z_pi.mean(0) if cfg.actor_reduce == "mean" else z_pi.min(0).values  # (B, K)
         risk = (weights_actor * z_pi).sum(-1)  # Υ(s, a, η): (B,)
-        actor_loss = (self.alpha * log_pi - risk).mean()
-        self.step_actor(actor_loss)
-        alpha_loss = self.step_alpha(log_pi)
-        return self.finish_update(
-            critic_loss, actor_loss, alpha_loss, log_pi, q_mean=z.mean(), risk=risk.mean()
-        )
+        return (alpha * log_pi - risk).mean(), (log_pi, {"risk": risk.detach().mean()})
 
     @torch.no_grad()
     def q_value(self, obs: torch.Tensor, action: torch.Tensor, target: bool = True) -> torch.Tensor:

@@ -14,53 +14,50 @@ from .sac import SAC
 
 
 class EBSAC(SAC):
-    """SAC's networks and actor update; the critic target of Eq. 7 instead of the reward's."""
+    """SAC's networks and actor loss; the critic target of Eq. 7 instead of the reward's."""
 
     config: EBSACConfig
 
-    def critic_targets(
-        self, batch: TorchBatch, examples: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The combined batch of Eq. 7: (observations, actions, targets), replay rows first."""
-        cfg = self.config
-        # c: −1 on a violation (the only terminal in the reset agent's buffer), else 0 — the
-        # extrinsic reward is never used.
-        c = cfg.violation_value * batch.done
-        y_replay = self.target_q(batch.next_obs, c, batch.done)  # c + γ(1 − d)(min Q̄ − α log π)
-        example_actions, _ = self.actor.sample(examples, self.generator)  # a* ~ π(·|s*)
-        y_examples = torch.full((examples.shape[0],), cfg.success_target, device=self.device)
-        obs = torch.cat([batch.obs, examples])
-        actions = torch.cat([batch.action, example_actions])
-        return obs, actions, torch.cat([y_replay, y_examples])
-
-    def update(
+    def draw(
         self, batch: TorchBatch, examples: torch.Tensor | None = None, **_
-    ) -> dict[str, float]:
+    ) -> dict[str, torch.Tensor]:
+        """a′ ~ π(·|s′), the subset M, a* ~ π(·|s*), a ~ π(·|s); and the examples s*."""
         if examples is None:
             raise ValueError(
                 "EBSAC.update needs examples=: a batch of success-example "
                 "observations (the trainer samples them from S*)"
             )
         b = batch.obs.shape[0]
-        # --- critics on replay ∪ examples (Eq. 7; Huber by default, as the public code)
-        with torch.no_grad():
-            obs, actions, y = self.critic_targets(batch, examples)
-        q = self.critic(obs, actions)  # (N, B + B_ex)
-        critic_loss = self.td_loss(q, y)
-        self.critic_optim.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_optim.step()
-        # --- actor and α exactly as SAC, on the replay observations
-        actor_loss, alpha_loss, log_pi = self.update_actor(batch.obs)
-        q = q.detach()
-        return self.finish_update(
-            critic_loss,
-            actor_loss,
-            alpha_loss,
-            log_pi,
-            q_mean=q[:, :b].mean(),
-            q_example_mean=q[:, b:].mean(),
+        eps_next, subset = self.noise(b), self.sample_subset()
+        eps_examples = self.noise(examples.shape[0])
+        return {
+            "eps_next": eps_next,
+            "subset": subset,
+            "examples": examples,
+            "eps_examples": eps_examples,
+            "eps_pi": self.noise(b),
+        }
+
+    def td_target(self, nets, batch: TorchBatch, draws, alpha) -> dict[str, torch.Tensor]:
+        """The combined batch of Eq. 7: observations, actions, targets; replay rows first."""
+        cfg = self.config
+        examples = draws["examples"]
+        # c: −1 on a violation (the only terminal in the reset agent's buffer), else 0 — the
+        # extrinsic reward is never used.
+        c = cfg.violation_value * batch.done
+        y_replay = self.target_q(  # c + γ(1 − d)(min Q̄ − α log π)
+            nets, batch.next_obs, c, batch.done, draws["eps_next"], draws["subset"], alpha
         )
+        example_actions, _ = nets.sample(examples, draws["eps_examples"])  # a* ~ π(·|s*)
+        y_examples = torch.full((examples.shape[0],), cfg.success_target, device=examples.device)
+        return {
+            "obs": torch.cat([batch.obs, examples]),
+            "action": torch.cat([batch.action, example_actions]),
+            "y": torch.cat([y_replay, y_examples]),
+        }
+
+    def q_stats(self, q: torch.Tensor, b: int) -> dict[str, torch.Tensor]:
+        return {"q_mean": q[:, :b].mean(), "q_example_mean": q[:, b:].mean()}
 
     @torch.no_grad()
     def reset_score(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

@@ -1,6 +1,7 @@
 """SAC with an ensemble of N critics and a random-subset target: SAC (N = M = 2), REDQ
 (Chen et al. 2021: N = 10, M = 2, UTD 10, actor on the mean of all N) and LNT's reset agent
-(SAC on the reset reward) are all this file, configured (SPEC §2)."""
+(SAC on the reset reward) are all this file, configured (SPEC §2). The update's order (critics,
+actor, α, targets) is step.py's; this file gives its targets and losses."""
 
 from __future__ import annotations
 
@@ -31,6 +32,12 @@ class SAC(Agent):
         self.nets.update(critic=self.critic, critic_target=self.critic_target)
         self.optims["critic"] = self.critic_optim
 
+    def draw(self, batch: TorchBatch, **_) -> dict[str, torch.Tensor]:
+        """The update's random numbers, in the order it uses them: a′ ~ π(·|s′), the subset M,
+        a ~ π(·|s)."""
+        b = batch.obs.shape[0]
+        return {"eps_next": self.noise(b), "subset": self.sample_subset(), "eps_pi": self.noise(b)}
+
     def td_loss(self, q: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Mean over members and batch; Huber(δ) by default, as the public code."""
         y = y.expand_as(q)
@@ -38,40 +45,31 @@ class SAC(Agent):
             return F.huber_loss(q, y, delta=self.config.huber_delta)
         return F.mse_loss(q, y)
 
-    def target_q(
-        self, next_obs: torch.Tensor, reward: torch.Tensor, done: torch.Tensor
-    ) -> torch.Tensor:
+    def target_q(self, nets, next_obs, reward, done, eps, subset, alpha) -> torch.Tensor:
         """y = r + γ(1 − d)·(min_{m∈M} Q̄_m(s′, a′) − α log π(a′|s′)), a′ ~ π(·|s′)."""
-        cfg = self.config
-        next_action, next_log_pi = self.actor.sample(next_obs, self.generator)
-        subset = self.sample_subset()  # M of N, without replacement
-        q_next = self.critic_target(next_obs, next_action)[subset].min(0).values  # (B,)
-        return reward + cfg.gamma * (1.0 - done) * (q_next - self.alpha * next_log_pi)
+        next_action, next_log_pi = nets.sample(next_obs, eps)
+        q_next = nets.critic_target(next_obs, next_action)[subset].min(0).values  # (B,)
+        return reward + self.config.gamma * (1.0 - done) * (q_next - alpha * next_log_pi)
 
-    def update(self, batch: TorchBatch, **_) -> dict[str, float]:
-        obs, action = batch.obs, batch.action
-        # --- critics
-        with torch.no_grad():
-            y = self.target_q(batch.next_obs, batch.reward, batch.done)  # (B,)
-        q = self.critic(obs, action)  # (N, B)
-        critic_loss = self.td_loss(q, y)
-        self.critic_optim.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_optim.step()
-        actor_loss, alpha_loss, log_pi = self.update_actor(obs)
-        return self.finish_update(critic_loss, actor_loss, alpha_loss, log_pi, q_mean=q.mean())
+    def td_target(self, nets, batch: TorchBatch, draws, alpha) -> dict[str, torch.Tensor]:
+        eps, subset = draws["eps_next"], draws["subset"]
+        y = self.target_q(nets, batch.next_obs, batch.reward, batch.done, eps, subset, alpha)
+        return {"obs": batch.obs, "action": batch.action, "y": y}
 
-    def update_actor(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Minimise α log π(a|s) − Q(s, a), a ~ π(·|s), Q the mean (REDQ) or min of the critics;
-        then α. Returns (actor loss, α loss, log π)."""
-        a_pi, log_pi = self.actor.sample(obs, self.generator)
-        self.critic.requires_grad_(False)  # gradients flow to a, not into the critics
-        q_pi = self.critic(obs, a_pi)
-        self.critic.requires_grad_(True)
+    def critic_loss(self, nets, batch: TorchBatch, draws, target):
+        q = nets.critic(target["obs"], target["action"])  # (N, B)
+        return self.td_loss(q, target["y"]), self.q_stats(q.detach(), batch.obs.shape[0])
+
+    def q_stats(self, q: torch.Tensor, b: int) -> dict[str, torch.Tensor]:
+        return {"q_mean": q.mean()}
+
+    def actor_loss(self, nets, batch: TorchBatch, draws, alpha):
+        """α log π(a|s) − Q(s, a), a ~ π(·|s), Q the mean (REDQ) or min of the critics, whose
+        parameters get no gradient. Returns (loss, (log π, stats))."""
+        a_pi, log_pi = nets.sample(batch.obs, draws["eps_pi"])
+        q_pi = nets.critic_frozen(batch.obs, a_pi)
         q_pi = q_pi.mean(0) if self.config.actor_reduce == "mean" else q_pi.min(0).values
-        actor_loss = (self.alpha * log_pi - q_pi).mean()
-        self.step_actor(actor_loss)
-        return actor_loss.detach(), self.step_alpha(log_pi), log_pi.detach()
+        return (alpha * log_pi - q_pi).mean(), (log_pi, {})
 
     @torch.no_grad()
     def q_value(self, obs: torch.Tensor, action: torch.Tensor, target: bool = True) -> torch.Tensor:

@@ -1,0 +1,224 @@
+"""One gradient update of an actor-critic agent (Algorithm 1 of the paper): critics, then actor,
+then α, then the targets follow — run eagerly, or captured once as one graph.
+
+An agent supplies four pure pieces (SAC, EBSAC and DREDQ each write theirs):
+
+    draws = agent.draw(batch, **kw)                          # every random number of the update
+    target = agent.td_target(nets, batch, draws, alpha)      # no gradient
+    loss, stats = agent.critic_loss(nets, batch, draws, target)
+    loss, (log_pi, stats) = agent.actor_loss(nets, batch, draws, alpha)
+
+`nets` calls the agent's networks: the modules themselves (eager, `ModuleNets`), or the same
+modules on given parameter tensors (`ParamNets`, inside the captured graph). The draws are made
+on the host, in the order the eager code always drew them, so one seed gives one run either way.
+
+Eager (`compile: false`) is autograd's `backward()` and the optimisers' own `step()`: exactly
+the updates checked against the public JAX code. Captured (`compile: true`) is the same update as
+one `torch.compile(fullgraph=True)` graph — gradients by `torch.func.grad_and_value`, the
+optimisers' formulas on their own state tensors (optim.adabelief_, optim.adam_), the Polyak step —
+so that Inductor fuses the element-wise work of all parameters into a few kernels and no Python
+runs per operation. It equals eager to float rounding (tests/unit/test_update_step.py); the
+first update pays the compilation (tens of seconds on a CPU).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch.func import functional_call, grad_and_value
+
+from ..networks import squash
+from ..optim import AdaBelief, adabelief_, adam_, adam_prepare
+
+
+class ModuleNets:
+    """The agent's networks as they are (eager)."""
+
+    def __init__(self, agent):
+        self.agent = agent
+
+    def sample(self, obs: torch.Tensor, eps: torch.Tensor):
+        return self.agent.actor.sample(obs, eps=eps)
+
+    def critic(self, *args):
+        return self.agent.critic(*args)
+
+    def critic_target(self, *args):
+        return self.agent.critic_target(*args)
+
+    def critic_frozen(self, *args):
+        """The critics with no gradient into their parameters (the actor's loss)."""
+        critic = self.agent.critic
+        critic.requires_grad_(False)
+        try:
+            return critic(*args)
+        finally:
+            critic.requires_grad_(True)
+
+
+class ParamNets:
+    """The agent's modules on given parameters: {"actor", "critic", "critic_target"} → tensors."""
+
+    def __init__(self, agent, params: dict[str, dict[str, torch.Tensor]]):
+        self.agent, self.params = agent, params
+
+    def sample(self, obs: torch.Tensor, eps: torch.Tensor):
+        mean, log_std = functional_call(self.agent.actor, self.params["actor"], (obs,))
+        return squash(mean, log_std, eps)
+
+    def critic(self, *args):
+        return functional_call(self.agent.critic, self.params["critic"], args)
+
+    def critic_target(self, *args):
+        return functional_call(self.agent.critic_target, self.params["critic_target"], args)
+
+    def critic_frozen(self, *args):
+        return self.critic(*args)  # the parameters given are plain tensors: no gradient
+
+
+class Update:
+    """Runs `agent`'s update, eagerly or through the captured graph (`agent.config.compile`)."""
+
+    def __init__(self, agent):
+        self.agent = agent
+        self.captured = None
+        self.signature: tuple | None = None  # the batch and draws of the first captured call
+        if agent.config.compile:  # (the config allows it only with AdaBelief and Adam for α)
+            self.captured = torch.compile(self.graph, fullgraph=True, dynamic=False)
+            # Plain-tensor aliases of the parameters (same storage, updated in place).
+            self.aliases = {
+                name: {k: v.detach() for k, v in agent.nets[name].named_parameters()}
+                for name in ("actor", "critic", "critic_target")
+            }
+
+    def __call__(self, batch, **kwargs: Any) -> dict[str, float]:
+        agent = self.agent
+        draws = agent.draw(batch, **kwargs)
+        if self.captured is None:
+            stats = self.eager(batch, draws)
+        else:
+            stats = self.run_captured(batch, draws)
+        agent.updates += 1
+        return agent.stats(**stats)
+
+    def eager(self, batch, draws) -> dict[str, torch.Tensor]:
+        agent, nets = self.agent, ModuleNets(self.agent)
+        alpha = agent.alpha
+        with torch.no_grad():
+            target = agent.td_target(nets, batch, draws, alpha)
+        critic_loss, critic_stats = agent.critic_loss(nets, batch, draws, target)
+        agent.critic_optim.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        agent.critic_optim.step()
+        actor_loss, (log_pi, actor_stats) = agent.actor_loss(nets, batch, draws, alpha)
+        agent.step_actor(actor_loss)
+        alpha_loss = agent.step_alpha(log_pi)
+        agent.soft_update(agent.critic, agent.critic_target)
+        return self.summary(critic_loss, actor_loss, alpha_loss, log_pi, critic_stats, actor_stats)
+
+    def summary(self, critic_loss, actor_loss, alpha_loss, log_pi, critic_stats, actor_stats):
+        return dict(
+            critic_loss=critic_loss.detach(),
+            actor_loss=actor_loss.detach(),
+            alpha_loss=alpha_loss,
+            alpha=self.agent.log_alpha.detach().exp(),
+            entropy=-log_pi.detach().mean(),
+            **critic_stats,
+            **actor_stats,
+        )
+
+    # --- captured --------------------------------------------------------------------------------
+    def run_captured(self, batch, draws) -> dict[str, torch.Tensor]:
+        """The graph on this update's tensors. Dynamo's guards re-check all ~60 inputs on every
+        call (~0.3 ms, ~10 % of a `small` SAC update on a CPU); only the batch and the draws can
+        change between updates, so while their shapes, dtypes and devices are those of the first
+        call, the one compiled graph runs without its guards; anything else goes through them
+        (and compiles anew if it must)."""
+        tensors = [*batch, *draws.values()]
+        signature = tuple((t.shape, t.dtype, t.device) for t in tensors)
+        state = self.state()
+        if signature != self.signature:  # the first call compiles; a new shape is checked
+            if self.signature is None:
+                self.signature = signature
+            return self.captured(self.aliases, state, batch, draws)
+        with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
+            return self.captured(self.aliases, state, batch, draws)
+
+    def state(self) -> dict[str, Any]:
+        """The optimisers' state tensors and this step's scalars, counted on the host as the
+        optimisers count (read anew each update: load_state_dict replaces the tensors)."""
+        agent = self.agent
+        out: dict[str, Any] = {}
+        scalars = []
+        for name in ("critic", "actor"):
+            optim = agent.optims[name]
+            group = optim.param_groups[0]
+            states = [optim.init_state(p) for p in group["params"]]
+            counts = {s["step"] for s in states}
+            if len(counts) != 1:
+                raise ValueError(f"compile: the {name} parameters are at different step counts")
+            count = counts.pop() + 1
+            for s in states:
+                s["step"] = count
+            out[name] = ([s["mu"] for s in states], [s["nu"] for s in states])
+            scalars += AdaBelief.scalars(group, count)
+        if agent.config.autotune_alpha:
+            adam, step_size, bc2_sqrt = adam_prepare(agent.alpha_optim, agent.log_alpha)
+            out["alpha"] = ([adam["exp_avg"]], [adam["exp_avg_sq"]])
+            scalars += [step_size, bc2_sqrt]
+        out["scalars"] = torch.tensor(scalars, dtype=torch.float32).to(agent.device)
+        return out
+
+    def graph(self, params, state, batch, draws) -> dict[str, torch.Tensor]:
+        """The whole update as one function of tensors (what torch.compile captures)."""
+        agent = self.agent
+        log_alpha = agent.log_alpha.detach()
+        alpha = log_alpha.exp()
+        s = state["scalars"]
+        with torch.no_grad():
+            target = agent.td_target(ParamNets(agent, params), batch, draws, alpha)
+
+        def critic_loss(critic):
+            nets = ParamNets(agent, {**params, "critic": critic})
+            return agent.critic_loss(nets, batch, draws, target)
+
+        grads, (loss_c, critic_stats) = grad_and_value(critic_loss, has_aux=True)(params["critic"])
+        self.apply("critic", params["critic"], grads, state["critic"], s[0], s[1])
+
+        def actor_loss(actor):
+            nets = ParamNets(agent, {**params, "actor": actor})
+            return agent.actor_loss(nets, batch, draws, alpha)
+
+        grads, (loss_a, (log_pi, actor_stats)) = grad_and_value(actor_loss, has_aux=True)(
+            params["actor"]
+        )
+        self.apply("actor", params["actor"], grads, state["actor"], s[2], s[3])
+        log_pi = log_pi.detach()
+        if agent.config.autotune_alpha:  # α ← α − λ_α ∇ α·(H(π) − H̄)
+            entropy = -log_pi.mean()
+
+            def alpha_loss_of(x):
+                return x.exp() * (entropy - agent.target_entropy)
+
+            grad, alpha_loss = grad_and_value(alpha_loss_of)(log_alpha)
+            with torch.no_grad():
+                group = agent.alpha_optim.param_groups[0]
+                adam_([log_alpha], [grad], *state["alpha"], s[4], s[5], group)
+        else:
+            alpha_loss = torch.zeros((), device=log_alpha.device)
+        with torch.no_grad():  # θ̄ ← τ θ + (1 − τ) θ̄
+            torch._foreach_lerp_(
+                list(params["critic_target"].values()),
+                list(params["critic"].values()),
+                agent.config.tau,
+            )
+        return self.summary(loss_c, loss_a, alpha_loss, log_pi, critic_stats, actor_stats)
+
+    def apply(self, name, params, grads, state, step_size, bc2) -> None:
+        group = self.agent.optims[name].param_groups[0]
+        keys = list(params)
+        with torch.no_grad():
+            adabelief_(
+                [params[k] for k in keys], [grads[k] for k in keys], *state, step_size, bc2, group
+            )

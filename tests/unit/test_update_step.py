@@ -1,0 +1,118 @@
+"""The update of step.py: eager is the update checked against the public JAX code (a fixture of
+its numbers, taken before the update was split into draw/target/losses), and the captured graph
+(`compile: true`) equals eager to float rounding, also after a checkpoint is loaded into it."""
+
+from __future__ import annotations
+
+import copy
+import gzip
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from shared.rl.agents import make_agent
+from shared.rl.config import agent_config
+from shared.rl.replay import TorchBatch
+
+FIXTURE = Path(__file__).parents[1] / "data" / "agent_updates.json.gz"
+OBS, ACT, B = 6, 2, 16
+AGENTS = ("sac", "redq", "lnt", "ebsac", "dsac", "dredq", "wcsac")
+
+
+def batch(seed: int, b: int = B) -> TorchBatch:
+    g = torch.Generator().manual_seed(seed)
+    return TorchBatch(
+        torch.randn(b, OBS, generator=g),
+        torch.rand(b, ACT, generator=g) * 2 - 1,
+        torch.rand(b, generator=g),
+        torch.randn(b, OBS, generator=g),
+        (torch.rand(b, generator=g) < 0.2).float(),
+        (torch.rand(b, generator=g) < 0.3).float(),
+    )
+
+
+def examples(i: int, b: int = B) -> dict:
+    return {"examples": torch.randn(b, OBS, generator=torch.Generator().manual_seed(100 + i))}
+
+
+def agent(name: str, **kw):
+    return make_agent(agent_config(name, "small", device="cpu", **kw), OBS, ACT, seed=3)
+
+
+def run(a, name: str, first: int, n: int) -> list[dict]:
+    kw = examples if name == "ebsac" else (lambda i: {})
+    return [a.update(batch(i), **kw(i)) for i in range(first, first + n)]
+
+
+def sums(a) -> dict[str, list[float]]:
+    """Per tensor of every network: (sum, sum of |·|); and log α."""
+    out = {}
+    for net, module in a.nets.items():
+        for k, t in module.state_dict().items():
+            out[f"{net}.{k}"] = [float(t.double().sum()), float(t.double().abs().sum())]
+    out["log_alpha"] = [float(a.log_alpha.detach())]
+    return out
+
+
+def close(got: dict, want: dict, rtol: float) -> None:
+    assert list(got) == list(want)
+    for k in want:
+        torch.testing.assert_close(
+            torch.tensor(got[k], dtype=torch.float64),
+            torch.tensor(want[k], dtype=torch.float64),
+            rtol=rtol,
+            atol=1e-6,
+            msg=lambda m, k=k: f"{k}: {m}",
+        )
+
+
+@pytest.mark.parametrize("name", AGENTS)
+def test_eager_update_is_the_checked_one(name):
+    """Three updates give what they gave before step.py (float rounding of another CPU aside)."""
+    want = json.loads(gzip.decompress(FIXTURE.read_bytes()))[name]
+    a = agent(name)
+    stats = run(a, name, 0, 3)
+    for got, expected in zip(stats, want["stats"], strict=True):
+        close(got, expected, rtol=1e-4)
+    close(sums(a), want["sums"], rtol=1e-4)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("name", ["sac", "ebsac", "dredq"])
+def test_captured_update_equals_eager(name):
+    eager, captured = agent(name), agent(name, compile=True)
+    for got, want in zip(run(captured, name, 0, 3), run(eager, name, 0, 3), strict=True):
+        close(got, want, rtol=1e-4)
+    close(sums(captured), sums(eager), rtol=1e-4)
+    assert captured.generator.get_state().equal(eager.generator.get_state())
+    # a checkpoint loaded into the captured agent: its optimisers' state tensors are new objects
+    saved = copy.deepcopy(captured.state_dict())  # (state_dict shares the live tensors)
+    after = run(captured, name, 3, 2)
+    captured.load_state_dict(saved)
+    assert run(captured, name, 3, 2) == after
+    close(sums(captured), sums(run_and_return(eager, name)), rtol=1e-4)
+
+
+def run_and_return(a, name: str):
+    run(a, name, 3, 2)
+    return a
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_captured_update_on_a_batch_of_another_size_is_recompiled_not_reused():
+    eager, captured = agent("sac"), agent("sac", compile=True)
+    for b in (B, 9, B):
+        got = captured.update(batch(b, b))
+        want = eager.update(batch(b, b))
+        close(got, want, rtol=1e-4)
+
+
+def test_configurations_the_captured_update_does_not_cover_are_refused():
+    with pytest.raises(ValueError, match="compile"):
+        agent_config("wcsac", "small", compile=True)
+    with pytest.raises(ValueError, match="adabelief"):
+        agent_config("sac", "small", compile=True, optimizer="adam")
