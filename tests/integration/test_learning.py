@@ -1,4 +1,5 @@
-"""Learning checks: SAC and DREDQ (profile small, UTD 1) swing up gymnasium's Pendulum-v1.
+"""Learning checks: SAC and DREDQ (profile small, UTD 1, the captured update) swing up gymnasium's
+Pendulum-v1, and SAC drives into the charging bay.
 
 Slow (minutes on 2 CPU cores). The bar is the max over the eval lines (every 500 steps, 5
 deterministic episodes each) within 15 000 steps: the best policy seen, not the last, so one
@@ -38,7 +39,7 @@ def test_reaches_pendulum_bar(agent, tmp_path):
         stop_at_return=BAR,
     )
     started = time.perf_counter()
-    train(run, agent_config(agent, "small", utd=1), tmp_path)
+    train(run, agent_config(agent, "small", utd=1, compile=True), tmp_path)
     wall_s = time.perf_counter() - started
     lines = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     curve = [(e["step"], round(e["return_mean"], 1)) for e in lines if e["kind"] == "eval"]
@@ -49,3 +50,37 @@ def test_reaches_pendulum_bar(agent, tmp_path):
     reached_at = next((step for step, r in curve if r >= BAR), None)
     assert curve[-1][0] == (reached_at or STEPS)  # it stopped at the bar, or ran all its steps
     assert best >= BAR, f"{agent}: best eval {best} < {BAR}; curve {curve}; wall {wall_s:.0f} s"
+
+
+# The uniform random policy on the bay (300 episodes of 300 steps, seeds 0-299): return mean 1.25,
+# 99th percentile 4.76, max 5.9 of single episodes; a mean of 10 deterministic evaluation
+# episodes ≥ 5 is a policy that drives into the bay (SAC small, seed 0: 5.0 at 40 k steps, 7.0
+# at 45 k, 8.5 at 80 k; Δx 0.4-1 m from the bay's centre against ~14 m at the start).
+BAY_STEPS, BAY_BAR = 90_000, 5.0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1500)
+def test_sac_drives_into_the_charging_bay(tmp_path):
+    run = TrainConfig(
+        env_id="srrl/ChargingBay-v0",
+        steps=BAY_STEPS,
+        seed=SEED,
+        eval_every=5_000,
+        eval_episodes=10,
+        checkpoint_every=BAY_STEPS,
+        log_every=10_000,
+        stop_at_return=BAY_BAR,
+    )
+    started = time.perf_counter()
+    train(run, agent_config("sac", "small", compile=True), tmp_path)
+    wall_s = time.perf_counter() - started
+    lines = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    curve = [
+        (e["step"], round(e["return_mean"], 1), round(e["delta_x"], 1))
+        for e in lines
+        if e["kind"] == "eval"
+    ]
+    log.warning("sac on the bay: eval (step, return, Δx) %s, wall %.0f s", curve, wall_s)
+    best = max(r for _, r, _ in curve)
+    assert best >= BAY_BAR, f"best eval {best} < {BAY_BAR}; curve {curve}; wall {wall_s:.0f} s"

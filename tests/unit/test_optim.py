@@ -145,6 +145,7 @@ def test_state_dict_round_trip_continues_identically():
     assert torch.equal(opt.state[x]["nu"], opt2.state[y]["nu"])
 
 
+@pytest.mark.cuda
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 def test_cuda_matches_cpu():
     x0 = np.linspace(-1.0, 1.0, 6).reshape(2, 3)

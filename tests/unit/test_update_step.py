@@ -38,12 +38,21 @@ def examples(i: int, b: int = B) -> dict:
 
 
 def agent(name: str, **kw):
-    return make_agent(agent_config(name, "small", device="cpu", **kw), OBS, ACT, seed=3)
+    kw = {"device": "cpu", **kw}
+    return make_agent(agent_config(name, "small", **kw), OBS, ACT, seed=3)
 
 
-def run(a, name: str, first: int, n: int) -> list[dict]:
-    kw = examples if name == "ebsac" else (lambda i: {})
-    return [a.update(batch(i), **kw(i)) for i in range(first, first + n)]
+def run(a, name: str, first: int, n: int, device: str = "cpu") -> list[dict]:
+    """Updates on batches first … first + n − 1 (on `device`), EBSAC with its examples."""
+    out = []
+    for i in range(first, first + n):
+        kw = {"examples": examples(i)["examples"].to(device)} if name == "ebsac" else {}
+        out.append(a.update(to(batch(i), device), **kw))
+    return out
+
+
+def to(b: TorchBatch, device: str) -> TorchBatch:
+    return TorchBatch(*(t.to(device) for t in b))
 
 
 def sums(a) -> dict[str, list[float]]:
@@ -79,36 +88,31 @@ def test_eager_update_is_the_checked_one(name):
     close(sums(a), want["sums"], rtol=1e-4)
 
 
+CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+DEVICES = ["cpu", pytest.param("cuda", marks=[CUDA, pytest.mark.cuda])]
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(600)
+@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("name", ["sac", "ebsac", "dredq"])
-def test_captured_update_equals_eager(name):
-    eager, captured = agent(name), agent(name, compile=True)
-    for got, want in zip(run(captured, name, 0, 3), run(eager, name, 0, 3), strict=True):
+def test_captured_update_equals_eager(name, device):
+    eager, captured = agent(name, device=device), agent(name, device=device, compile=True)
+    runs = zip(run(captured, name, 0, 3, device), run(eager, name, 0, 3, device), strict=True)
+    for got, want in runs:
         close(got, want, rtol=1e-4)
     close(sums(captured), sums(eager), rtol=1e-4)
     assert captured.generator.get_state().equal(eager.generator.get_state())
     # a checkpoint loaded into the captured agent: its optimisers' state tensors are new objects
     saved = copy.deepcopy(captured.state_dict())  # (state_dict shares the live tensors)
-    after = run(captured, name, 3, 2)
+    after = run(captured, name, 3, 2, device)
     captured.load_state_dict(saved)
-    assert run(captured, name, 3, 2) == after
-    close(sums(captured), sums(run_and_return(eager, name)), rtol=1e-4)
-
-
-def run_and_return(a, name: str):
-    run(a, name, 3, 2)
-    return a
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(600)
-def test_captured_update_on_a_batch_of_another_size_is_recompiled_not_reused():
-    eager, captured = agent("sac"), agent("sac", compile=True)
-    for b in (B, 9, B):
-        got = captured.update(batch(b, b))
-        want = eager.update(batch(b, b))
-        close(got, want, rtol=1e-4)
+    assert run(captured, name, 3, 2, device) == after
+    run(eager, name, 3, 2, device)
+    close(sums(captured), sums(eager), rtol=1e-4)
+    if name == "sac":  # a batch of another size is compiled anew, not run on the old graph
+        for b in (to(batch(7, b=9), device), to(batch(8), device)):
+            close(captured.update(b), eager.update(b), rtol=1e-4)
 
 
 def test_configurations_the_captured_update_does_not_cover_are_refused():

@@ -1,0 +1,26 @@
+description: >-
+  Tables 2-3 at a length where the forward agents park, on a CPU: the five pairings at the `small`
+  profile's sizes with SPEC §3's phases (300 forward and 300 reset steps, aborts after 5 000 reset
+  steps), 3 seeds (IQM of 3 is their mean) × 150 000 steps, every learner's update captured as one
+  graph (compile: true). 150 k steps is 1/10 of the paper's 1.5·10^6: the forward agents park
+  (Table 1's CPU curves), so the hard resets counted are those of agents that reach the bay.
+  About 3.5 h on 2 cores (2 runs at once).
+paper: tables23
+seeds: [0, 1, 2]
+steps: 150000
+runs:
+  sac-external:
+    framework: external
+    forward: sac
+    profile: small
+    set: &cadence
+      forward.compile: true
+      reset.compile: true
+      eval_every: 10000
+      checkpoint_every: 10000
+  lnt-sparse:
+    {framework: srrl, forward: sac, reset: lnt, profile: small, set: {<<: *cadence, reset_reward: sparse}}
+  lnt-dense:
+    {framework: srrl, forward: sac, reset: lnt, profile: small, set: {<<: *cadence, reset_reward: dense}}
+  sac-ebsac: {framework: srrl, forward: sac, reset: ebsac, profile: small, set: *cadence}
+  dredq-ebsac: {framework: srrl, forward: dredq, reset: ebsac, profile: small, set: *cadence}
