@@ -104,9 +104,8 @@ def bench_agent(
 VARIANTS = {
     "fp32-default-malloc": {"allocator": "default"},
     "fp32": {},
-    "compile": {"compile": True},
+    "compile": {"compile": True},  # the whole update captured (not for WCSAC: eager only)
     "bf16": {"amp": "bf16"},
-    "compile+bf16": {"compile": True, "amp": "bf16"},
 }
 
 
@@ -153,6 +152,9 @@ def main() -> None:
     )
     for agent in args.agents:
         for v in variants:
+            if agent == "wcsac" and VARIANTS[v].get("compile"):
+                print(f"{agent:7} {v:19} skipped: WCSAC's update is not captured")
+                continue
             try:
                 rate, flops = bench_agent(agent, device, VARIANTS[v], args.seconds, args.profile)
             except Exception as err:  # report the failed try, keep measuring the others

@@ -65,6 +65,8 @@ class SACConfig(BaseModel):
             raise ValueError(
                 "compile: the captured update has optimizer adabelief and alpha_optimizer adam"
             )
+        if self.compile and self.amp != "off":
+            raise ValueError("compile: the captured update is fp32 (amp off)")
         if self.compile and self.agent == "wcsac":
             raise ValueError("compile: WCSAC's update is not captured; run it with compile false")
         return self

@@ -129,8 +129,11 @@ def adabelief_(params, grads, mus, nus, step_size, bc2, group: dict[str, Any]) -
     denom = torch._foreach_div(nus, bc2)  # nu_hat
     torch._foreach_sqrt_(denom)
     torch._foreach_add_(denom, group["eps"])
-    # p ← p + (−lr / bc1) · mu / (sqrt(nu_hat) + eps): addcdiv's (value · t1) / t2, spelt out
-    step = torch._foreach_mul(mus, step_size)
+    # p ← p + (−lr / bc1) · mu / (sqrt(nu_hat) + eps)
+    if not isinstance(step_size, torch.Tensor):  # eager: the one fused op of the checked update
+        torch._foreach_addcdiv_(params, mus, denom, step_size)
+        return
+    step = torch._foreach_mul(mus, step_size)  # captured: (value · t1) / t2, as addcdiv on a CPU
     torch._foreach_div_(step, denom)
     torch._foreach_add_(params, step)
 

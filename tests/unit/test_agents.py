@@ -169,7 +169,6 @@ def test_policy_state_moves_only_the_actor():
 CHILD = """
 import sys, torch, numpy as np
 from shared.rl.agents import make_agent
-from shared.rl.agents.step import ModuleNets
 from shared.rl.config import agent_config
 state = torch.load(sys.argv[1], weights_only=False)
 agent = make_agent(agent_config(state["name"], "small", device="cpu"), state["dims"][0],

@@ -5,7 +5,6 @@ its numbers, taken before the update was split into draw/target/losses), and the
 from __future__ import annotations
 
 import copy
-import gzip
 import json
 from pathlib import Path
 
@@ -16,7 +15,9 @@ from shared.rl.agents import make_agent
 from shared.rl.config import agent_config
 from shared.rl.replay import TorchBatch
 
-FIXTURE = Path(__file__).parents[1] / "data" / "agent_updates.json.gz"
+# What the update gave at commit 53f168a, before step.py (the update checked against the public JAX
+# code): written by this file's `agent`, `run` and `sums` at that commit, 3 updates per agent.
+FIXTURE = Path(__file__).parents[1] / "data" / "agent_updates.json"
 OBS, ACT, B = 6, 2, 16
 AGENTS = ("sac", "redq", "lnt", "ebsac", "dsac", "dredq", "wcsac")
 
@@ -80,7 +81,7 @@ def close(got: dict, want: dict, rtol: float) -> None:
 @pytest.mark.parametrize("name", AGENTS)
 def test_eager_update_is_the_checked_one(name):
     """Three updates give what they gave before step.py (float rounding of another CPU aside)."""
-    want = json.loads(gzip.decompress(FIXTURE.read_bytes()))[name]
+    want = json.loads(FIXTURE.read_text())[name]
     a = agent(name)
     stats = run(a, name, 0, 3)
     for got, expected in zip(stats, want["stats"], strict=True):

@@ -41,7 +41,9 @@ def resolve_device(name: str) -> torch.device:
 
 class Agent:
     """Actor, entropy temperature and the bookkeeping every agent shares. Subclasses build their
-    critics in `__init__`, register them in `self.nets` / `self.optims`, and write `update`."""
+    critics in `__init__`, register them in `self.nets` / `self.optims`, and supply the pieces
+    step.py runs as the update: `draw`, `td_target`, `critic_loss`, `actor_loss` (WCSAC writes its
+    own `update`)."""
 
     def __init__(self, config: SACConfig, obs_dim: int, act_dim: int, seed: int = 0):
         self.config = config
@@ -156,8 +158,9 @@ class Agent:
         log_pi: torch.Tensor,
         **more: torch.Tensor,
     ) -> dict[str, float]:
-        """The end of every agent's update: the target critics follow (Polyak), the update
-        count rises, and the step's stats come back as floats (one device sync)."""
+        """The end of an update written by hand (WCSAC's; step.py does this for the others): the
+        target critics follow (Polyak), the update count rises, and the step's stats come back
+        as floats (one device sync)."""
         self.soft_update(self.critic, self.critic_target)
         self.updates += 1
         return self.stats(

@@ -35,7 +35,7 @@ class DREDQ(Agent):
     def taus(self, n: int, batch: int, scale: float = 1.0):
         return sample_taus(batch, n, self.generator, self.device, scale)
 
-    def uniform(self, n: int, batch: int) -> torch.Tensor:
+    def uniform(self, batch: int, n: int) -> torch.Tensor:
         """The uniform draws (B, n) of one `sample_taus` (quantiles.taus_from_uniform)."""
         return torch.rand((batch, n), generator=self.generator, device=self.device)
 
@@ -43,10 +43,10 @@ class DREDQ(Agent):
         """The update's random numbers, in the order it uses them: the target fractions τ′, a′,
         the subset M, the critics' fractions τ, the actor's fractions, a ~ π(·|s)."""
         cfg, b = self.config, batch.obs.shape[0]
-        u_next = self.uniform(cfg.n_target_quantiles, b)
+        u_next = self.uniform(b, cfg.n_target_quantiles)
         eps_next, subset = self.noise(b), self.sample_subset()
-        u_critic = self.uniform(cfg.n_quantiles, b)
-        u_actor = self.uniform(cfg.n_actor_quantiles, b)
+        u_critic = self.uniform(b, cfg.n_quantiles)
+        u_actor = self.uniform(b, cfg.n_actor_quantiles)
         return {
             "u_next": u_next,
             "eps_next": eps_next,

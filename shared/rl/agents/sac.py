@@ -52,6 +52,8 @@ class SAC(Agent):
         return reward + self.config.gamma * (1.0 - done) * (q_next - alpha * next_log_pi)
 
     def td_target(self, nets, batch: TorchBatch, draws, alpha) -> dict[str, torch.Tensor]:
+        """The critics' regression batch: observations, actions and their targets y (EBSAC's
+        Eq. 7 adds its success examples here)."""
         eps, subset = draws["eps_next"], draws["subset"]
         y = self.target_q(nets, batch.next_obs, batch.reward, batch.done, eps, subset, alpha)
         return {"obs": batch.obs, "action": batch.action, "y": y}

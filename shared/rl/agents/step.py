@@ -91,6 +91,12 @@ class Update:
                 name: {k: v.detach() for k, v in agent.nets[name].named_parameters()}
                 for name in ("actor", "critic", "critic_target")
             }
+            for name in ("actor", "critic"):  # optimiser state lists pair with the aliases by order
+                optimised = agent.optims[name].param_groups[0]["params"]
+                if [id(p) for p in optimised] != [id(p) for p in agent.nets[name].parameters()]:
+                    raise ValueError(
+                        f"compile: the {name} optimiser does not hold its net's parameters"
+                    )
 
     def __call__(self, batch, **kwargs: Any) -> dict[str, float]:
         agent = self.agent
@@ -132,11 +138,16 @@ class Update:
     def run_captured(self, batch, draws) -> dict[str, torch.Tensor]:
         """The graph on this update's tensors. Dynamo's guards re-check all ~60 inputs on every
         call (~0.3 ms, ~10 % of a `small` SAC update on a CPU); only the batch and the draws can
-        change between updates, so while their shapes, dtypes and devices are those of the first
-        call, the one compiled graph runs without its guards; anything else goes through them
-        (and compiles anew if it must)."""
+        change between updates, so while their shapes, dtypes and devices (and grad mode and
+        autocast) are those of the first call, the one compiled graph runs without its guards;
+        anything else goes through them (and compiles anew if it must). The agent's config —
+        constants of the graph — is frozen."""
         tensors = [*batch, *draws.values()]
-        signature = tuple((t.shape, t.dtype, t.device) for t in tensors)
+        signature = (
+            torch.is_grad_enabled(),
+            torch.is_autocast_enabled(),
+            *((t.shape, t.dtype, t.device) for t in tensors),
+        )
         state = self.state()
         if signature != self.signature:  # the first call compiles; a new shape is checked
             if self.signature is None:
