@@ -4,7 +4,7 @@ description: >-
   steps), 3 seeds (IQM of 3 is their mean) × 150 000 steps, every learner's update captured as one
   graph (compile: true). 150 k steps is 1/10 of the paper's 1.5·10^6: the forward agents park
   (Table 1's CPU curves), so the hard resets counted are those of agents that reach the bay.
-  About 3.5 h on 2 cores (2 runs at once).
+  About 2 h on 2 cores, 2 runs at once (estimated from Table 1's CPU runs' speed).
 paper: tables23
 seeds: [0, 1, 2]
 steps: 150000
