@@ -54,8 +54,9 @@ def test_reaches_pendulum_bar(agent, tmp_path):
 
 # The uniform random policy on the bay (300 episodes of 300 steps, seeds 0-299): return mean 1.25,
 # 99th percentile 4.76, max 5.9 of single episodes; a mean of 10 deterministic evaluation
-# episodes ≥ 5 is a policy that drives into the bay (SAC small, seed 0: 5.0 at 40 k steps, 7.0
-# at 45 k, 8.5 at 80 k; Δx 0.4-1 m from the bay's centre against ~14 m at the start).
+# episodes ≥ 5 is a policy that drives into the bay (this test, seed 0: 5.8 at 40 k steps; with 5
+# evaluation episodes the same seed gave 7.0 at 45 k and 8.5 at 80 k, Δx 0.4-1 m from the bay's
+# centre against ~14 m at the start).
 BAY_STEPS, BAY_BAR = 90_000, 5.0
 
 
