@@ -170,6 +170,11 @@ def adam_prepare(optim: torch.optim.Adam, p: torch.Tensor) -> tuple[dict, float,
     return state, group["lr"] / (1 - b1**t), (1 - b2**t) ** 0.5
 
 
+def polyak_(targets, sources, tau: float) -> None:
+    """θ̄ ← τ θ + (1 − τ) θ̄ in place, for every target tensor θ̄ and its source θ."""
+    torch._foreach_lerp_(list(targets), list(sources), tau)
+
+
 def make_optimizer(name: str, params, lr: float) -> torch.optim.Optimizer:
     """The optimiser `name` ∈ OPTIMIZERS at learning rate `lr`, all else at its defaults.
 

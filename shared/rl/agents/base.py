@@ -19,7 +19,7 @@ import torch
 
 from ..config import SACConfig
 from ..networks import Actor
-from ..optim import make_optimizer
+from ..optim import make_optimizer, polyak_
 from ..replay import TorchBatch
 from .step import Update
 
@@ -131,17 +131,20 @@ class Agent:
         """α ← α − λ_α ∇ α·(H(π) − H̄): α grows when the entropy falls below the target."""
         if not self.config.autotune_alpha:
             return torch.zeros((), device=self.device)
-        entropy = -log_pi.detach().mean()
-        alpha_loss = self.log_alpha.exp() * (entropy - self.target_entropy)
+        alpha_loss = self.alpha_objective(self.log_alpha, log_pi)
         self.alpha_optim.zero_grad(set_to_none=True)
         alpha_loss.backward()
         self.alpha_optim.step()
         return alpha_loss.detach()
 
+    def alpha_objective(self, log_alpha: torch.Tensor, log_pi: torch.Tensor) -> torch.Tensor:
+        """α·(H(π) − H̄) as a function of log α, the entropy H(π) = −mean log π taken as given."""
+        return log_alpha.exp() * (-log_pi.detach().mean() - self.target_entropy)
+
     @torch.no_grad()
     def soft_update(self, net: torch.nn.Module, target: torch.nn.Module) -> None:
         """θ̄ ← τ θ + (1 − τ) θ̄."""
-        torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), self.config.tau)
+        polyak_(target.parameters(), net.parameters(), self.config.tau)
 
     def update(self, batch: TorchBatch, **kwargs: Any) -> dict[str, float]:
         """One gradient update (step.py runs the agent's draw/td_target/critic_loss/actor_loss,

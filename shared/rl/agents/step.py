@@ -23,13 +23,14 @@ first update pays the compilation (tens of seconds on a CPU).
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 import torch
 from torch.func import functional_call, grad_and_value
 
 from ..networks import squash
-from ..optim import AdaBelief, adabelief_, adam_, adam_prepare
+from ..optim import AdaBelief, adabelief_, adam_, adam_prepare, polyak_
 
 
 class ModuleNets:
@@ -207,23 +208,15 @@ class Update:
         self.apply("actor", params["actor"], grads, state["actor"], s[2], s[3])
         log_pi = log_pi.detach()
         if agent.config.autotune_alpha:  # α ← α − λ_α ∇ α·(H(π) − H̄)
-            entropy = -log_pi.mean()
-
-            def alpha_loss_of(x):
-                return x.exp() * (entropy - agent.target_entropy)
-
-            grad, alpha_loss = grad_and_value(alpha_loss_of)(log_alpha)
+            objective = partial(agent.alpha_objective, log_pi=log_pi)
+            grad, alpha_loss = grad_and_value(objective)(log_alpha)
             with torch.no_grad():
                 group = agent.alpha_optim.param_groups[0]
                 adam_([log_alpha], [grad], *state["alpha"], s[4], s[5], group)
         else:
             alpha_loss = torch.zeros((), device=log_alpha.device)
-        with torch.no_grad():  # θ̄ ← τ θ + (1 − τ) θ̄
-            torch._foreach_lerp_(
-                list(params["critic_target"].values()),
-                list(params["critic"].values()),
-                agent.config.tau,
-            )
+        with torch.no_grad():
+            polyak_(params["critic_target"].values(), params["critic"].values(), agent.config.tau)
         return self.summary(loss_c, loss_a, alpha_loss, log_pi, critic_stats, actor_stats)
 
     def apply(self, name, params, grads, state, step_size, bc2) -> None:
