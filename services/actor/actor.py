@@ -85,22 +85,24 @@ class Actor:
 
     def act(self, req: ActRequest) -> ActReply:
         if req.obs.shape != (self.agent.obs_dim,):
-            return self.refusal(ActReply, req.seq, f"obs shape {req.obs.shape}")
+            return self.refusal(ActReply, req.seq, f"obs shape {req.obs.shape}", req.robot)
         self.served += 1
         action = self.agent.act(np.array(req.obs))
         return ActReply(robot=req.robot, seq=req.seq, action=action, version=self.version)
 
     def score(self, req: ScoreRequest) -> ScoreReply:
         if req.obs.shape != (self.agent.obs_dim,) or req.action.shape != (self.agent.act_dim,):
-            return self.refusal(ScoreReply, req.seq, "obs or action shape")
+            return self.refusal(ScoreReply, req.seq, "obs or action shape", req.robot)
         self.served += 1
         value = abort_score(self.agent, req.obs, req.action, self.lnt_max_return)
         return ScoreReply(robot=req.robot, seq=req.seq, score=value, version=self.version)
 
-    def refusal(self, reply_type: type, seq: int, error: str) -> ActReply | ScoreReply:
+    def refusal(self, reply_type: type, seq: int, error: str,
+                robot: str | None = None) -> ActReply | ScoreReply:  # fmt: skip
         """An answer without an action or score: the supervisor holds the robot (never a guess)."""
         empty = {"action": None} if reply_type is ActReply else {"score": None}
-        return reply_type(robot=self.robot, seq=seq, version=self.version, error=error, **empty)
+        robot = robot or self.robot
+        return reply_type(robot=robot, seq=seq, version=self.version, error=error, **empty)
 
 
 class Server:
@@ -154,5 +156,5 @@ class Server:
                 self.fetch_weights()
         if actor.version < req.min_version:
             error = f"weights version {actor.version} < requested {req.min_version}"
-            return actor.refusal(reply_type, req.seq, error)
+            return actor.refusal(reply_type, req.seq, error, req.robot)
         return actor.act(req) if tag == "act" else actor.score(req)

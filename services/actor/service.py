@@ -1,6 +1,8 @@
 """The actor service: `python -m services.actor --role forward|reset` (or `srrl-actor`). Its
 inbox takes the role's weights (a ring of 1) and the action (and, for the reset role, score)
-queries; `Server` (actor.py) answers them from the main loop."""
+queries; `Server` (actor.py) answers them from the main loop. With `--fleet` it serves every
+robot of the run (a policy server: one weights stream decoded once, one process per role for N
+robots; each answer goes to the robot that asked, in arrival order)."""
 
 from __future__ import annotations
 
@@ -20,6 +22,11 @@ log = logging.getLogger("srrl.actor")
 def main(argv: list[str] | None = None) -> int:
     p = service_parser("srrl-actor", "Policy server of one role (forward or reset).", role=True)
     p.add_argument("--threads", type=int, default=1, help="torch threads (1)")
+    p.add_argument(
+        "--fleet",
+        action="store_true",
+        help="serve every robot of the run (`actor-<role>`; `srrl up --robots N`), not --robot's",
+    )
     args = p.parse_args(argv)
     return run_service(
         args, "actor", serve, before_bus=lambda _: torch.set_num_threads(max(1, args.threads))
@@ -31,9 +38,10 @@ def serve(svc: Service) -> int:
     actor = Actor(svc.spec, role, svc.dims.obs_dim, svc.dims.act_dim, keys.robot)
     inbox: queue.Queue = queue.Queue()
     latest = bus.subscribe_latest(keys.weights(role), inbox, "weights")
-    bus.queryable(keys.act(role), inbox, "act")
+    fleet = svc.args.fleet
+    bus.queryable(keys.act_any(role) if fleet else keys.act(role), inbox, "act")
     if role == "reset":
-        bus.queryable(keys.score(), inbox, "score")
+        bus.queryable(keys.score_any() if fleet else keys.score(), inbox, "score")
     fetch = lambda: bus.request(keys.weights(role), b"", timeout=2.0, stop=svc.stop)  # noqa: E731
     server = Server(actor, inbox, latest, fetch, svc.decoder, svc.stop)
     server.fetch_weights()

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from shared.rl.agents import make_agent
 from shared.rl.learning import ready_to_learn, update_once
 from shared.rl.replay import ExampleBuffer, ReplayBuffer
@@ -19,7 +21,7 @@ from shared.srrl.wiring import run_seeds
 from shared.transport.messages import Examples, LearnerAck, Transitions, Weights, encode
 
 COUNTS = ("received", "duplicates", "missing", "gaps")
-STATE_VERSION = 1  # of Learner.state_dict (inside the checkpoint file's own format version)
+STATE_VERSION = 2  # of Learner.state_dict (in the checkpoint file's own format); 2: per robot
 
 
 class Gap(ValueError):
@@ -60,6 +62,9 @@ class Learner:
         self.missing = 0
         self.gaps = 0  # messages refused because they did not follow the last one (then resent)
         self.gap = False  # realtime: the last message did not follow (the heartbeat says so)
+        self.gap_robots: set[str] = set()  # realtime: whose last message did not follow
+        self.robots: dict[str, dict[str, int]] = {}  # per robot: COUNTS (a fleet's accounting)
+        self.example_robots: dict[str, Any] = {}  # EBSAC: each robot's S* (in arrival order)
         self.checkpoint_seq: dict[str, int] = {}  # per robot: the newest seq in the checkpoint
         self.durable = False  # checkpoints are written (else all it holds is in its memory)
         self.policy_lag: list[int] = []  # updates between the acting weights and now
@@ -69,10 +74,24 @@ class Learner:
         return self.agent.updates
 
     def set_examples(self, msg: Examples) -> None:
+        """S* of `msg.robot` (drawn once per robot and run; a resend changes nothing). A fleet's
+        S* is every robot's, in the order they first arrived: each robot's start area."""
         if msg.observations.shape[1:] != (self.agent.obs_dim,) or msg.observations.shape[0] == 0:
             raise ValueError(f"S* of shape {msg.observations.shape}, obs_dim {self.agent.obs_dim}")
-        if self.examples is None:  # S* is drawn once per run; a resend changes nothing
-            self.examples = ExampleBuffer(msg.observations, self._examples_seed)
+        if msg.robot in self.example_robots:
+            return
+        self.example_robots[msg.robot] = np.array(msg.observations, np.float32)
+        rows = np.concatenate(list(self.example_robots.values()))
+        state = None if self.examples is None else self.examples.state_dict()
+        self.examples = ExampleBuffer(rows, self._examples_seed)
+        if state is not None:  # the draws go on where they were (one robot: unchanged)
+            self.examples.load_state_dict({**state, "observations": rows})
+
+    def count(self, robot: str, name: str, n: int = 1) -> None:
+        """A count in total and for `robot` (COUNTS)."""
+        setattr(self, name, getattr(self, name) + n)
+        mine = self.robots.setdefault(robot, dict.fromkeys(COUNTS, 0))
+        mine[name] += n
 
     def check(self, msg: Transitions) -> None:
         """Everything a message must be before any row of it is stored (all or nothing)."""
@@ -92,27 +111,30 @@ class Learner:
     def receive(self, msg: Transitions, lockstep: bool, stop: Any = None) -> int:
         """Store the rows; lockstep: do the step's updates now. Returns updates done."""
         self.check(msg)
-        last = self.last_seq.get(msg.robot, 0)
+        robot = msg.robot
+        last = self.last_seq.get(robot, 0)
         if msg.seq <= last:
-            self.duplicates += 1
+            self.count(robot, "duplicates")
             return 0
         if last == 0 and not self.durable and not lockstep:
-            self.missing += msg.seq - 1  # realtime, no checkpoints: a fresh start takes it up
+            self.count(robot, "missing", msg.seq - 1)  # realtime, no checkpoints: taken up
         elif msg.seq != last + 1:  # not stored: the supervisor sends it again, in order
-            self.gaps += 1
+            self.count(robot, "gaps")
             if lockstep:
                 raise Gap(msg.seq, last)
             self.gap = True  # realtime: said in the heartbeat; the supervisor goes back
+            self.gap_robots.add(robot)
             return 0
         self.gap = False
-        self.last_seq[msg.robot] = msg.seq
+        self.gap_robots.discard(robot)
+        self.last_seq[robot] = msg.seq
         for i in range(msg.obs.shape[0]):
             b = (msg.obs[i], msg.action[i], msg.reward[i], msg.next_obs[i], msg.done[i])
             self.buffer.add(*b, msg.cost[i])
             if msg.policy_version[i] >= 0:
                 self.policy_lag.append(self.version - int(msg.policy_version[i]))
         self.policy_lag = self.policy_lag[-1000:]
-        self.received += msg.obs.shape[0]
+        self.count(robot, "received", msg.obs.shape[0])
         if not msg.train:
             return 0
         if self.agent.config.agent == "ebsac" and self.examples is None:
@@ -146,14 +168,16 @@ class Learner:
             "agent": self.agent.state_dict(),
             "buffer": self.buffer.state_dict(),
             "examples": None if self.examples is None else self.examples.state_dict(),
+            "example_robots": {r: len(x) for r, x in self.example_robots.items()},
             "last_seq": dict(self.last_seq),
             "budget": self.budget,
             "counts": {k: getattr(self, k) for k in COUNTS},
+            "robots": {r: dict(c) for r, c in self.robots.items()},
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Refuses (ValueError) a checkpoint of another role or run configuration."""
-        if state.get("state_version") != STATE_VERSION:
+        if state.get("state_version") not in (1, STATE_VERSION):
             raise ValueError(f"learner state version {state.get('state_version')!r}")
         if state["role"] != self.role:
             raise ValueError(f"a {state['role']} learner's checkpoint, not a {self.role} one")
@@ -164,13 +188,24 @@ class Learner:
             )
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
+        self.last_seq = {str(k): int(v) for k, v in state["last_seq"].items()}
         if state["examples"] is not None:
             self.examples = ExampleBuffer(state["examples"]["observations"], 0)
             self.examples.load_state_dict(state["examples"])
-        self.last_seq = {str(k): int(v) for k, v in state["last_seq"].items()}
+            rows = np.asarray(state["examples"]["observations"], np.float32)
+            # version 1 held one robot's S*: the robot whose transitions it holds
+            owners = state.get("example_robots") or {next(iter(self.last_seq), "r0"): len(rows)}
+            starts = np.cumsum([0, *owners.values()])
+            self.example_robots = {
+                r: rows[a:b] for r, a, b in zip(owners, starts, starts[1:], strict=False)
+            }
         self.budget = int(state["budget"])
         for k in COUNTS:
             setattr(self, k, int(state["counts"][k]))
+        robots = state.get("robots")
+        if robots is None:  # version 1: one robot held everything
+            robots = {r: {k: int(state["counts"][k]) for k in COUNTS} for r in self.last_seq}
+        self.robots = {str(r): {k: int(c.get(k, 0)) for k in COUNTS} for r, c in robots.items()}
 
     def weights(self, robot: str) -> bytes:
         arrays = self.agent.policy_arrays(with_critic_target=self.role == "reset")

@@ -24,7 +24,7 @@ import torch
 from shared.config import RunSpec
 from shared.rl.perf import tune_allocator
 from shared.runtime.service import Service, run_service, service_parser
-from shared.transport.messages import Examples, Transitions
+from shared.transport.messages import Examples, Transitions, TransitionsBatch
 
 from .checkpoints import Checkpoints, write_final
 from .learner import Gap, Learner
@@ -137,6 +137,8 @@ class Intake:
             "gap": int(learner.gap),
             "last_seq": learner.last_seq.get(self.robot, 0),
             "checkpoint_seq": learner.confirmable(self.robot),
+            "robots": len(learner.last_seq),
+            **self.robot_stats(),
             "checkpoints": self.ckpt.written,
             "checkpoint_failures": self.ckpt.failures,
             "dropped": self.decoder.total,
@@ -144,6 +146,19 @@ class Intake:
             "policy_lag_steps": lag_updates / learner.agent.config.utd,
             "examples": 0 if learner.examples is None else len(learner.examples),
         }
+
+    def robot_stats(self) -> dict[str, int]:
+        """Per robot of the fleet, as flat `<name>/<robot>` numbers (a heartbeat's stats are
+        numbers): where its transitions are (`last_seq`, `checkpoint_seq`, `gap`: its
+        supervisor follows them) and its counts."""
+        learner, out = self.learner, {}
+        for robot in sorted(set(learner.last_seq) | set(learner.robots)):
+            out[f"last_seq/{robot}"] = learner.last_seq.get(robot, 0)
+            out[f"checkpoint_seq/{robot}"] = learner.confirmable(robot)
+            out[f"gap/{robot}"] = int(robot in learner.gap_robots)
+            for name, n in learner.robots.get(robot, {}).items():
+                out[f"{name}/{robot}"] = n
+        return out
 
     def step(self, inbox: queue.Queue) -> None:
         learner = self.learner
@@ -189,20 +204,25 @@ class Intake:
         """Store (and in lockstep, learn from) one message; True when a shutdown cut its
         updates short (no ack: the supervisor resends; after the restart they are done)."""
         learner = self.learner
-        msg = self.decoder(item.payload if tag == "query" else item, Transitions, source=key)
+        raw = item.payload if tag == "query" else item
+        msg = self.decoder(raw, Transitions, TransitionsBatch, source=key)
+        if isinstance(msg, TransitionsBatch):
+            if tag == "query":  # lockstep sends one message per query: a batch is refused
+                item.reply(learner.ack(msg.robot, -1, "a batch cannot be acknowledged"))
+                return False
+            for seq in sorted(msg.items, key=lambda k: int(k) if k.isdigit() else -1):
+                one = self.decoder(msg.items[seq], Transitions, source=key)
+                if one is not None and (one.robot, str(one.seq)) != (msg.robot, seq):
+                    self.decoder.dropped["batch_item"] += 1  # not the message it claims
+                    one = None
+                if one is not None:
+                    self.receive(one)
+            return False
         if msg is None:
             if tag == "query":
                 item.reply(learner.ack(self.robot, -1, "malformed transitions"))
             return False
-        error = None
-        try:
-            learner.receive(msg, self.lockstep, self.stop)
-        except Gap as err:  # lockstep after a restart: the supervisor resends
-            error = str(err)
-            log.warning("transitions %d refused: %s", msg.seq, err)
-        except ValueError as err:
-            error = str(err)
-            log.error("transitions %d refused: %s", msg.seq, err)
+        error = self.receive(msg)
         if self.lockstep and learner.budget > 0:
             return True
         if self.lockstep and learner.version != self.published:  # before the ack: the actor
@@ -210,3 +230,15 @@ class Intake:
         if tag == "query":
             item.reply(learner.ack(msg.robot, msg.seq, error))
         return False
+
+    def receive(self, msg: Transitions) -> str | None:
+        """Store one message (lockstep: and do its updates); the reason it was refused, if so."""
+        try:
+            self.learner.receive(msg, self.lockstep, self.stop)
+        except Gap as err:  # lockstep after a restart: the supervisor resends
+            log.warning("transitions %d of %s refused: %s", msg.seq, msg.robot, err)
+            return str(err)
+        except ValueError as err:
+            log.error("transitions %d of %s refused: %s", msg.seq, msg.robot, err)
+            return str(err)
+        return None

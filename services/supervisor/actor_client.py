@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from shared.transport.keys import service_name
 from shared.transport.messages import (
     ActReply,
     ActRequest,
@@ -25,6 +24,7 @@ from shared.transport.messages import (
     encode,
 )
 
+from .peers import actor_name
 from .robot_link import NoReply, Stopped
 from .wiring import Link, Wiring
 
@@ -72,7 +72,7 @@ class ActorClient(Link):
         return float(reply.score)
 
     def _ask(self, key: str, msg: Any, reply_type: type, what: str, role: str) -> Any:
-        actor = service_name("actor", role, self.keys.robot)
+        actor = actor_name(role, self.keys.robot, self.fleet)
         gone = lambda: not self.peers.token(actor)  # noqa: E731
         raw = self.bus.ask(key, encode(msg), timeout=self.timeout).wait(self.stop, give_up=gone)
         if raw is None and self.stop.is_set():

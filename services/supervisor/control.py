@@ -174,6 +174,7 @@ class Control:
             self.prom.latency.observe(ms / 1e3)
         self._latency_seen = robot.latency_total
         self.board.update_loop(steps=loop.steps, mode=loop.machine.role.value)
+        self.board.trace(loop.obs, loop.info, loop.machine.role.value)
         now = time.monotonic()
         if not force and now - self._published_at < PUBLISH_S:
             return

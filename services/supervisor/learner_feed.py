@@ -35,10 +35,12 @@ from shared.srrl import ROLES, Role, Transition
 from shared.storage.outbox import Outbox
 from shared.transport.keys import service_name
 from shared.transport.messages import (
+    MAX_BATCH,
     SCHEMA_VERSION,
     Examples,
     LearnerAck,
     Transitions,
+    TransitionsBatch,
     encode,
     schema_of,
 )
@@ -202,17 +204,36 @@ class LearnerFeed(Link):
             if self.next_out[role] > box.last or not pub.matching:
                 continue
             first = self.next_out[role]
-            for seq in range(first, min(box.last, first + CATCH_UP - 1) + 1):
-                pub.put(box.get(seq))  # held: confirms never pass next_out
-                self.next_out[role] = seq + 1
+            due = list(range(first, min(box.last, first + CATCH_UP - 1) + 1))
+            for i in range(0, len(due), MAX_BATCH):  # held: confirms never pass next_out
+                pub.put(self._batch(role, due[i : i + MAX_BATCH]))
+                self.next_out[role] = due[min(i + MAX_BATCH, len(due)) - 1] + 1
             self.resent += max(0, min(self.next_out[role] - 1, self._published[role]) - first + 1)
             self._published[role] = max(self._published[role], self.next_out[role] - 1)
+
+    def _batch(self, role: str, seqs: list[int]) -> bytes:
+        """One message, or several due together as one TransitionsBatch (each kept as the
+        outbox holds it: a resend keeps its seq)."""
+        box = self.outbox[role]
+        if len(seqs) == 1:
+            return box.get(seqs[0])
+        items = {str(s): bytes(box.get(s)) for s in seqs}
+        return encode(TransitionsBatch(robot=self.keys.robot, seq=seqs[0], role=role, items=items))
+
+    def learner_stats(self, role: str) -> dict[str, int]:
+        """What the role's learner's heartbeat says of this robot's transitions: `last_seq`,
+        `checkpoint_seq`, `gap` (a fleet's learner reports each robot's: `last_seq/r1`, …);
+        empty before its first heartbeat."""
+        stats, robot = self.peers.stats(service_name("learner", role)), self.keys.robot
+        if "updates" not in stats:
+            return {}
+        return {k: int(stats.get(f"{k}/{robot}", 0)) for k in ("last_seq", "checkpoint_seq", "gap")}
 
     def _follow_learner(self, role: str) -> None:
         """Confirm what its checkpoint holds; go back when it reports a gap, or when it has
         stayed behind without moving for STALL_S (restarted after the last message went out:
         it sees no later seq, so it cannot report a gap)."""
-        stats, now = self.peers.stats(service_name("learner", role)), time.monotonic()
+        stats, now = self.learner_stats(role), time.monotonic()
         if "checkpoint_seq" in stats:
             self.outbox[role].confirm(min(int(stats["checkpoint_seq"]), self.next_out[role] - 1))
         last = int(stats.get("last_seq", 0))
@@ -255,8 +276,7 @@ class LearnerFeed(Link):
                 r
                 for r in ROLES
                 if self.outbox[r].last
-                and self.peers.stats(service_name("learner", r)).get("last_seq", 0)
-                < self.outbox[r].last
+                and self.learner_stats(r).get("last_seq", 0) < self.outbox[r].last
             ]
             if not behind:
                 return True

@@ -36,11 +36,17 @@ def _blank() -> dict[str, Any]:
     }
 
 
-def required_services(robot: str, with_reset: bool) -> list[str]:
-    """The processes a run of one robot needs before it starts (and while it runs)."""
+def actor_name(role: str, robot: str, fleet: bool = False) -> str:
+    """The actor that answers `robot`'s queries: its own, or a fleet's (one for every robot)."""
+    return service_name("actor", role, None if fleet else robot)
+
+
+def required_services(robot: str, with_reset: bool, fleet: bool = False) -> list[str]:
+    """The processes a run of one robot needs before it starts (and while it runs); a fleet's
+    robot shares the actors and learners with the others."""
     names = [service_name("sim", robot=robot)]
     for role in ROLES if with_reset else ROLES[:1]:
-        names += [service_name("actor", role, robot), service_name("learner", role)]
+        names += [actor_name(role, robot, fleet), service_name("learner", role)]
     return names
 
 

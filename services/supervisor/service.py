@@ -35,7 +35,7 @@ from shared.config.operators import operator_tokens
 from shared.runtime.process import quiet_gc
 from shared.runtime.service import Service, run_service, service_parser
 from shared.srrl.loop import SRRLLoop
-from shared.srrl.wiring import run_seeds
+from shared.srrl.wiring import robot_seeds
 from shared.storage import checkpoint
 from shared.storage.metrics import MetricsWriter, StepLines, write_trajectories
 from shared.storage.run_folder import RunFolder
@@ -86,6 +86,14 @@ def main(argv: list[str] | None = None) -> int:
         "resets and at the end. A supervisor started on a run folder that has one resumes it",
     )
     p.add_argument(
+        "--fleet-index",
+        type=int,
+        default=None,
+        metavar="I",
+        help="robot I of a fleet (`srrl up --robots N`): its own env and loop seeds (robot 0's "
+        "are the run's), and the fleet's actors (`actor-<role>`, one for every robot)",
+    )
+    p.add_argument(
         "--wait-services",
         type=float,
         default=180.0,
@@ -111,14 +119,16 @@ def serve(svc: Service) -> int:
             *(folder.root, state["steps"], n, pending),
         )
     pump_decoder = Decoder()
-    peers = Peers(required_services(keys.robot, reset is not None), spec.digest)
-    board = StatusBoard(keys.robot, spec.pacing, peers, spec.name)
+    fleet, index = args.fleet_index is not None, args.fleet_index or 0
+    peers = Peers(required_services(keys.robot, reset is not None, fleet), spec.digest)
+    board = StatusBoard(keys.robot, spec.pacing, peers, spec.name, fleet, svc.dims.env)
+    board.update_loop(max_steps=args.max_steps)
     prom = Metrics(lambda: status_of(board, op))
     http = HttpServer(make_app(board, op, tokens, prom), args.http_host, args.http_port)
     pump_stop = threading.Event()
     listen(svc.bus, keys, peers, pump_decoder, pump_stop)
     watch = PeriodWatch(1.6 * dt) if not lockstep else None  # 80 % of the robot's deadline
-    wiring = Wiring(svc.bus, keys, peers, svc.decoder, stop, lockstep)
+    wiring = Wiring(svc.bus, keys, peers, svc.decoder, stop, lockstep, fleet)
     robot = RobotLink(wiring, dt, lambda: op.stopped is None, watch)
     actors = ActorClient(wiring, dt, svc.dims.act_dim)
     feed = LearnerFeed(wiring, folder.outbox)
@@ -129,9 +139,11 @@ def serve(svc: Service) -> int:
         log.info("operator page: %s/  (status: %s/api/status)", http.url, http.url)
         wait_ready(peers, svc.beat, stop, args.wait_services)
         lnt, ebsac = (reset is not None and reset.agent == name for name in ("lnt", "ebsac"))
-        loop = SRRLLoop(run, svc.dims.act_dim, spec.forward.warmup_steps, lnt, backend)
+        warmup = spec.forward.warmup_steps
+        loop = SRRLLoop(run, svc.dims.act_dim, warmup, lnt, backend, index)
         if state is None:
-            first = robot.start(run_seeds(run.seed)[0], reset.n_examples if ebsac else 0)
+            seed = robot_seeds(run.seed, index)[0]  # the robot's own env (a fleet's: its own)
+            first = robot.start(seed, reset.n_examples if ebsac else 0)
             examples = first.examples
             if ebsac:
                 feed.send_examples(examples)
@@ -160,6 +172,7 @@ def serve(svc: Service) -> int:
         if state is not None:
             control.resume_from(held)
         control.run(args.max_steps)
+        board.update_loop(mode="finished")  # a fleet's page shows the robot done, not gone
         finish(folder, loop, backend, peers, op, metrics, snaps, stop)
     except Stopped:
         log.info("stopped before the run began")
@@ -285,4 +298,5 @@ def _services_section(args: Any) -> dict[str, Any]:
         "prefix": args.prefix,
         "auto_ack": args.auto_ack,
         "max_steps": args.max_steps,
+        "fleet_index": args.fleet_index,
     }

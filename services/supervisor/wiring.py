@@ -21,6 +21,7 @@ class Wiring:
     decoder: Decoder
     stop: Any  # threading.Event: set on SIGTERM / SIGINT
     lockstep: bool
+    fleet: bool = False  # one robot of a fleet: the actors serve every robot (`actor-<role>`)
 
 
 class Link:
@@ -29,3 +30,4 @@ class Link:
     def __init__(self, wiring: Wiring):
         self.bus, self.keys, self.peers = wiring.bus, wiring.keys, wiring.peers
         self.decoder, self.stop, self.lockstep = wiring.decoder, wiring.stop, wiring.lockstep
+        self.fleet = wiring.fleet

@@ -26,6 +26,7 @@ class Children:
         self.due: dict[str, float] = {}  # dead children: when they are started again
         self.started_at: dict[str, float] = {}
         self.log_from: dict[str, int] = {}  # where this incarnation's output begins in its log
+        self.retired: set[str] = set()  # finished for good (a fleet's robot done): not restarted
 
     def start(self, name: str, command: list[str]) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -46,8 +47,12 @@ class Children:
         return [
             (n, p.returncode)
             for n, p in self.procs.items()
-            if p.poll() is not None and n not in self.due
+            if p.poll() is not None and n not in self.due and n not in self.retired
         ]
+
+    def retire(self, name: str) -> None:
+        """`name` finished its work (exit 0): never restarted, no longer reported dead."""
+        self.retired.add(name)
 
     def restart_or_give_up(self, dead: list[tuple[str, int]], max_restarts: int) -> bool:
         """Restart each dead child after its backoff (as compose's `restart:`); False when

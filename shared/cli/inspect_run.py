@@ -22,18 +22,25 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     if not report["roles"]:
         print(f"srrl inspect: {run} holds no outbox and no learner checkpoint")
         return 2
-    roles = report["roles"].values()
+    roles = [r for rs in report.get("robots", {"": report["roles"]}).values() for r in rs.values()]
     bad = any(r["missing"] or r["duplicates"] or r["sent_duplicates"] for r in roles)
     if args.json:
         print(json.dumps({**report, "ok": not bad}, indent=1))
         return 1 if bad else 0
-    print(f"run {run} (robot {args.robot})")
-    print("| role | executed | bridges | replay rows | duplicates | missing | weights version |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    for role, r in report["roles"].items():
+    fleet = "robots" in report
+    who = f"a fleet of {len(report['robots'])} robots" if fleet else f"robot {args.robot}"
+    print(f"run {run} ({who})")
+    print("| robot | role | executed | bridges | replay rows | duplicates | missing | weights |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    per = report.get("robots", {})
+    lines = [(rb, role, r) for rb, roles in per.items() for role, r in roles.items()]
+    lines = lines if fleet else [(args.robot, role, r) for role, r in report["roles"].items()]
+    if fleet:
+        lines += [("all", role, r) for role, r in report["roles"].items()]
+    for robot, role, r in lines:
         print(
-            f"| {role} | {r['executed']} | {r['bridges']} | {r['replay_rows']} | "
-            f"{r['duplicates']} | {r['missing']} | {r['weights_version']} |"
+            f"| {robot} | {role} | {r['executed']} | {r['bridges']} | {r.get('replay_rows')} | "
+            f"{r['duplicates']} | {r['missing']} | {r.get('weights_version')} |"
         )
     print("NOT OK: experience missing or duplicated" if bad else "ok: nothing lost, nothing twice")
     return 1 if bad else 0
@@ -42,6 +49,6 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 def add_inspect(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("inspect", help="a run's integrity: transitions sent vs in the learners")
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run folder of `srrl up`")
-    p.add_argument("--robot", default="r0", help="robot id (r0)")
+    p.add_argument("--robot", default="r0", help="robot id (r0; a fleet's run: every robot)")
     p.add_argument("--json", action="store_true", help="machine-readable, per role")
     p.set_defaults(func=cmd_inspect)

@@ -34,6 +34,7 @@ from .children import Children
 log = logging.getLogger("srrl.up")
 
 PROGRESS_S = 2.0
+MAX_ROBOTS = 64
 LEARNER_NICE = 10  # realtime beside the robot: learners yield the cores to the control path
 
 
@@ -46,10 +47,11 @@ def local_endpoint(endpoint: str) -> str:
     return f"{proto}/{host}:{port}"
 
 
-def run_flags(args: argparse.Namespace) -> list[str]:
-    """The run configuration flags, passed unchanged to every child."""
+def run_flags(args: argparse.Namespace, robot: str | None = None) -> list[str]:
+    """The run configuration flags, passed unchanged to every child (`robot`: a fleet's
+    robot-side child's own id)."""
     flags = ["--pacing", args.pacing, "--framework", args.framework, "--profile", args.profile]
-    flags += ["--seed", str(args.seed), "--robot", args.robot, "--prefix", args.prefix]
+    flags += ["--seed", str(args.seed), "--robot", robot or args.robot, "--prefix", args.prefix]
     for name in ("forward", "reset", "env"):
         if getattr(args, name):
             flags += [f"--{name}", getattr(args, name)]
@@ -61,11 +63,17 @@ def run_flags(args: argparse.Namespace) -> list[str]:
 
 
 def plan(args: argparse.Namespace, out: Path) -> list[tuple[str, list[str]]]:
-    """(name, command) of every child, in start order; the router first, the supervisor last."""
+    """(name, command) of every child, in start order; the router first, the supervisors last
+    (a fleet: then its operator page)."""
     py, flags, children = [sys.executable, "-m"], run_flags(args), []
     with_reset = args.framework == "srrl"
     roles = ["forward", "reset"] if with_reset else ["forward"]
     tls = ["--tls", str(args.tls)] if args.tls else []
+    robots = robots_of(args)
+    fleet = len(robots) > 1
+    if fleet and not (args.listen or args.connect):  # one machine: every process a client of a
+        here = "tls/localhost" if args.tls else "tcp/127.0.0.1"  # router here (no supervisor
+        args.listen = f"{here}:{free_port()}"  # is the hub: any one may be killed)
     if args.listen:
         children.append(("router", [*py, "shared.cli", "router", "--listen", args.listen, *tls]))
         bus = ["--mode", "client", "--connect", local_endpoint(args.listen)]
@@ -97,25 +105,59 @@ def plan(args: argparse.Namespace, out: Path) -> list[tuple[str, list[str]]]:
                 )
             )
     if args.side in ("all", "robot"):
-        if args.robot_driver == "ros2":  # a real robot in the simulator's place
-            driver = [*py, "services.ros2", *bus, *flags, "--site", str(args.site)]
-            children.append((service_name("ros2", robot=args.robot), [*driver, "--out", str(out)]))
-        else:
-            sim = [*py, "services.sim", *bus, *flags, "--out", str(out)]
-            children.append((service_name("sim", robot=args.robot), sim))
-        for role in roles:
-            children.append(
-                (
-                    service_name("actor", role, args.robot),
-                    [*py, "services.actor", "--role", role, *bus, *flags],
-                )
-            )
-        sup = [*py, "services.supervisor", *hub, *flags, "--max-steps", str(args.max_steps)]
-        sup += ["--out", str(out), "--http-host", args.http_host]
-        sup += ["--http-port", str(args.http_port)] + (["--auto-ack"] if args.auto_ack else [])
-        sup += ["--token-file", str(args.token_file)] if args.token_file else []
-        children.append((service_name("supervisor", robot=args.robot), sup))
+        children += robot_side(args, out, robots, roles, bus, hub)
     return children
+
+
+Child = tuple[str, list[str]]
+
+
+def robot_side(args: argparse.Namespace, out: Path, robots: list[tuple[str, Path | None]],
+               roles: list[str], bus: list[str], hub: list[str]) -> list[Child]:  # fmt: skip
+    """The robots' drivers, the actors and the supervisors. A fleet: each robot its own driver,
+    supervisor and run folder (OUT/robots/<id>), one actor per role for all of them (a policy
+    server), and one operator page over their supervisors' APIs."""
+    py, children, fleet = [sys.executable, "-m"], [], len(robots) > 1
+    for robot, site in robots:
+        flags, folder = run_flags(args, robot), RunFolder(out).robot(robot).root if fleet else out
+        if args.robot_driver == "ros2":  # a real robot in the simulator's place
+            driver = [*py, "services.ros2", *bus, *flags, "--site", str(site)]
+            children.append((service_name("ros2", robot=robot), [*driver, "--out", str(folder)]))
+        else:
+            sim = [*py, "services.sim", *bus, *flags, "--out", str(folder)]
+            children.append((service_name("sim", robot=robot), sim))
+    for role in roles:
+        actor = [*py, "services.actor", "--role", role, *bus, *run_flags(args)]
+        children.append((service_name("actor", role, None if fleet else args.robot), actor))
+        if fleet:
+            actor.append("--fleet")
+    pages = []
+    for i, (robot, _) in enumerate(robots):
+        flags, folder = run_flags(args, robot), RunFolder(out).robot(robot).root if fleet else out
+        host, port = ("127.0.0.1", free_port()) if fleet else (args.http_host, args.http_port)
+        sup = [*py, "services.supervisor", *hub, *flags, "--max-steps", str(args.max_steps)]
+        sup += ["--out", str(folder), "--http-host", host, "--http-port", str(port)]
+        sup += ["--auto-ack"] if args.auto_ack else []
+        sup += ["--token-file", str(args.token_file)] if args.token_file else []
+        sup += ["--fleet-index", str(i)] if fleet else []
+        children.append((service_name("supervisor", robot=robot), sup))
+        pages += ["--robot-page", f"{robot}=http://{host}:{port}"]
+    if fleet:
+        page = [*py, "services.supervisor.fleet", "--http-host", args.http_host]
+        page += ["--http-port", str(args.http_port), *pages, "--log-level", args.log_level]
+        children.append(("operator", page))
+    return children
+
+
+def robots_of(args: argparse.Namespace) -> list[tuple[str, Path | None]]:
+    """(id, site file) of every robot: one per site file (`--robot-driver ros2`), else
+    `--robots N` simulated ones (r0 … rN-1), else the one `--robot`."""
+    sites = getattr(args, "sites", None) or []
+    if sites:
+        return [(robot, path) for robot, path in sites]
+    if args.robots > 1:
+        return [(f"r{i}", None) for i in range(args.robots)]
+    return [(args.robot, args.site[0] if args.site else None)]
 
 
 def progress_line(status: dict[str, Any]) -> str:
@@ -135,6 +177,18 @@ def progress_line(status: dict[str, Any]) -> str:
     return " | ".join(parts)
 
 
+def fleet_progress_line(status: dict[str, Any]) -> str:
+    """A fleet's: each robot's steps, mode and hard resets, then the learners'."""
+    parts = [f"{len(status['robots'])} robots, {status.get('steps', 0)} steps"]
+    for robot, s in sorted(status["robots"].items()):
+        pending = " WAITING FOR A PERSON" if s.get("pending_hard_resets") else ""
+        mode = s.get("mode", "?")
+        parts.append(f"{robot}: {s.get('steps', 0)} {mode} hr {s.get('hard_resets', 0)}{pending}")
+    for role, s in status.get("learner", {}).items():
+        parts.append(f"{role}: {s.get('updates_per_s', 0):.0f} upd/s v{s.get('weights_version')}")
+    return " | ".join(parts)
+
+
 def cmd_up(args: argparse.Namespace) -> int:
     try:
         out = checked(args)
@@ -149,29 +203,40 @@ def cmd_up(args: argparse.Namespace) -> int:
     url += f":{args.http_port}/api/status"
     code = 0
     try:
-        for name, command in plan(args, out):
+        planned = plan(args, out)
+        for name, command in planned:
             children.start(name, command)
+        supervisors = {n for n, _ in planned if n.startswith("supervisor")}
         if args.side != "learner":
             log.info("status: %s   (logs: %s)", url, RunFolder(out).logs)
         last = 0.0
         while not stop.wait(0.2):
             dead = children.dead()
-            # The supervisor's exit ends the run when it finished (0) or refused its flags or
-            # its checkpoint (2); killed or crashed, it is restarted and resumes the run.
-            sup = [d for d in dead if d[0].startswith("supervisor") and d[1] in (0, 2)]
-            if sup:
-                code = sup[0][1]
-                log.info("the supervisor finished (exit %d)", code)
-                if code != 0:
-                    children.say_why(sup[0][0])
+            # A supervisor's exit 0 is its robot's run finished (a fleet goes on until every
+            # robot's is); 2 refused its flags or its checkpoint: the run ends. Killed or
+            # crashed, it is restarted and resumes its robot's run.
+            refused = [d for d in dead if d[0] in supervisors and d[1] == 2]
+            if refused:
+                code = 2
+                log.info("%s refused to go on (exit 2)", refused[0][0])
+                children.say_why(refused[0][0])
                 break
+            for name, rc in dead:
+                if name in supervisors and rc == 0:
+                    log.info("%s finished (exit 0)", name)
+                    children.retire(name)
+            if supervisors <= children.retired:
+                break
+            dead = [d for d in dead if d[0] not in children.retired]
             if not children.restart_or_give_up(dead, args.max_restarts):
                 code = 1
                 break
             if args.side != "learner" and time.monotonic() - last >= PROGRESS_S:
                 last = time.monotonic()
                 status = fetch_json(url)
-                if status is not None:
+                if status is not None and "robots" in status and len(status["robots"]) > 1:
+                    log.info("%s", fleet_progress_line(status))
+                elif status is not None:
                     log.info("%s", progress_line(status))
     finally:
         children.stop()
@@ -186,6 +251,10 @@ def checked(args: argparse.Namespace) -> Path:
     from shared.config import run_spec
     from shared.config.operators import operator_tokens
 
+    if not 1 <= args.robots <= MAX_ROBOTS:
+        raise ValueError(f"--robots {args.robots}: give 1 to {MAX_ROBOTS}")
+    if args.robots > 1 and args.robot != "r0":
+        raise ValueError("--robot names one robot; a fleet's (--robots N) are r0 … rN-1")
     with_site(args)
     if args.side != "all" and not (args.connect or args.listen):
         raise ValueError(
@@ -215,17 +284,31 @@ def with_site(args: argparse.Namespace) -> None:
     from shared.config.resolve import parse_pairs
     from shared.config.site import load_site
 
-    if args.robot_driver == "ros2" and args.site is None and args.side != "learner":
+    paths = args.site or []
+    if args.robot_driver == "ros2" and not paths and args.side != "learner":
         raise ValueError("--robot-driver ros2 needs --site FILE (the robot's site file)")
-    if args.site is None:
+    if not paths:
         return
-    site = load_site(args.site)
+    sites = [load_site(p) for p in paths]
+    site = sites[0]
     if args.robot_driver == "ros2" and args.pacing != "realtime" and args.side != "learner":
         raise ValueError(
             "--robot-driver ros2: a real robot runs in realtime pacing: pass --pacing realtime "
             "(lockstep waits for the learners, and a robot cannot stop time)"
         )
-    if args.robot != site.robot:
+    ids = [s.robot for s in sites]
+    if len(set(ids)) < len(ids):
+        raise ValueError(f"--site: two site files name the same robot ({', '.join(ids)})")
+    other = [str(p) for p, s in zip(paths, sites, strict=True) if s.env_pairs() != site.env_pairs()]
+    if other:
+        raise ValueError(
+            f"--site {', '.join(other)}: a fleet's robots learn one task, so their site files "
+            f"must give the same corridor and bay as {paths[0]} (env and bay sections)"
+        )
+    if len(sites) > 1 and args.robots > 1:
+        raise ValueError("--robots N with --site files: the site files name the fleet's robots")
+    args.sites = list(zip(ids, paths, strict=True)) if len(sites) > 1 else []
+    if args.robot != site.robot and len(sites) == 1:
         if args.robot != "r0":
             raise ValueError(f"--robot {args.robot} but the site file is robot {site.robot!r}")
         args.robot = site.robot
@@ -279,9 +362,19 @@ def add_up(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--site",
         type=Path,
-        default=None,
+        action="append",
+        default=[],
         metavar="FILE",
-        help="the robot's site file (docs/ros2.md); on the learner host too: its env",
+        help="the robot's site file (docs/ros2.md); on the learner host too: its env. Once per "
+        "robot: a fleet of real robots, ids from the site files",
+    )
+    p.add_argument(
+        "--robots",
+        type=int,
+        default=1,
+        metavar="N",
+        help="a fleet of N simulated robots (r0 … rN-1, each its own sim, seed, supervisor and "
+        "OUT/robots/<id>), one learner and one actor per role, one operator page (1)",
     )
     p.add_argument(
         "--token-file",

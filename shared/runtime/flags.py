@@ -109,5 +109,6 @@ def run_request(args: argparse.Namespace, steps: int | None = None) -> RunReques
 def spec_of(args: argparse.Namespace, kind: str, steps: int | None = None) -> RunSpec:
     """The run a process of `kind` (sim, actor, learner, supervisor) serves, from its flags."""
     role = getattr(args, "role", None)
-    name = service_name(kind, role, None if kind == "learner" else args.robot)
+    fleet_wide = kind == "learner" or getattr(args, "fleet", False)  # one for every robot
+    name = service_name(kind, role, None if fleet_wide else args.robot)
     return run_spec(run_request(args, steps), args.pacing, name, role)

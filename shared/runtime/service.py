@@ -48,6 +48,7 @@ class EnvDims:
     act_dim: int
     amap: ActionMap
     dt: float  # the control period (1/rate); 0.05 s for envs that do not say
+    env: Any = None  # the env's configuration (the charging bay's EnvConfig), if it has one
 
 
 def env_dims(run: Any) -> EnvDims:
@@ -55,7 +56,8 @@ def env_dims(run: Any) -> EnvDims:
     try:
         obs_dim, act_dim, amap = space_dims(env)
         cfg = getattr(env.unwrapped, "cfg", None)
-        return EnvDims(obs_dim, act_dim, amap, float(cfg.dt) if cfg is not None else 0.05)
+        dt = float(cfg.dt) if cfg is not None else 0.05
+        return EnvDims(obs_dim, act_dim, amap, dt, cfg)
     finally:
         env.close()
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from .lnt import reset_reward_fn
 from .machine import Role, SRRLMachine, StepEvent, Transition, Verdict
-from .wiring import run_seeds
+from .wiring import robot_seeds
 
 
 class Backend(Protocol):
@@ -66,12 +66,14 @@ class Phase:
 class SRRLLoop:
     """Fig. 1's loop around the pure machine; `step` executes at most one robot step."""
 
-    def __init__(self, run: Any, act_dim: int, forward_warmup: int, lnt: bool, backend: Backend):
+    def __init__(self, run: Any, act_dim: int, forward_warmup: int, lnt: bool, backend: Backend,
+                 robot_index: int = 0):  # fmt: skip
         self.run, self.act_dim = run, int(act_dim)
         self.forward_warmup, self.lnt = int(forward_warmup), bool(lnt)
         self._lnt_reward = reset_reward_fn(run) if self.lnt else None
         self.backend = backend
-        self.rng = np.random.default_rng(run_seeds(run.seed)[4])  # warm-up and retry noise
+        seeds = robot_seeds(run.seed, robot_index)  # a fleet's robot: its own
+        self.rng = np.random.default_rng(seeds[4])  # warm-up and retry noise
         self.machine = SRRLMachine(run.machine_config())
         self.obs = np.zeros(0, np.float32)
         self.info: dict[str, Any] = {}

@@ -17,6 +17,15 @@ def run_seeds(seed: int) -> list[int]:
     return [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(seed).spawn(N_SEEDS)]
 
 
+def robot_seeds(seed: int, index: int = 0) -> list[int]:
+    """The seeds of robot `index` of a fleet (its env, its loop's generator): robot 0's are the
+    run's (`run_seeds`: one robot runs as before), every other robot's its own stream."""
+    if index == 0:
+        return run_seeds(seed)
+    streams = np.random.SeedSequence((seed, index)).spawn(N_SEEDS)
+    return [int(c.generate_state(1)[0]) for c in streams]
+
+
 def abort_score(agent: Any, obs: np.ndarray, action: np.ndarray, lnt_max_return: float) -> float:
     """R(s, a) ∈ [0, 1] of the reset agent's target critics (Eq. 8): EBSAC's
     (mean Q̄ + 1)/(K_ex + 1); LNT's (mean Q̄ + 1)/(K + 1) with K = `lnt_max_return`, the largest

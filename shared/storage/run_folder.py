@@ -13,6 +13,9 @@ RUN/trajectories.json                SRRL: the last forward and reset trajectori
 RUN/summary.json                     services: the supervisor's final counters
 RUN/learner-<role>.json, RUN/sim-<robot>.json   services: what each process ended with
 RUN/logs/<process>.log               `srrl up`: each child's output
+RUN/robots/<robot>/                  `srrl up --robots N`: each robot's own run folder (its
+                                     supervisor's and sim's files above); the learners' stay
+                                     in RUN/ (RUN/checkpoints/learner-<role>.ckpt)
 RUN/done.json, RUN/train.log         `srrl experiment`: a finished run; its output
 """
 
@@ -114,6 +117,16 @@ class RunFolder:
 
     def log(self, process: str) -> Path:
         return self.logs / f"{process}.log"
+
+    # --- a fleet (`srrl up --robots N`) ---------------------------------------------------------
+    def robot(self, robot: str) -> RunFolder:
+        """Robot `robot`'s own folder in a fleet's run."""
+        return RunFolder(self.root / "robots" / robot)
+
+    def robots(self) -> list[str]:
+        """The robots of a fleet's run (none: a run of one robot, all in RUN/)."""
+        folder = self.root / "robots"
+        return sorted(p.name for p in folder.iterdir() if p.is_dir()) if folder.is_dir() else []
 
     # --- `srrl experiment` ----------------------------------------------------------------------
     @property

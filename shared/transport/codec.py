@@ -53,6 +53,7 @@ class Map:
 
     values: Arr | None = None
     max_items: int = 256
+    blobs: bool = False  # values are bytes (each an encoded message: TransitionsBatch)
 
 
 _PLAIN = frozenset((float, int, str, bool, bytes, type(None)))  # exact types: sent as they are
@@ -168,7 +169,11 @@ def decode_field(name: str, raw: Any, spec: Arr | Num | Map, unchecked: list) ->
     for k, v in raw.items():
         if not isinstance(k, str) or len(k) > 200:
             raise WireError("bad_field", f"{name}: bad key {k!r}")
-        if spec.values is not None:
+        if spec.blobs:
+            if not isinstance(v, bytes):
+                raise WireError("bad_field", f"{name}.{k}: expected bytes")
+            out[k] = v
+        elif spec.values is not None:
             out[k] = decode_array(f"{name}.{k}", v, spec.values, unchecked)
         elif isinstance(v, bool | str) or v is None:
             out[k] = _plain(f"{name}.{k}", v, type(v)) if v is not None else None

@@ -4,6 +4,7 @@
     srrl/<robot>/obs                       robot → supervisor: Observation (BLOCK)
     srrl/<robot>/actor/<role>/act          query: ActRequest → ActReply
     srrl/<robot>/actor/reset/score         query: ScoreRequest → ScoreReply (Eq. 8)
+    srrl/*/actor/<role>/act, …/score       a fleet's actor (`--fleet`): one for every robot
     srrl/learner/<role>/transitions        pub (realtime) or query (lockstep): Transitions
     srrl/learner/<role>/examples           query: Examples → LearnerAck (EBSAC's S*)
     srrl/learner/<role>/weights            pub: Weights (latest wins); query: the latest Weights
@@ -59,6 +60,13 @@ class Keys:
     def score(self) -> str:
         return self._robot("actor", "reset", "score")
 
+    # a fleet's actor serves every robot: its queryables match any robot id
+    def act_any(self, role: str) -> str:
+        return "/".join((self.prefix, "*", "actor", _role(role), "act"))
+
+    def score_any(self) -> str:
+        return "/".join((self.prefix, "*", "actor", "reset", "score"))
+
     # learning side
     def transitions(self, role: str) -> str:
         return f"{self.prefix}/learner/{_role(role)}/transitions"
@@ -89,6 +97,7 @@ class Keys:
 
 
 def service_name(kind: str, role: str | None = None, robot: str | None = None) -> str:
-    """`sim-r0`, `supervisor-r0`, `actor-forward-r0`, `learner-reset`: how a process is named."""
+    """`sim-r0`, `supervisor-r0`, `actor-forward-r0`, `learner-reset`: how a process is named
+    (a fleet's actor serves every robot: `actor-forward`)."""
     parts = [kind] + ([role] if role else []) + ([robot] if robot else [])
     return check_name("service", "-".join(parts))

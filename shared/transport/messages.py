@@ -64,6 +64,7 @@ __all__ = [
     "ScoreReply",
     "ScoreRequest",
     "Transitions",
+    "TransitionsBatch",
     "Weights",
     "WireError",
     "decode",
@@ -74,7 +75,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-SCHEMA_VERSION = 3  # 2: Transitions' per-row arrays travel as one block; 3: no `reply` field
+SCHEMA_VERSION = 4  # 2: Transitions' per-row arrays travel as one block; 3: no `reply` field;
+# 4: TransitionsBatch (realtime: the messages due together in one)
 
 
 # --- the messages --------------------------------------------------------------------------------
@@ -202,6 +204,26 @@ class Transitions(Message):
     role: str
     train: bool
     role_steps: int
+
+
+MAX_BATCH = 64  # Transitions messages in one TransitionsBatch
+
+
+_BLOBS = Map(max_items=MAX_BATCH, blobs=True)
+
+
+@_message("transitions_batch", MAX_MESSAGE_BYTES, role=Num(str), items=_BLOBS)
+class TransitionsBatch(Message):
+    """Supervisor → learner of `role` (realtime): several Transitions messages of one robot that
+    were due together, each still the encoded message the outbox holds (`items`: str(seq) →
+    its bytes; a resend keeps its seq). `seq` is the first one's. The learner decodes each
+    item as a Transitions message of this robot and role, in seq order; a bad item is dropped
+    and counted like any malformed message, the others are kept."""
+
+    robot: str
+    seq: int
+    role: str
+    items: dict[str, Any]
 
 
 @_message("examples", MAX_MESSAGE_BYTES, observations=Arr(rank=2))

@@ -23,6 +23,7 @@ from shared.transport.messages import (
     ScoreReply,
     ScoreRequest,
     Transitions,
+    TransitionsBatch,
     decode,
     encode,
 )
@@ -152,12 +153,27 @@ def commands(pub: FakePublisher) -> list[Command]:
 
 
 def seqs(pub: FakePublisher) -> list[int]:
-    return [decode(raw, Transitions).seq for raw in pub.sent]
+    """The transitions seqs published, in order (a TransitionsBatch counts as its items)."""
+    out = []
+    for raw in pub.sent:
+        msg = decode(raw, Transitions, TransitionsBatch)
+        if isinstance(msg, TransitionsBatch):
+            items = [decode(msg.items[k], Transitions) for k in sorted(msg.items, key=int)]
+            assert [t.seq for t in items] == sorted(map(int, msg.items)) and items[0].seq == msg.seq
+            out += [t.seq for t in items]
+        else:
+            out.append(msg.seq)
+    return out
 
 
 # --- processes ----------------------------------------------------------------------------------
 def beat(peers: Peers, name: str, pid: int = 100, **stats: Any) -> None:
-    """A heartbeat of `name` (stats: last_seq, gap, checkpoint_seq, cmd_seq …)."""
+    """A heartbeat of `name` (stats: last_seq, gap, checkpoint_seq, cmd_seq …). A learner's
+    last_seq, gap and checkpoint_seq are of ROBOT's transitions: `last_seq/r0`, …"""
+    if name.startswith("learner"):
+        per_robot = ("last_seq", "gap", "checkpoint_seq")
+        stats = {(f"{k}/{ROBOT}" if k in per_robot else k): v for k, v in stats.items()}
+        stats.setdefault("updates", 0)
     msg = Heartbeat(robot=ROBOT, seq=1, service=name, pid=pid, config_digest="d", stats=stats)
     peers.on_heartbeat(msg)
 

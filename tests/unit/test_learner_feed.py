@@ -236,13 +236,13 @@ def test_realtime_a_gap_in_a_heartbeat_rewinds_publishing_once_per_guard(make, m
     feed.publish_due()
     assert seqs(bus.pubs[FWD]) == [1, 2, 3, 4, 2, 3, 4]
     feed.publish_due()  # the same (old) heartbeat again: not rewound twice for one gap
-    assert len(bus.pubs[FWD].sent) == 7
+    assert len(seqs(bus.pubs[FWD])) == 7
     monkeypatch.setattr(learner_feed, "REWIND_GUARD_S", 0)
     feed.publish_due()
     assert seqs(bus.pubs[FWD])[7:] == [2, 3, 4]
     beat(peers, LEARNER, last_seq=4, gap=1)  # caught up: a stale gap flag changes nothing
     feed.publish_due()
-    assert len(bus.pubs[FWD].sent) == 10
+    assert len(seqs(bus.pubs[FWD])) == 10
 
 
 def test_realtime_a_learner_behind_that_does_not_move_is_rewound(make, monkeypatch):
@@ -258,7 +258,7 @@ def test_realtime_a_learner_behind_that_does_not_move_is_rewound(make, monkeypat
     assert seqs(bus.pubs[FWD]) == [1, 2, 3, 2, 3]
     beat(peers, LEARNER, last_seq=2)  # it moved: its clock starts again
     feed.publish_due()
-    assert len(bus.pubs[FWD].sent) == 5
+    assert len(seqs(bus.pubs[FWD])) == 5
     feed.publish_due()
     assert seqs(bus.pubs[FWD])[5:] == [3]
 

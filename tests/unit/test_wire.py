@@ -62,6 +62,8 @@ def value_for(name: str, spec: Arr | Num | Map, rng: np.random.Generator) -> Any
     if isinstance(spec, Arr):
         return array_for(spec, rng)
     if isinstance(spec, Map):
+        if spec.blobs:
+            return {"7": b"\x81\xa1v\x04", "8": bytes(rng.integers(0, 256, 5, dtype=np.uint8))}
         if spec.values is not None:
             return {
                 "actor.trunk.0.weight": array_for(spec.values, rng),

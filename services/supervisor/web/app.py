@@ -3,6 +3,7 @@ control loop). Every route reads the StatusBoard and the Operator; nothing here 
 
     GET  /                          the operator's page (static/; no external assets)
     GET  /api/status                everything the page shows (robot, mode and why, counters, …)
+    GET  /api/map                   the robot from above: pose, scan, path, handovers, violations
     GET  /api/history               series for the plots (return, hard resets, soft-reset share)
     GET  /api/hard-resets           every hard reset: id, robot, cause, state, times, who acked
     POST /api/hard-resets/{id}/ack  "Hard reset done" (Bearer token; idempotent)
@@ -121,6 +122,12 @@ def make_app(
     @app.get("/api/status")
     def status() -> dict[str, Any]:
         return status_of(board, op)
+
+    @app.get("/api/map")
+    def live_map() -> dict[str, Any]:
+        """The robot from above: walls, bay, T, pose, scan echoes, recent path, handovers
+        (forward → reset) and violations, in metres (the fleet page draws it)."""
+        return board.live_map.view()
 
     @app.get("/api/history")
     def history() -> dict[str, list]:

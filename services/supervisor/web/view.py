@@ -12,16 +12,20 @@ from typing import Any
 from shared.srrl import ROLES
 from shared.transport.keys import service_name
 
+from ..live_map import LiveMap
 from ..operator import Operator
-from ..peers import Peers
+from ..peers import Peers, actor_name
 
 HISTORY_POINTS = 2000  # per series; when full, every other point is dropped (the shape stays)
 SERIES = ("forward_return_mean_last100", "hard_resets", "soft_reset_share_last100")
 
 
 class StatusBoard:
-    def __init__(self, robot: str, pacing: str, peers: Peers, name: str):
+    def __init__(self, robot: str, pacing: str, peers: Peers, name: str, fleet: bool = False,
+                 env_cfg: Any = None):  # fmt: skip
         self.robot, self.pacing, self.peers, self.name = robot, pacing, peers, name
+        self.fleet = fleet
+        self.live_map = LiveMap(env_cfg)  # GET /api/map
         self._lock = threading.Lock()
         self._loop: dict[str, Any] = {"steps": 0, "mode": "starting"}
         self._dropped: dict[str, int] = {}
@@ -33,6 +37,10 @@ class StatusBoard:
     def update_loop(self, **values: Any) -> None:
         with self._lock:
             self._loop.update(values)
+
+    def trace(self, obs: Any, info: dict[str, Any], role: str) -> None:
+        """The robot's state after a decision, for its live map (GET /api/map)."""
+        self.live_map.trace(obs, info, role)
 
     def record(self, step: int, counters: Any) -> None:
         """A point of the plots over training (every `stride` steps; the stride doubles when
@@ -69,7 +77,7 @@ class StatusBoard:
         learner = {role: s for role in ROLES if (s := peers.learner(role))}
         actors = {}
         for role in ROLES:
-            actor = peers.stats(service_name("actor", role, self.robot))
+            actor = peers.stats(actor_name(role, self.robot, self.fleet))
             if actor:
                 actors[role] = {
                     "weights_version": int(actor.get("weights_version", 0)),

@@ -131,8 +131,9 @@ function render(s) {
   body.replaceChildren(...["forward", "reset"].filter((r) => (s.learner || {})[r] || (s.actors || {})[r]).map((r) => {
     const l = (s.learner || {})[r] || {}, a = (s.actors || {})[r] || {};
     const tr = document.createElement("tr");
-    tr.append(cell("td", r), cell("td", fmt(l.updates)), cell("td", fmt(l.updates_per_s, 1)), cell("td", fmt(l.weights_version)),
-      cell("td", fmt(a.weights_version)), cell("td", `${fmt(l.policy_lag_steps, 1)} steps`), cell("td", fmt(l.replay_size)));
+    const cells = [["role", r], ["updates", fmt(l.updates)], ["updates/s", fmt(l.updates_per_s, 1)], ["weights", fmt(l.weights_version)],
+      ["actor has", fmt(a.weights_version)], ["policy lag", `${fmt(l.policy_lag_steps, 1)} steps`], ["replay", fmt(l.replay_size)]];
+    for (const [label, v] of cells) { const td = cell("td", v); td.dataset.label = label; tr.append(td); }
     return tr;
   }));
   $("services").replaceChildren(...Object.entries(s.services || {}).map(([name, v]) => {

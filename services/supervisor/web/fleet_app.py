@@ -1,0 +1,162 @@
+"""The fleet's operator page and API (services/supervisor/fleet_board.py gathers the robots; each
+robot's supervisor checks the token and acts). One robot's API under /api/robots/{robot}/…; the
+fleet-wide routes keep the single robot's paths:
+
+    GET  /                                       the fleet page (static/fleet.html)
+    GET  /api/status                             today's fields for the fleet + robots: {id: …}
+    GET  /api/map                                each robot's live map (pose, scan, trajectory)
+    GET  /api/hard-resets                        every robot's hard resets
+    POST /api/hard-resets/{id}/ack               "Hard reset done": the id names its robot
+    POST /api/robots/{robot}/hard-resets/{id}/ack   the same, refused (409) for another robot's id
+    POST /api/robots/{robot}/stop | resume       one robot
+    POST /api/stop | /api/resume                 every robot (each answers for itself)
+    GET  /api/events                             server-sent events: status and maps, 2 Hz
+    GET  /health                                 503 while a robot's supervisor is unreachable
+    GET  /metrics                                every robot's series, labelled robot="…"
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+from typing import Any
+
+from fastapi import FastAPI, Header, Request
+from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from fastapi.staticfiles import StaticFiles
+from prometheus_client import CollectorRegistry, Metric, generate_latest
+from prometheus_client.parser import text_string_to_metric_families
+
+from ..fleet_board import FleetBoard, robot_of
+from .app import EVENT_PERIOD_S, STATIC
+from .metrics import CONTENT_TYPE
+
+
+def make_fleet_app(board: FleetBoard) -> FastAPI:
+    app = FastAPI(title="SRRL fleet", version="1")
+    app.state.closing = threading.Event()
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    def known(robot: str) -> JSONResponse | None:
+        if robot not in board.pages:
+            return JSONResponse({"detail": f"no robot {robot!r} in this fleet"}, 404)
+        return None
+
+    def passed_on(robot: str, path: str, auth: str | None, body: bytes) -> JSONResponse:
+        code, answer = board.forward(robot, "POST", path, auth, body)
+        if not isinstance(answer, dict | list):
+            answer = {"detail": str(answer)}
+        return JSONResponse(answer, code)
+
+    @app.get("/", include_in_schema=False)
+    def page() -> FileResponse:
+        return FileResponse(STATIC / "fleet.html", headers={"Cache-Control": "no-store"})
+
+    @app.get("/api/status")
+    def status() -> dict[str, Any]:
+        return board.status()
+
+    @app.get("/api/map")
+    def maps() -> dict[str, Any]:
+        return board.maps()
+
+    @app.get("/api/robots/{robot}/status")
+    def robot_status(robot: str) -> Any:
+        return known(robot) or board.robot_status(robot) or JSONResponse({"detail": "none"}, 503)
+
+    @app.get("/api/hard-resets")
+    def hard_resets() -> list[dict[str, Any]]:
+        out = []
+        for robot in board.pages:
+            code, listing = board.forward(robot, "GET", "/api/hard-resets", None)
+            out += listing if code == 200 and isinstance(listing, list) else []
+        return sorted(out, key=lambda h: h.get("requested_at", 0))
+
+    @app.post("/api/hard-resets/{reset_id}/ack")
+    async def ack(reset_id: str, request: Request, authorization: str | None = Header(None)):
+        robot = robot_of(reset_id)
+        if robot not in board.pages:
+            return JSONResponse({"detail": f"no hard reset {reset_id!r} in this fleet"}, 404)
+        path = f"/api/hard-resets/{reset_id}/ack"
+        return passed_on(robot, path, authorization, await request.body())
+
+    @app.post("/api/robots/{robot}/hard-resets/{reset_id}/ack")
+    async def robot_ack(robot: str, reset_id: str, request: Request,
+                        authorization: str | None = Header(None)):  # fmt: skip
+        if (refused := known(robot)) is not None:
+            return refused
+        if robot_of(reset_id) != robot:
+            detail = f"hard reset {reset_id} is not robot {robot}'s: nothing acknowledged"
+            return JSONResponse({"detail": detail}, 409)
+        path = f"/api/hard-resets/{reset_id}/ack"
+        return passed_on(robot, path, authorization, await request.body())
+
+    @app.post("/api/robots/{robot}/{action}")
+    async def robot_action(robot: str, action: str, request: Request,
+                           authorization: str | None = Header(None)):  # fmt: skip
+        if (refused := known(robot)) is not None:
+            return refused
+        if action not in ("stop", "resume"):
+            return JSONResponse({"detail": f"no action {action!r} (stop or resume)"}, 404)
+        return passed_on(robot, f"/api/{action}", authorization, await request.body())
+
+    @app.post("/api/{action}")
+    async def fleet_action(action: str, request: Request, authorization: str | None = Header(None)):
+        """Stop (or resume) every robot: each supervisor answers for its own (a refused or
+        undelivered one is said per robot; 200 only when every robot did it)."""
+        if action not in ("stop", "resume"):
+            return JSONResponse({"detail": f"no action {action!r} (stop or resume)"}, 404)
+        body, answers = await request.body(), {}
+        for robot in board.pages:
+            code, answer = board.forward(robot, "POST", f"/api/{action}", authorization, body)
+            answers[robot] = {"code": code, **(answer if isinstance(answer, dict) else {})}
+        ok = all(a["code"] == 200 for a in answers.values())
+        return JSONResponse({"robots": answers}, 200 if ok else 503)
+
+    @app.get("/api/events", include_in_schema=False)
+    async def events(request: Request) -> StreamingResponse:
+        async def stream():
+            while not app.state.closing.is_set() and not await request.is_disconnected():
+                data = json.dumps({"status": board.status(), "map": board.maps()})
+                yield f"data: {data}\n\n"
+                await asyncio.sleep(EVENT_PERIOD_S)
+
+        return StreamingResponse(stream(), media_type="text/event-stream")
+
+    @app.get("/health")
+    def health() -> JSONResponse:
+        down = [r for r in board.pages if not board.reachable(r)]
+        body = {"ok": not down, "unreachable": down}
+        return JSONResponse(body, 200 if not down else 503)
+
+    @app.get("/metrics", response_class=Response)
+    def prometheus() -> Response:
+        texts = {}
+        for robot in board.pages:
+            code, text = board.forward(robot, "GET", "/metrics", None)
+            if code == 200 and isinstance(text, str):
+                texts[robot] = text
+        return Response(merged_metrics(texts), media_type=CONTENT_TYPE)
+
+    return app
+
+
+def merged_metrics(texts: dict[str, str]) -> bytes:
+    """Every robot's Prometheus text as one: each series labelled robot="…" (the shared
+    learners' and actors' series too: each robot's view of them), one family per name."""
+    families: dict[str, Metric] = {}
+    for robot, text in texts.items():
+        for fam in text_string_to_metric_families(text):
+            merged = families.setdefault(fam.name, Metric(fam.name, fam.documentation, fam.type))
+            for s in fam.samples:
+                labels = {**s.labels, "robot": s.labels.get("robot", robot)}
+                merged.add_sample(s.name, labels, s.value, s.timestamp, s.exemplar)
+
+    class Collected:
+        def collect(self):
+            return list(families.values())
+
+    registry = CollectorRegistry()
+    registry.register(Collected())
+    return generate_latest(registry)
