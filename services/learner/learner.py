@@ -75,12 +75,13 @@ class Learner:
 
     def set_examples(self, msg: Examples) -> None:
         """S* of `msg.robot` (drawn once per robot and run; a resend changes nothing). A fleet's
-        S* is every robot's, in the order they first arrived: each robot's start area."""
+        S* is every robot's (each robot's start area), in the order of their ids."""
         if msg.observations.shape[1:] != (self.agent.obs_dim,) or msg.observations.shape[0] == 0:
             raise ValueError(f"S* of shape {msg.observations.shape}, obs_dim {self.agent.obs_dim}")
         if msg.robot in self.example_robots:
             return
         self.example_robots[msg.robot] = np.array(msg.observations, np.float32)
+        self.example_robots = dict(sorted(self.example_robots.items()))  # not arrival order
         rows = np.concatenate(list(self.example_robots.values()))
         state = None if self.examples is None else self.examples.state_dict()
         self.examples = ExampleBuffer(rows, self._examples_seed)

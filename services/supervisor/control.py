@@ -46,6 +46,7 @@ class Control:
         decoders: tuple[Any, ...],
         stop: Any,
         snaps: Any,
+        turns: Any = None,
     ):
         self.loop, self.backend, self.robot = loop, backend, backend.robot
         self.peers, self.board, self.op, self.beat, self.lines = peers, board, op, beat, lines
@@ -53,6 +54,7 @@ class Control:
         self._latency_seen = 0
         self._published_at = 0.0
         self._hard_resets_seen = len(op.resets)  # entries created (after a restart: the audit's)
+        self.turns = turns  # a fleet in lockstep: the round-robin (turns.py); else None
 
     def run(self, max_steps: int) -> None:
         loop, c = self.loop, self.loop.machine.counters
@@ -70,6 +72,10 @@ class Control:
                 break
             before = loop.steps
             try:
+                if self.turns is not None:
+                    released = lambda: self.op.stopped is not None  # noqa: E731
+                    if not self.turns.wait(loop.steps, self.while_held, released):
+                        continue  # the operator's Stop: held above, then the turn again
                 loop.step()
             except NoReply as err:  # fail safe: stop the robot, ask again next period
                 log.warning("%s: holding the robot", err)
@@ -79,12 +85,16 @@ class Control:
             except Stopped:
                 break
             if loop.steps != before:
+                if self.turns is not None:
+                    self.turns.stepped(loop.steps)
                 self.lines.after_step(loop.steps, self.peers.total_updates(), max_steps)
                 self.board.record(loop.steps, c.snapshot)  # called only when a point is due
                 self.snaps.tick()
             self.publish()
         if self.stop.is_set():
             log.info("stopped at step %d", loop.steps)
+        elif self.turns is not None:
+            self.turns.finish(loop.steps)  # the round goes on without it
 
     def _wait_back(self) -> bool:
         """After a failed request the robot is held: go on once every process is alive again

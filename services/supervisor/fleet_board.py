@@ -115,7 +115,7 @@ class FleetBoard:
             r: summary(r, statuses.get(r), self.reachable(r), errors.get(r)) for r in self.pages
         }
         known = [statuses[r] for r in self.pages if r in statuses]
-        newest = max(known, key=lambda s: s.get("steps", 0), default={})
+        newest = max(known, key=lambda s: (bool(s.get("learner")), s.get("steps", 0)), default={})
         pending = [
             h for r in self.pages for h in (statuses.get(r) or {}).get("pending_hard_resets", [])
         ]

@@ -20,6 +20,7 @@ It writes the run folder (config.yaml, metrics.jsonl with the in-process trainer
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import os
@@ -49,6 +50,7 @@ from .operator import AuditLog, Operator
 from .peers import Peers, listen, required_services
 from .robot_link import RobotLink, Stopped
 from .snapshot import Snapshots
+from .turns import Turns
 from .watchdog import PeriodWatch
 from .web.app import HttpServer, make_app
 from .web.metrics import Metrics
@@ -86,12 +88,13 @@ def main(argv: list[str] | None = None) -> int:
         "resets and at the end. A supervisor started on a run folder that has one resumes it",
     )
     p.add_argument(
-        "--fleet-index",
-        type=int,
+        "--fleet",
+        type=_robot_list,
         default=None,
-        metavar="I",
-        help="robot I of a fleet (`srrl up --robots N`): its own env and loop seeds (robot 0's "
-        "are the run's), and the fleet's actors (`actor-<role>`, one for every robot)",
+        metavar="R0,R1,…",
+        help="this robot is one of a fleet (`srrl up --robots N`), in this order: its own env "
+        "and loop seeds (the first robot's are the run's), the fleet's actors (`actor-<role>`, "
+        "one for every robot), and in lockstep the robots' round-robin",
     )
     p.add_argument(
         "--wait-services",
@@ -101,6 +104,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     return run_service(args, "supervisor", serve, steps=args.max_steps)
+
+
+def _robot_list(text: str) -> list[str]:
+    from shared.transport.keys import check_name
+
+    try:
+        robots = [check_name("robot id", r) for r in text.split(",")]
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    if len(set(robots)) < len(robots):
+        raise argparse.ArgumentTypeError(f"a robot twice in {text}")
+    return robots
 
 
 def serve(svc: Service) -> int:
@@ -119,7 +134,10 @@ def serve(svc: Service) -> int:
             *(folder.root, state["steps"], n, pending),
         )
     pump_decoder = Decoder()
-    fleet, index = args.fleet_index is not None, args.fleet_index or 0
+    fleet = args.fleet is not None
+    if fleet and keys.robot not in args.fleet:
+        raise ValueError(f"--robot {keys.robot} is not in --fleet {','.join(args.fleet)}")
+    index = args.fleet.index(keys.robot) if fleet else 0
     peers = Peers(required_services(keys.robot, reset is not None, fleet), spec.digest)
     board = StatusBoard(keys.robot, spec.pacing, peers, spec.name, fleet, svc.dims.env)
     board.update_loop(max_steps=args.max_steps)
@@ -165,9 +183,12 @@ def serve(svc: Service) -> int:
         log.info("running %d steps (%s pacing)", args.max_steps, spec.pacing)
         quiet_gc()
         lines = StepLines(metrics, run, loop.machine.counters)
+        turns = None
+        if fleet and lockstep and len(args.fleet) > 1:  # reproducible: a fixed round-robin
+            turns = Turns(wiring, args.fleet, feed, args.max_steps)
         control = Control(
             loop, backend, peers, board, op, svc.beat, lines, prom, (svc.decoder, pump_decoder),
-            stop, snaps,
+            stop, snaps, turns,
         )  # fmt: skip
         if state is not None:
             control.resume_from(held)
@@ -298,5 +319,5 @@ def _services_section(args: Any) -> dict[str, Any]:
         "prefix": args.prefix,
         "auto_ack": args.auto_ack,
         "max_steps": args.max_steps,
-        "fleet_index": args.fleet_index,
+        "fleet": args.fleet,
     }

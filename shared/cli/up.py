@@ -132,14 +132,14 @@ def robot_side(args: argparse.Namespace, out: Path, robots: list[tuple[str, Path
         if fleet:
             actor.append("--fleet")
     pages = []
-    for i, (robot, _) in enumerate(robots):
+    for robot, _ in robots:
         flags, folder = run_flags(args, robot), RunFolder(out).robot(robot).root if fleet else out
         host, port = ("127.0.0.1", free_port()) if fleet else (args.http_host, args.http_port)
         sup = [*py, "services.supervisor", *hub, *flags, "--max-steps", str(args.max_steps)]
         sup += ["--out", str(folder), "--http-host", host, "--http-port", str(port)]
         sup += ["--auto-ack"] if args.auto_ack else []
         sup += ["--token-file", str(args.token_file)] if args.token_file else []
-        sup += ["--fleet-index", str(i)] if fleet else []
+        sup += ["--fleet", ",".join(r for r, _ in robots)] if fleet else []
         children.append((service_name("supervisor", robot=robot), sup))
         pages += ["--robot-page", f"{robot}=http://{host}:{port}"]
     if fleet:

@@ -5,6 +5,7 @@
     srrl/<robot>/actor/<role>/act          query: ActRequest → ActReply
     srrl/<robot>/actor/reset/score         query: ScoreRequest → ScoreReply (Eq. 8)
     srrl/*/actor/<role>/act, …/score       a fleet's actor (`--fleet`): one for every robot
+    srrl/<robot>/turn                      a fleet in lockstep: Turn (the round-robin's counts)
     srrl/learner/<role>/transitions        pub (realtime) or query (lockstep): Transitions
     srrl/learner/<role>/examples           query: Examples → LearnerAck (EBSAC's S*)
     srrl/learner/<role>/weights            pub: Weights (latest wins); query: the latest Weights
@@ -59,6 +60,12 @@ class Keys:
 
     def score(self) -> str:
         return self._robot("actor", "reset", "score")
+
+    def turn(self) -> str:
+        return self._robot("turn")
+
+    def turns(self) -> str:
+        return f"{self.prefix}/*/turn"
 
     # a fleet's actor serves every robot: its queryables match any robot id
     def act_any(self, role: str) -> str:

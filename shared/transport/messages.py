@@ -65,6 +65,7 @@ __all__ = [
     "ScoreRequest",
     "Transitions",
     "TransitionsBatch",
+    "Turn",
     "Weights",
     "WireError",
     "decode",
@@ -204,6 +205,20 @@ class Transitions(Message):
     role: str
     train: bool
     role_steps: int
+
+
+@_message("turn", forward_version=Num(int), reset_version=Num(int), done=Num(bool))
+class Turn(Message):
+    """Supervisor → the fleet's other supervisors (lockstep): robot `robot` has executed `seq`
+    steps, and after its last one the learners' weights were these versions (acked); `done`:
+    it finished its run (the round goes on without it). The robots step in a fixed round-robin
+    by these counts (services/supervisor/turns.py)."""
+
+    robot: str
+    seq: int
+    forward_version: int
+    reset_version: int
+    done: bool = False
 
 
 MAX_BATCH = 64  # Transitions messages in one TransitionsBatch

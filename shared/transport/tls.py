@@ -105,6 +105,7 @@ ONLY = {
              "supervisor"),
     "acks": (["*/learner/*/transitions", "*/learner/*/examples"], _ANSWER, "learner"),
     "actions": (["*/*/actor/*/act", "*/*/actor/*/score"], _ANSWER, "actor"),
+    "turns": (["*/*/turn"], ["put", "delete"], "supervisor"),
     **{
         f"{kind}-signs": ([f"*/heartbeat/{kind}-$*", f"*/alive/{kind}-$*"],
                           ["put", "delete", "liveliness_token"], kind)

@@ -25,7 +25,6 @@ from typing import Any
 from fastapi import FastAPI, Header, Request
 from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
-from prometheus_client import CollectorRegistry, Metric, generate_latest
 from prometheus_client.parser import text_string_to_metric_families
 
 from ..fleet_board import FleetBoard, robot_of
@@ -145,18 +144,25 @@ def make_fleet_app(board: FleetBoard) -> FastAPI:
 def merged_metrics(texts: dict[str, str]) -> bytes:
     """Every robot's Prometheus text as one: each series labelled robot="…" (the shared
     learners' and actors' series too: each robot's view of them), one family per name."""
-    families: dict[str, Metric] = {}
+    families: dict[str, tuple[str, str, list[str]]] = {}
     for robot, text in texts.items():
         for fam in text_string_to_metric_families(text):
-            merged = families.setdefault(fam.name, Metric(fam.name, fam.documentation, fam.type))
-            for s in fam.samples:
-                labels = {**s.labels, "robot": s.labels.get("robot", robot)}
-                merged.add_sample(s.name, labels, s.value, s.timestamp, s.exemplar)
+            name = f"{fam.name}_total" if fam.type == "counter" else fam.name
+            _, _, lines = families.setdefault(name, (fam.documentation, fam.type, []))
+            for sample in fam.samples:
+                labels = {**sample.labels, "robot": sample.labels.get("robot", robot)}
+                inner = ",".join(f'{k}="{_escaped(v)}"' for k, v in labels.items())
+                lines.append(f"{sample.name}{{{inner}}} {_number(sample.value)}")
+    out = []
+    for name, (doc, kind, lines) in families.items():
+        out += [f"# HELP {name} {_escaped(doc, help_text=True)}", f"# TYPE {name} {kind}", *lines]
+    return ("\n".join(out) + "\n").encode() if out else b""
 
-    class Collected:
-        def collect(self):
-            return list(families.values())
 
-    registry = CollectorRegistry()
-    registry.register(Collected())
-    return generate_latest(registry)
+def _escaped(text: str, help_text: bool = False) -> str:
+    text = str(text).replace("\\", "\\\\").replace("\n", "\\n")
+    return text if help_text else text.replace('"', '\\"')
+
+
+def _number(value: float) -> str:
+    return repr(float(value)) if value == value and abs(value) != float("inf") else str(value)
