@@ -179,6 +179,9 @@ def summary(robot: str, s: dict[str, Any] | None, reachable: bool, error: str | 
         "pending_hard_resets": len(s.get("pending_hard_resets") or []),
         "return": counters.get("forward_return_mean_last100"),
         "deadman_stops": int(s.get("deadman", sim.get("deadman", 0)) or 0),
+        # at the robot: observation → the next step command (ms, its newest samples)
+        "latency_ms_p50": sim.get("latency_ms_p50"),
+        "latency_ms_p99": sim.get("latency_ms_p99"),
         "stopped": s.get("stopped"),
         "services": own,
     }

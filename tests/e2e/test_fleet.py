@@ -154,6 +154,15 @@ def test_a_realtime_fleet_one_robot_held_or_killed_never_stops_the_others(tmp_pa
             page.fill("#token", TOKEN)
             page.click(f"button[data-id='{hr['id']}']")
             wait_for(lambda: robot_steps(url)[held] > at, 30, f"{held} to move after its ack")
+            # --- Stop for one robot holds that robot only; Resume (with the token) frees it
+            page.click("#robot-r0 .small-stop")
+            wait_for(lambda: status(url)["robots"]["r0"]["stopped"], 10, "r0 to be stopped")
+            frozen = robot_steps(url)["r0"]
+            assert others_step(url, "r0"), "Stop of r0 held the others"
+            assert robot_steps(url)["r0"] <= frozen + 1
+            expect(page.locator("#robot-r0 .resume")).to_be_visible(timeout=10_000)
+            page.click("#robot-r0 .resume")
+            wait_for(lambda: (ack_all(url), robot_steps(url)["r0"] > frozen + 2)[1], 60, "r0")
             browser.close()
         # --- SIGKILL of one robot's supervisor, then of another's simulator --------------------
         for service in ("supervisor-r1", "sim-r2"):
