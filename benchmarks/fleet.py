@@ -41,8 +41,8 @@ def fetch(url: str) -> dict:
         return {}
 
 
-def children_cpu(run: Path) -> dict[int, tuple[str, float]]:
-    """pid → (kind, CPU seconds so far) of every process whose command line names `run`."""
+def children_cpu(parent: int) -> dict[int, tuple[str, float]]:
+    """pid → (kind, CPU seconds so far) of every child of `parent` (`srrl up`'s processes)."""
     out, tick = {}, os.sysconf("SC_CLK_TCK")
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit():
@@ -52,20 +52,26 @@ def children_cpu(run: Path) -> dict[int, tuple[str, float]]:
             fields = (proc / "stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        if not any(str(run) in w for w in words) or "services" not in " ".join(words):
+        if int(fields[1]) != parent:
             continue
-        module = next((w for w in words if w.startswith("services.")), "?")
-        kind = module.split(".")[-1] if module != "services.supervisor.fleet" else "operator"
+        module = next((w for w in words if w.startswith(("services.", "shared.cli"))), "?")
+        kind = {"services.supervisor.fleet": "operator", "shared.cli": "router"}.get(
+            module, module.split(".")[-1]
+        )
         role = words[words.index("--role") + 1] if "--role" in words else ""
         out[int(proc.name)] = (f"{kind} {role}".strip(), (int(fields[11]) + int(fields[12])) / tick)
     return out
 
 
-def fleet(n: int, seconds: float, port: int) -> dict:
+def fleet(n: int, seconds: float) -> dict:
+    from shared.runtime.net import free_port
+
+    port = free_port()
     run = Path(tempfile.mkdtemp(prefix=f"fleet{n}-"))
-    cmd = [SRRL, "up", "--robots", str(n), "--pacing", "realtime", "--profile", "small"]
+    cmd = [SRRL, "--log-level", "WARNING", "up", "--robots", str(n), "--pacing", "realtime"]
+    cmd += ["--profile", "small"]
     cmd += ["--auto-ack", "--max-steps", "10000000", "--out", str(run / "run")]
-    cmd += ["--http-port", str(port), "--log-level", "WARNING"]
+    cmd += ["--http-port", str(port)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}/api/status"
 
@@ -85,9 +91,9 @@ def fleet(n: int, seconds: float, port: int) -> dict:
             time.sleep(1.0)
         else:
             raise RuntimeError(f"{n} robots did not all step within 180 s")
-        s0, cpu0, t0 = status(), children_cpu(run), time.monotonic()
+        s0, cpu0, t0 = status(), children_cpu(proc.pid), time.monotonic()
         time.sleep(seconds)
-        s1, cpu1, t1 = status(), children_cpu(run), time.monotonic()
+        s1, cpu1, t1 = status(), children_cpu(proc.pid), time.monotonic()
     finally:
         proc.terminate()
         proc.wait(30)
@@ -221,7 +227,6 @@ def main() -> int:
     p.add_argument("--robots", type=int, nargs="+", default=[1, 2, 4, 8])
     p.add_argument("--seconds", type=float, default=30.0)
     p.add_argument("--transport-only", action="store_true")
-    p.add_argument("--port", type=int, default=8790)
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = p.parse_args()
     rows: dict = {"fleet": [], "transport": [], "decode_us": {}}
@@ -231,7 +236,7 @@ def main() -> int:
         print("| " + " | ".join(head) + " |")
         print("|" + "---:|" * 4 + "---|---|---:|---:|---|")
         for n in args.robots:
-            r = fleet(n, args.seconds, args.port)
+            r = fleet(n, args.seconds)
             rows["fleet"].append(r)
             cells = [
                 n, f"{r['steps_s']:.1f}", f"{r['forward_upd_s']:.0f}", f"{r['reset_upd_s']:.0f}",
