@@ -225,8 +225,8 @@ def cmd_up(args: argparse.Namespace) -> int:
                 if name in supervisors and rc == 0:
                     log.info("%s finished (exit 0)", name)
                     children.retire(name)
-            if supervisors <= children.retired:
-                break
+            if supervisors and supervisors <= children.retired:
+                break  # (the learner side of two hosts has none: it runs until stopped)
             dead = [d for d in dead if d[0] not in children.retired]
             if not children.restart_or_give_up(dead, args.max_restarts):
                 code = 1

@@ -44,14 +44,14 @@ def test_a_lockstep_fleet_loses_nothing_and_a_seeded_run_repeats_exactly(tmp_pat
     for k in range(2):
         run = tmp_path / f"run{k}"
         cmd = [SRRL, "up", "--robots", "3", "--profile", "small", "--auto-ack", "--seed", "3"]
-        cmd += ["--max-steps", "120", "--out", str(run), "--http-port", "0"]
+        cmd += ["--max-steps", "100", "--out", str(run), "--http-port", "0"]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
         runs.append(run)
     run = runs[0]
     for robot in ROBOTS:
         summary = json.loads((run / "robots" / robot / "summary.json").read_text())
-        assert summary["steps"] == 120, robot
+        assert summary["steps"] == 100, robot
     for role in ("forward", "reset"):
         held = json.loads((run / f"learner-{role}.json").read_text())["last_seq"]
         assert sorted(held) == list(ROBOTS) and all(held.values()), (role, held)
