@@ -77,6 +77,8 @@ class Control:
                     if not self.turns.wait(loop.steps, self.while_held, released):
                         continue  # the operator's Stop: held above, then the turn again
                 loop.step()
+                if self.turns is not None and loop.steps != before:
+                    self.turns.stepped(loop.steps)  # its acks first (a shutdown may cut them)
             except NoReply as err:  # fail safe: stop the robot, ask again next period
                 log.warning("%s: holding the robot", err)
                 self.resume_from(self.robot.hold())
@@ -85,8 +87,6 @@ class Control:
             except Stopped:
                 break
             if loop.steps != before:
-                if self.turns is not None:
-                    self.turns.stepped(loop.steps)
                 self.lines.after_step(loop.steps, self.peers.total_updates(), max_steps)
                 self.board.record(loop.steps, c.snapshot)  # called only when a point is due
                 self.snaps.tick()

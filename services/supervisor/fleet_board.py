@@ -15,6 +15,7 @@ came. A supervisor that cannot be reached is shown as such, and an action for it
 
 from __future__ import annotations
 
+import http.client
 import json
 import logging
 import threading
@@ -45,7 +46,7 @@ def call(url: str, method: str = "GET", headers: dict[str, str] | None = None,
             code, raw, kind = r.status, r.read(), r.headers.get("content-type", "")
     except urllib.error.HTTPError as err:
         code, raw, kind = err.code, err.read(), err.headers.get("content-type", "")
-    except (OSError, ValueError) as err:
+    except (OSError, ValueError, http.client.HTTPException) as err:  # (died mid-answer)
         return 0, {"detail": str(err)}
     if "json" in kind:
         try:
@@ -163,7 +164,7 @@ def summary(robot: str, s: dict[str, Any] | None, reachable: bool, error: str | 
     s = s or {}
     counters = s.get("counters") or {}
     sim = s.get("sim") or {}
-    own = {n: v for n, v in (s.get("services") or {}).items() if n.endswith(f"-{robot}")}
+    own = {n: v for n, v in (s.get("services") or {}).items() if n.partition("-")[2] == robot}
     steps, most = int(s.get("steps", 0)), s.get("max_steps")
     done = s.get("mode") == "finished" or (most is not None and steps >= most)
     mode = s.get("mode", "unknown") if reachable else ("finished" if done else "unreachable")

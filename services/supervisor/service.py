@@ -106,6 +106,23 @@ def main(argv: list[str] | None = None) -> int:
     return run_service(args, "supervisor", serve, steps=args.max_steps)
 
 
+def sibling_done(folder: RunFolder, max_steps: int) -> Any:
+    """Whether another robot of this fleet finished its run: its summary in RUN/robots/<id>/
+    says every step was executed (`srrl up`'s layout; elsewhere: never known)."""
+    robots = folder.root.parent
+
+    def done(robot: str) -> bool:
+        if robots.name != "robots":
+            return False
+        try:
+            summary = json.loads(RunFolder(robots / robot).summary.read_text())
+        except (OSError, ValueError):
+            return False
+        return int(summary.get("steps", 0)) >= max_steps
+
+    return done
+
+
 def _robot_list(text: str) -> list[str]:
     from shared.transport.keys import check_name
 
@@ -185,7 +202,9 @@ def serve(svc: Service) -> int:
         lines = StepLines(metrics, run, loop.machine.counters)
         turns = None
         if fleet and lockstep and len(args.fleet) > 1:  # reproducible: a fixed round-robin
-            turns = Turns(wiring, args.fleet, feed, args.max_steps)
+            turns = Turns(
+                wiring, args.fleet, feed, args.max_steps, sibling_done(folder, args.max_steps)
+            )
         control = Control(
             loop, backend, peers, board, op, svc.beat, lines, prom, (svc.decoder, pump_decoder),
             stop, snaps, turns,
@@ -193,7 +212,8 @@ def serve(svc: Service) -> int:
         if state is not None:
             control.resume_from(held)
         control.run(args.max_steps)
-        board.update_loop(mode="finished")  # a fleet's page shows the robot done, not gone
+        if not stop.is_set():
+            board.update_loop(mode="finished")  # a fleet's page shows the robot done, not gone
         finish(folder, loop, backend, peers, op, metrics, snaps, stop)
     except Stopped:
         log.info("stopped before the run began")

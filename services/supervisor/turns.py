@@ -58,12 +58,15 @@ def last_to_step(order: list[str], known: dict[str, Turn]) -> Turn | None:
 
 
 class Turns(Link):
-    def __init__(self, wiring: Wiring, order: list[str], feed: Any, max_steps: int | None = None):
+    def __init__(self, wiring: Wiring, order: list[str], feed: Any, max_steps: int | None = None,
+                 finished: Callable[[str], bool] = lambda robot: False):  # fmt: skip
         super().__init__(wiring)
         if self.keys.robot not in order:
             raise ValueError(f"robot {self.keys.robot} is not in the fleet {order}")
         self.order, self.me, self.feed = list(order), self.keys.robot, feed
         self.max_steps = max_steps
+        self.finished = finished  # whether a robot's run is over (its summary): one that ended
+        # before this supervisor (re)started announces nothing any more
         self.inbox = self.bus.subscribe(self.keys.turns(), tag="turn")
         self.pub = self.bus.publisher(self.keys.turn(), "data")
         self.known: dict[str, Turn] = {}
@@ -83,6 +86,13 @@ class Turns(Link):
             if turn is not None and turn.robot in self.order and turn.robot != self.me:
                 self.known[turn.robot] = turn  # the newest: a restarted robot may count lower
 
+    def _look_for_finished(self) -> None:
+        for robot in self.order:
+            turn = self.known.get(robot)
+            if robot != self.me and (turn is None or not turn.done) and self.finished(robot):
+                self.known[robot] = Turn(robot=robot, seq=turn.seq if turn else 0,
+                                         forward_version=0, reset_version=0, done=True)  # fmt: skip
+
     def announce(self, steps: int, done: bool = False) -> None:
         v = self.feed.expected
         msg = Turn(robot=self.me, seq=steps, forward_version=v["forward"],
@@ -99,6 +109,7 @@ class Turns(Link):
         while True:
             if self._said != (steps, False) or time.monotonic() - self._said_at > REPEAT_S:
                 self.announce(steps)
+                self._look_for_finished()
             if may_step(self.order, self.me, steps, self.known, self.max_steps):
                 break
             if interrupted():

@@ -16,6 +16,7 @@ children (supervisor first: it holds the robot) within 10 s, exit 0.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import signal
 import sys
@@ -34,7 +35,7 @@ from .children import Children
 log = logging.getLogger("srrl.up")
 
 PROGRESS_S = 2.0
-MAX_ROBOTS = 64
+MAX_ROBOTS = 32  # a learner's heartbeat holds 7 numbers per robot (≤ 256 in all)
 LEARNER_NICE = 10  # realtime beside the robot: learners yield the cores to the control path
 
 
@@ -207,6 +208,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         for name, command in planned:
             children.start(name, command)
         supervisors = {n for n, _ in planned if n.startswith("supervisor")}
+        fleet = len(supervisors) > 1
         if args.side != "learner":
             log.info("status: %s   (logs: %s)", url, RunFolder(out).logs)
         last = 0.0
@@ -222,7 +224,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                 children.say_why(refused[0][0])
                 break
             for name, rc in dead:
-                if name in supervisors and rc == 0:
+                if name in supervisors and rc == 0 and finished(out, name, args.max_steps, fleet):
                     log.info("%s finished (exit 0)", name)
                     children.retire(name)
             if supervisors and supervisors <= children.retired:
@@ -242,6 +244,20 @@ def cmd_up(args: argparse.Namespace) -> int:
         children.stop()
     log.info("all processes stopped; run folder: %s", out)
     return code
+
+
+def finished(out: Path, supervisor: str, max_steps: int, fleet: bool) -> bool:
+    """A supervisor's exit 0 is its robot's run done. A fleet's robot only when its summary
+    says it executed every step (else someone stopped that supervisor alone: it is restarted
+    and goes on, the others never wait for a robot that will not come back)."""
+    if not fleet:
+        return True
+    robot = supervisor.removeprefix("supervisor-")
+    try:
+        summary = json.loads(RunFolder(out).robot(robot).summary.read_text())
+    except (OSError, ValueError):
+        return False
+    return int(summary.get("steps", 0)) >= max_steps
 
 
 def checked(args: argparse.Namespace) -> Path:
@@ -305,7 +321,7 @@ def with_site(args: argparse.Namespace) -> None:
             f"--site {', '.join(other)}: a fleet's robots learn one task, so their site files "
             f"must give the same corridor and bay as {paths[0]} (env and bay sections)"
         )
-    if len(sites) > 1 and args.robots > 1:
+    if args.robots > 1:
         raise ValueError("--robots N with --site files: the site files name the fleet's robots")
     args.sites = list(zip(ids, paths, strict=True)) if len(sites) > 1 else []
     if args.robot != site.robot and len(sites) == 1:

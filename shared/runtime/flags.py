@@ -109,6 +109,8 @@ def run_request(args: argparse.Namespace, steps: int | None = None) -> RunReques
 def spec_of(args: argparse.Namespace, kind: str, steps: int | None = None) -> RunSpec:
     """The run a process of `kind` (sim, actor, learner, supervisor) serves, from its flags."""
     role = getattr(args, "role", None)
-    fleet_wide = kind == "learner" or getattr(args, "fleet", False)  # one for every robot
+    # one for every robot: the learners, and a fleet's actors (`--fleet`, a flag; a supervisor's
+    # --fleet is its fleet's order and it stays the supervisor of its own robot)
+    fleet_wide = kind == "learner" or (kind == "actor" and getattr(args, "fleet", False) is True)
     name = service_name(kind, role, None if fleet_wide else args.robot)
     return run_spec(run_request(args, steps), args.pacing, name, role)

@@ -247,3 +247,17 @@ def test_metrics_label_every_series_by_robot(fake_fleet):
     robots = sorted(s.labels["robot"] for s in families["srrl_steps"].samples)
     assert robots == ["r0", "r1"] and len(families["srrl_up"].samples) == 2
     assert merged_metrics({}) == b""
+
+
+def test_a_fleet_names_each_supervisor_by_its_robot_and_the_actors_by_their_role():
+    from services.supervisor.service import _robot_list
+    from shared.runtime.flags import service_parser, spec_of
+
+    sup = service_parser("t", "t").parse_args(["--robot", "r1", "--profile", "small"])
+    sup.fleet = _robot_list("r0,r1,r2")
+    actor = service_parser("t", "t", role=True).parse_args(["--role", "reset", "--robot", "r1"])
+    actor.fleet = True
+    assert spec_of(sup, "supervisor").name == "supervisor-r1"
+    assert spec_of(actor, "actor").name == "actor-reset"
+    with pytest.raises(argparse.ArgumentTypeError):
+        _robot_list("r0,r0")

@@ -20,9 +20,10 @@ from __future__ import annotations
 import asyncio
 import json
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from fastapi import FastAPI, Header, Request
+from fastapi import Depends, FastAPI, Header, Request
 from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from prometheus_client.parser import text_string_to_metric_families
@@ -30,6 +31,11 @@ from prometheus_client.parser import text_string_to_metric_families
 from ..fleet_board import FleetBoard, robot_of
 from .app import EVENT_PERIOD_S, STATIC
 from .metrics import CONTENT_TYPE
+
+
+async def raw_body(request: Request) -> bytes:
+    """The request's body as it came (passed on to the supervisor unchanged)."""
+    return await request.body()
 
 
 def make_fleet_app(board: FleetBoard) -> FastAPI:
@@ -72,46 +78,53 @@ def make_fleet_app(board: FleetBoard) -> FastAPI:
             out += listing if code == 200 and isinstance(listing, list) else []
         return sorted(out, key=lambda h: h.get("requested_at", 0))
 
+    # The routes that pass an action on are plain `def`s: FastAPI runs them in its thread pool,
+    # so a supervisor slow to answer never stalls the page's other requests or its events.
     @app.post("/api/hard-resets/{reset_id}/ack")
-    async def ack(reset_id: str, request: Request, authorization: str | None = Header(None)):
+    def ack(reset_id: str, body: bytes = Depends(raw_body),
+            authorization: str | None = Header(None)):  # fmt: skip
         robot = robot_of(reset_id)
         if robot not in board.pages:
             return JSONResponse({"detail": f"no hard reset {reset_id!r} in this fleet"}, 404)
-        path = f"/api/hard-resets/{reset_id}/ack"
-        return passed_on(robot, path, authorization, await request.body())
+        return passed_on(robot, f"/api/hard-resets/{reset_id}/ack", authorization, body)
 
     @app.post("/api/robots/{robot}/hard-resets/{reset_id}/ack")
-    async def robot_ack(robot: str, reset_id: str, request: Request,
-                        authorization: str | None = Header(None)):  # fmt: skip
+    def robot_ack(robot: str, reset_id: str, body: bytes = Depends(raw_body),
+                  authorization: str | None = Header(None)):  # fmt: skip
         if (refused := known(robot)) is not None:
             return refused
         if robot_of(reset_id) != robot:
             detail = f"hard reset {reset_id} is not robot {robot}'s: nothing acknowledged"
             return JSONResponse({"detail": detail}, 409)
-        path = f"/api/hard-resets/{reset_id}/ack"
-        return passed_on(robot, path, authorization, await request.body())
+        return passed_on(robot, f"/api/hard-resets/{reset_id}/ack", authorization, body)
 
     @app.post("/api/robots/{robot}/{action}")
-    async def robot_action(robot: str, action: str, request: Request,
-                           authorization: str | None = Header(None)):  # fmt: skip
+    def robot_action(robot: str, action: str, body: bytes = Depends(raw_body),
+                     authorization: str | None = Header(None)):  # fmt: skip
         if (refused := known(robot)) is not None:
             return refused
         if action not in ("stop", "resume"):
             return JSONResponse({"detail": f"no action {action!r} (stop or resume)"}, 404)
-        return passed_on(robot, f"/api/{action}", authorization, await request.body())
+        return passed_on(robot, f"/api/{action}", authorization, body)
 
     @app.post("/api/{action}")
-    async def fleet_action(action: str, request: Request, authorization: str | None = Header(None)):
-        """Stop (or resume) every robot: each supervisor answers for its own (a refused or
-        undelivered one is said per robot; 200 only when every robot did it)."""
+    def fleet_action(action: str, body: bytes = Depends(raw_body),
+                     authorization: str | None = Header(None)):  # fmt: skip
+        """Stop (or resume) every robot, all at once: each supervisor answers for its own, said
+        per robot. 200 when every robot did it; 503 when one was not reached (not delivered);
+        else the first refusal's code (401, 403, 409)."""
         if action not in ("stop", "resume"):
             return JSONResponse({"detail": f"no action {action!r} (stop or resume)"}, 404)
-        body, answers = await request.body(), {}
-        for robot in board.pages:
+
+        def one(robot: str) -> tuple[str, dict[str, Any]]:
             code, answer = board.forward(robot, "POST", f"/api/{action}", authorization, body)
-            answers[robot] = {"code": code, **(answer if isinstance(answer, dict) else {})}
-        ok = all(a["code"] == 200 for a in answers.values())
-        return JSONResponse({"robots": answers}, 200 if ok else 503)
+            return robot, {"code": code, **(answer if isinstance(answer, dict) else {})}
+
+        with ThreadPoolExecutor(max_workers=len(board.pages)) as pool:
+            answers = dict(pool.map(one, board.pages))
+        codes = [a["code"] for a in answers.values()]
+        code = 503 if 503 in codes else next((c for c in codes if c != 200), 200)
+        return JSONResponse({"robots": answers}, code)
 
     @app.get("/api/events", include_in_schema=False)
     async def events(request: Request) -> StreamingResponse:
@@ -125,7 +138,8 @@ def make_fleet_app(board: FleetBoard) -> FastAPI:
 
     @app.get("/health")
     def health() -> JSONResponse:
-        down = [r for r in board.pages if not board.reachable(r)]
+        modes = {r: x["mode"] for r, x in board.status()["robots"].items()}
+        down = [r for r in board.pages if modes[r] == "unreachable"]  # (finished: not down)
         body = {"ok": not down, "unreachable": down}
         return JSONResponse(body, 200 if not down else 503)
 

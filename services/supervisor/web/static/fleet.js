@@ -166,7 +166,7 @@ function render(s, maps) {
     k.c.classList.toggle("waiting", r.pending_hard_resets > 0);
     k.c.classList.toggle("gone", r.mode === "unreachable");
     k.mode.textContent = r.mode; k.mode.className = `mode ${r.mode === "unreachable" ? "held" : r.mode}`;
-    k.reason.textContent = r.reachable ? (r.held_reason || "") : r.mode === "finished" ? `finished its ${fmt(r.max_steps)} steps` : `supervisor not reachable (${r.error}): the robot's own deadman holds it`;
+    k.reason.textContent = r.reachable ? (r.held_reason || "") : r.mode === "finished" ? `finished its ${fmt(r.max_steps)} steps` : `its supervisor's API is not answering (${r.error})`;
     const rows = [["steps", r.steps], ["return (100)", r.return], ["hard resets", r.hard_resets], ["pending", r.pending_hard_resets], ["deadman stops", r.deadman_stops]];
     k.stats.replaceChildren(...rows.map(([a, v]) => { const d = el("div"); d.append(el("dt", a), el("dd", fmt(v))); return d; }));
     k.resume.hidden = !r.stopped;
