@@ -52,7 +52,16 @@ def _panel(ax, groups: list[RunGroup], metric: str, label: str, reps: int) -> No
         ax.plot(steps, mid, label=g.name, lw=1.4, color=f"C{i}")
         ax.fill_between(steps, lo, hi, color=f"C{i}", alpha=0.2, lw=0)
     ax.set_xlabel("environment steps")
+    from matplotlib.ticker import FuncFormatter
+
+    ax.xaxis.set_major_formatter(FuncFormatter(_steps_label))  # 150k: no labels running together
     ax.set_ylabel(label)
+
+
+def _steps_label(x: float, _pos: int) -> str:
+    if abs(x) >= 1e6:
+        return f"{x / 1e6:g}M"
+    return f"{x / 1e3:g}k" if abs(x) >= 1e3 else f"{x:g}"
 
 
 def _tradeoff(ax, groups: list[RunGroup], kind: str, reps: int) -> None:
