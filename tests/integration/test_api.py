@@ -122,7 +122,7 @@ def test_page_and_its_assets_are_served_locally(tmp_path):
     _, _, client = system(tmp_path)
     page = client.get("/")
     assert page.status_code == 200 and "Hard reset" in page.text
-    for asset in ("/static/app.js", "/static/app.css"):
+    for asset in ("/static/common.js", "/static/app.js", "/static/app.css"):
         r = client.get(asset)
         assert r.status_code == 200 and "http://" not in r.text and "https://" not in r.text
 

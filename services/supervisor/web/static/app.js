@@ -3,55 +3,8 @@
 // Resume, counters, plots drawn on canvases (no charting library, nothing from outside).
 "use strict";
 
-const $ = (id) => document.getElementById(id);
-const fmt = (v, d = 2) => (v === null || v === undefined ? "–" : typeof v === "number" ? (Number.isInteger(v) ? v.toLocaleString() : v.toFixed(d)) : String(v));
-const ago = (t) => (t ? `${Math.max(0, Math.round(Date.now() / 1000 - t))} s ago` : "");
 let lastPending = new Set();
 let status = null;
-
-// --- the token: typed by the operator, kept in this tab, or on this device if asked -------------
-const tokenBox = $("token"), remember = $("remember");
-tokenBox.value = localStorage.getItem("srrl-token") || sessionStorage.getItem("srrl-token") || "";
-remember.checked = !!localStorage.getItem("srrl-token");
-function keepToken() {
-  sessionStorage.setItem("srrl-token", tokenBox.value);
-  if (remember.checked) localStorage.setItem("srrl-token", tokenBox.value);
-  else localStorage.removeItem("srrl-token");
-}
-tokenBox.addEventListener("change", keepToken);
-remember.addEventListener("change", keepToken);
-$("sound").checked = localStorage.getItem("srrl-sound") === "1";
-$("sound").addEventListener("change", (e) => localStorage.setItem("srrl-sound", e.target.checked ? "1" : "0"));
-
-function say(text, bad = false) {
-  const m = $("message");
-  m.textContent = text;
-  m.style.color = bad ? "var(--held)" : "var(--ok)";
-}
-
-async function post(path, body, needsToken) {
-  const headers = { "Content-Type": "application/json" };
-  if (tokenBox.value) headers.Authorization = `Bearer ${tokenBox.value.trim()}`;
-  if (needsToken && !tokenBox.value) { say("Enter the operator token first.", true); tokenBox.focus(); return null; }
-  let r;
-  try {
-    r = await fetch(path, { method: "POST", headers, body: body ? JSON.stringify(body) : undefined });
-  } catch (e) {
-    say("The supervisor cannot be reached: the request was NOT delivered.", true);
-    return null;
-  }
-  const data = await r.json().catch(() => ({}));
-  const detail = Array.isArray(data.detail) ? data.detail.map((d) => d.msg).join("; ") : data.detail;
-  if (!r.ok) say(`${r.status}: ${detail || r.statusText}`, true);
-  return r.ok ? data : null;
-}
-
-function cell(tag, text, cls) {
-  const el = document.createElement(tag);
-  el.textContent = text;
-  if (cls) el.className = cls;
-  return el;
-}
 
 async function ack(id) {
   keepToken();
@@ -69,12 +22,6 @@ $("resume").addEventListener("click", async () => {
   if (data) say("Resumed.");
 });
 
-function beep() {
-  try {
-    const ctx = new AudioContext(), osc = ctx.createOscillator();
-    osc.frequency.value = 880; osc.connect(ctx.destination); osc.start(); osc.stop(ctx.currentTime + 0.4);
-  } catch (e) { /* no audio: the colour and the title still say it */ }
-}
 
 // --- rendering ------------------------------------------------------------------------------------
 function render(s) {
@@ -92,8 +39,8 @@ function render(s) {
   lastPending = ids;
   $("pending").replaceChildren(...pending.map((p) => {
     const li = document.createElement("li");
-    const label = cell("span", ` · ${String(p.cause).replace(/_/g, " ")} · step ${p.step} · ${ago(p.requested_at)}`);
-    label.prepend(cell("b", p.id));
+    const label = el("span", ` · ${String(p.cause).replace(/_/g, " ")} · step ${p.step} · ${ago(p.requested_at)}`);
+    label.prepend(el("b", p.id));
     li.append(label);
     const b = document.createElement("button");
     b.textContent = "Hard reset done"; b.dataset.id = p.id; b.addEventListener("click", () => ack(p.id));
@@ -112,7 +59,7 @@ function render(s) {
     ["stopped", `${fmt(s.stopped_s, 1)} s`], ["deadman stops", s.deadman],
   ];
   $("counters").replaceChildren(...rows.map(([k, v]) => {
-    const d = document.createElement("div"); d.append(cell("dt", k), cell("dd", fmt(v))); return d;
+    const d = document.createElement("div"); d.append(el("dt", k), el("dd", fmt(v))); return d;
   }));
   const d = s.sim || {};  // a ROS 2 robot's driver reports its topics' health
   $("driver-panel").hidden = d.ros2 !== 1;
@@ -123,7 +70,7 @@ function render(s) {
       ["samples refused", d.refused], ["zero commands", d.zero_commands], ["commands sent", d.commands],
     ];
     $("driver").replaceChildren(...drows.map(([k, v]) => {
-      const e = document.createElement("div"); e.append(cell("dt", k), cell("dd", fmt(v))); return e;
+      const e = document.createElement("div"); e.append(el("dt", k), el("dd", fmt(v))); return e;
     }));
     $("driver").classList.toggle("down", Boolean(d.stale_now));
   }
@@ -133,7 +80,7 @@ function render(s) {
     const tr = document.createElement("tr");
     const cells = [["role", r], ["updates", fmt(l.updates)], ["updates/s", fmt(l.updates_per_s, 1)], ["weights", fmt(l.weights_version)],
       ["actor has", fmt(a.weights_version)], ["policy lag", `${fmt(l.policy_lag_steps, 1)} steps`], ["replay", fmt(l.replay_size)]];
-    for (const [label, v] of cells) { const td = cell("td", v); td.dataset.label = label; tr.append(td); }
+    for (const [label, v] of cells) { const td = el("td", v); td.dataset.label = label; tr.append(td); }
     return tr;
   }));
   $("services").replaceChildren(...Object.entries(s.services || {}).map(([name, v]) => {
