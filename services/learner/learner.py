@@ -4,8 +4,9 @@ budget, what it received and what its checkpoint holds. The service (service.py)
 Rows are stored in sequence order, each message once: a resend of a stored seq is answered but
 not stored again (`duplicates`). A message that does not follow the last stored seq (the learner
 restarted from an older checkpoint) is not stored: in lockstep it is refused with `Gap` in the
-ack, in realtime the heartbeat says `gap` with `last_seq`; either way the supervisor sends again
-from its outbox, so the replay holds every executed step exactly once and in order.
+ack, in realtime the heartbeat says `gap/<robot>` with `last_seq/<robot>`; either way the
+supervisor sends again from its outbox, so the replay holds every executed step exactly once
+and in order.
 """
 
 from __future__ import annotations
@@ -61,8 +62,8 @@ class Learner:
         self.duplicates = 0
         self.missing = 0
         self.gaps = 0  # messages refused because they did not follow the last one (then resent)
-        self.gap = False  # realtime: the last message did not follow (the heartbeat says so)
-        self.gap_robots: set[str] = set()  # realtime: whose last message did not follow
+        self.gap_robots: set[str] = set()  # realtime: whose last message did not follow (the
+        # heartbeat says so: `gap/<robot>`)
         self.robots: dict[str, dict[str, int]] = {}  # per robot: COUNTS (a fleet's accounting)
         self.example_robots: dict[str, Any] = {}  # EBSAC: each robot's S* (in arrival order)
         self.checkpoint_seq: dict[str, int] = {}  # per robot: the newest seq in the checkpoint
@@ -123,10 +124,8 @@ class Learner:
             self.count(robot, "gaps")
             if lockstep:
                 raise Gap(msg.seq, last)
-            self.gap = True  # realtime: said in the heartbeat; the supervisor goes back
-            self.gap_robots.add(robot)
+            self.gap_robots.add(robot)  # realtime: said in the heartbeat; the supervisor goes back
             return 0
-        self.gap = False
         self.gap_robots.discard(robot)
         self.last_seq[robot] = msg.seq
         for i in range(msg.obs.shape[0]):
