@@ -117,9 +117,7 @@ class FleetBoard:
         }
         known = [statuses[r] for r in self.pages if r in statuses]
         newest = max(known, key=lambda s: (bool(s.get("learner")), s.get("steps", 0)), default={})
-        pending = [
-            h for r in self.pages for h in (statuses.get(r) or {}).get("pending_hard_resets", [])
-        ]
+        pending = [h for s in known for h in s.get("pending_hard_resets", [])]
         pending.sort(key=lambda h: h.get("requested_at", 0))
         services: dict[str, Any] = {}
         for s in known:

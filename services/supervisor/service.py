@@ -110,17 +110,7 @@ def sibling_done(folder: RunFolder, max_steps: int) -> Any:
     """Whether another robot of this fleet finished its run: its summary in RUN/robots/<id>/
     says every step was executed (`srrl up`'s layout; elsewhere: never known)."""
     robots = folder.root.parent
-
-    def done(robot: str) -> bool:
-        if robots.name != "robots":
-            return False
-        try:
-            summary = json.loads(RunFolder(robots / robot).summary.read_text())
-        except (OSError, ValueError):
-            return False
-        return int(summary.get("steps", 0)) >= max_steps
-
-    return done
+    return lambda robot: robots.name == "robots" and RunFolder(robots / robot).ran_to(max_steps)
 
 
 def _robot_list(text: str) -> list[str]:

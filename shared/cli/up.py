@@ -16,7 +16,6 @@ children (supervisor first: it holds the robot) within 10 s, exit 0.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import signal
 import sys
@@ -252,12 +251,7 @@ def finished(out: Path, supervisor: str, max_steps: int, fleet: bool) -> bool:
     and goes on, the others never wait for a robot that will not come back)."""
     if not fleet:
         return True
-    robot = supervisor.removeprefix("supervisor-")
-    try:
-        summary = json.loads(RunFolder(out).robot(robot).summary.read_text())
-    except (OSError, ValueError):
-        return False
-    return int(summary.get("steps", 0)) >= max_steps
+    return RunFolder(out).robot(supervisor.removeprefix("supervisor-")).ran_to(max_steps)
 
 
 def checked(args: argparse.Namespace) -> Path:

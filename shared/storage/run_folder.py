@@ -123,6 +123,15 @@ class RunFolder:
         """Robot `robot`'s own folder in a fleet's run."""
         return RunFolder(self.root / "robots" / robot)
 
+    def ran_to(self, max_steps: int) -> bool:
+        """The supervisor's summary says its robot executed all `max_steps` (its run is over;
+        a summary written after a SIGTERM has fewer)."""
+        try:
+            summary = json.loads(self.summary.read_text())
+        except (OSError, ValueError):
+            return False
+        return isinstance(summary, dict) and int(summary.get("steps", 0)) >= max_steps
+
     def robots(self) -> list[str]:
         """The robots of a fleet's run (none: a run of one robot, all in RUN/)."""
         folder = self.root / "robots"
