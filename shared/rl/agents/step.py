@@ -18,7 +18,7 @@ one `torch.compile(fullgraph=True)` graph — gradients by `torch.func.grad_and_
 optimisers' formulas on their own state tensors (optim.adabelief_, optim.adam_), the Polyak step —
 so that Inductor fuses the element-wise work of all parameters into a few kernels and no Python
 runs per operation. It equals eager to float rounding (tests/unit/test_update_step.py); the
-first update pays the compilation (tens of seconds on a CPU).
+first update pays the compilation (tens of seconds on a CPU; its host code is C++ there).
 """
 
 from __future__ import annotations
@@ -86,7 +86,14 @@ class Update:
         self.captured = None
         self.signature: tuple | None = None  # the batch and draws of the first captured call
         if agent.config.compile:  # (the config allows it only with AdaBelief and Adam for α)
-            self.captured = torch.compile(self.graph, fullgraph=True, dynamic=False)
+            # On a CPU the graph's host code is C++ too (`cpp_wrapper`): Inductor then builds
+            # one shared library per graph instead of one per kernel, which cuts the first
+            # update's compilation by a third on 2 cores; the kernels, so the numbers, are
+            # the same.
+            options = {"cpp_wrapper": True} if torch.device(agent.device).type == "cpu" else None
+            self.captured = torch.compile(
+                self.graph, fullgraph=True, dynamic=False, options=options
+            )
             # Plain-tensor aliases of the parameters (same storage, updated in place).
             self.aliases = {
                 name: {k: v.detach() for k, v in agent.nets[name].named_parameters()}
