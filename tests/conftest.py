@@ -10,3 +10,19 @@ import os
 
 os.environ["OMP_NUM_THREADS"] = "1"
 os.environ["MKL_NUM_THREADS"] = "1"
+
+
+def pytest_configure(config):
+    """Our package's bytecode, compiled once before the tests start the hundreds of processes
+    (services, `srrl` commands) that import it: an editable install leaves it uncompiled, and
+    where PYTHONDONTWRITEBYTECODE is set (as on CI's machines) every process would compile the
+    same ~200 files again (~0.6 s each time on 2 cores). Python reads a .pyc even then; one
+    that is stale is ignored and compiled anew, so this only saves time."""
+    if hasattr(config, "workerinput"):  # a pytest-xdist worker: the controller did it
+        return
+    import compileall
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    for package in ("shared", "services"):
+        compileall.compile_dir(root / package, quiet=1)
