@@ -1,10 +1,12 @@
 description: >-
   Tables 2-3 at a length where the forward agents park, on a CPU: the five pairings at the `small`
-  profile's sizes with SPEC §3's phases (300 forward and 300 reset steps, aborts after 5 000 reset
-  steps), 3 seeds (IQM of 3 is their mean) × 150 000 steps, every learner's update captured as one
-  graph (compile: true). 150 k steps is 1/10 of the paper's 1.5·10^6: the forward agents park
-  (Table 1's CPU curves), so the hard resets counted are those of agents that reach the bay.
-  About 2 h on 2 cores, 2 runs at once (estimated from Table 1's CPU runs' speed).
+  profile's network sizes with SPEC §3's phases (300 forward and 300 reset steps, early aborts
+  after 5 000 reset steps) and SPEC §2's warm-up (5 000 steps) and batch (128) — set here, because
+  `--profile small` in SRRL runs otherwise shortens them to the demo's 100/50-step phases, in which
+  no forward agent can park and most reset phases time out. 3 seeds (IQM of 3 is their mean) ×
+  150 000 steps, every learner's update captured as one graph (compile: true). 150 k steps is 1/10
+  of the paper's 1.5·10^6: the forward agents park by then (Table 1's CPU curves), so the hard
+  resets counted are those of agents that reach the bay. About 2.3 h on 2 cores, 2 runs at once.
 paper: tables23
 seeds: [0, 1, 2]
 steps: 150000
@@ -14,6 +16,13 @@ runs:
     forward: sac
     profile: small
     set: &cadence
+      forward_step_limit: 300
+      reset_step_limit: 300
+      abort_min_reset_steps: 5000
+      forward.warmup_steps: 5000
+      reset.warmup_steps: 5000
+      forward.batch_size: 128
+      reset.batch_size: 128
       forward.compile: true
       reset.compile: true
       eval_every: 10000
