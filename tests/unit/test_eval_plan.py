@@ -32,7 +32,10 @@ def test_standalone_wcsac_costs_collisions_only_and_srrl_keeps_the_buffer(name):
         assert all("cost_margin" not in r.env_set for r in load_plan(plan).runs.values())
 
 
-@pytest.mark.parametrize("name", ["table1", "table1-small", "tables23", "tables23-small"])
+SHIPPED = ["table1", "table1-small", "table1-cpu", "tables23", "tables23-small", "tables23-cpu"]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
 def test_every_command_of_a_shipped_plan_resolves(name, tmp_path):
     plan = load_plan(name)
     assert load_plan(name).model_dump() == plan.model_dump()
@@ -47,6 +50,22 @@ def test_every_command_of_a_shipped_plan_resolves(name, tmp_path):
         run, folder, resume = resolved.run, resolved.folder, resolved.resume
         assert (run.steps, run.seed, folder, resume) == (plan.steps, job.seed, job.folder, False)
         assert job.folder == tmp_path / job.name / f"seed-{job.seed}"
+
+
+@pytest.mark.parametrize("name", ["tables23", "tables23-small", "tables23-cpu"])
+def test_the_tables23_plans_run_spec_3s_phases(name, tmp_path):
+    """Tables 2-3 are about hard resets of agents that can park: 300-step forward and reset
+    phases (SPEC §3) whatever the profile (`small` alone shortens them to 100/50 steps)."""
+    for job in jobs(load_plan(name), tmp_path)[:5]:
+        run = resolve_srrl(request_of(cli.build_parser().parse_args(list(job.argv)))).run
+        assert (run.forward_step_limit, run.reset_step_limit) == (300, 300), job.name
+    if name == "tables23-cpu":  # and SPEC §2/§3's warm-up, batch and abort threshold
+        for job in jobs(load_plan(name), tmp_path)[1:5]:
+            args = cli.build_parser().parse_args(list(job.argv))
+            resolved = resolve_srrl(request_of(args))
+            assert resolved.run.abort_min_reset_steps == 5000
+            for agent in (resolved.agent, resolved.reset):
+                assert (agent.warmup_steps, agent.batch_size) == (5000, 128), job.name
 
 
 def test_bad_plans_are_refused_with_the_field_named(tmp_path):
