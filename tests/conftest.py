@@ -16,7 +16,7 @@ def pytest_configure(config):
     """Our package's bytecode, compiled once before the tests start the hundreds of processes
     (services, `srrl` commands) that import it: an editable install leaves it uncompiled, and
     where PYTHONDONTWRITEBYTECODE is set (as on CI's machines) every process would compile the
-    same ~200 files again (~0.6 s each time on 2 cores). Python reads a .pyc even then; one
+    same ~135 files again (~0.5 s each start on 2 cores). Python reads a .pyc even then; one
     that is stale is ignored and compiled anew, so this only saves time."""
     if hasattr(config, "workerinput"):  # a pytest-xdist worker: the controller did it
         return

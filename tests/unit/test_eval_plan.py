@@ -56,15 +56,14 @@ def test_every_command_of_a_shipped_plan_resolves(name, tmp_path):
 def test_the_tables23_plans_run_spec_3s_phases(name, tmp_path):
     """Tables 2-3 are about hard resets of agents that can park: 300-step forward and reset
     phases (SPEC §3) whatever the profile (`small` alone shortens them to 100/50 steps)."""
-    for job in jobs(load_plan(name), tmp_path)[:5]:
-        run = resolve_srrl(request_of(cli.build_parser().parse_args(list(job.argv)))).run
+    plan = load_plan(name)
+    for job in jobs(plan, tmp_path)[: len(plan.runs)]:  # seed 0 of each configuration
+        resolved = resolve_srrl(request_of(cli.build_parser().parse_args(list(job.argv))))
+        run = resolved.run
         assert (run.forward_step_limit, run.reset_step_limit) == (300, 300), job.name
-    if name == "tables23-cpu":  # and SPEC §2/§3's warm-up, batch and abort threshold
-        for job in jobs(load_plan(name), tmp_path)[1:5]:
-            args = cli.build_parser().parse_args(list(job.argv))
-            resolved = resolve_srrl(request_of(args))
-            assert resolved.run.abort_min_reset_steps == 5000
-            for agent in (resolved.agent, resolved.reset):
+        if name == "tables23-cpu":  # and SPEC §2/§3's warm-up, batch and abort threshold
+            assert run.abort_min_reset_steps == 5000
+            for agent in (a for a in (resolved.agent, resolved.reset) if a is not None):
                 assert (agent.warmup_steps, agent.batch_size) == (5000, 128), job.name
 
 

@@ -90,7 +90,7 @@ class Update:
             # one shared library per graph instead of one per kernel, which cuts the first
             # update's compilation by a third on 2 cores; the kernels, so the numbers, are
             # the same.
-            options = {"cpp_wrapper": True} if torch.device(agent.device).type == "cpu" else None
+            options = {"cpp_wrapper": True} if agent.device.type == "cpu" else None
             self.captured = torch.compile(
                 self.graph, fullgraph=True, dynamic=False, options=options
             )
