@@ -10,6 +10,7 @@ in shared/ or services/ imports it. Heavy imports stay inside the commands (`srr
     srrl eval --run RUN                           a trained policy on the robot (robot_eval.py)
     srrl inspect RUN   nothing lost, nothing twice (inspect_run.py)
     srrl experiment PLAN, srrl report DIR         the paper's evaluation (evaluation.py)
+    srrl archive DIR --out DEST                   its finished seeds, small, for git
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     inspect_run.add_inspect(sub)
     evaluation.add_experiment(sub)
     evaluation.add_report(sub)
+    evaluation.add_archive(sub)
     return parser
 
 

@@ -1,5 +1,5 @@
-"""`srrl experiment PLAN --out DIR` and `srrl report DIR`: the evaluation's commands (the
-work is in shared/eval/; heavy imports stay inside the commands)."""
+"""`srrl experiment PLAN --out DIR`, `srrl report DIR` and `srrl archive DIR --out DEST`: the
+evaluation's commands (the work is in shared/eval/; heavy imports stay inside the commands)."""
 
 from __future__ import annotations
 
@@ -120,3 +120,31 @@ def add_report(sub: argparse._SubParsersAction) -> None:
         help="the paper's numbers to put beside (default: the plan's)",
     )
     p.set_defaults(func=cmd_report)
+
+
+def cmd_archive(args: argparse.Namespace) -> int:
+    from shared.eval.archive import archive
+
+    try:
+        done = archive(args.dir, args.out)
+    except (ValueError, OSError) as err:
+        log.error("%s", err)
+        return 2
+    log.info(
+        "%s: %d seeds written, %d unchanged, %d unfinished left out%s",
+        args.out,
+        len(done.written),
+        len(done.kept),
+        len(done.unfinished),
+        f" ({', '.join(done.unfinished)})" if done.unfinished else "",
+    )
+    return 0
+
+
+def add_archive(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "archive", help="an experiment's finished seeds (config, done, eval lines) for git"
+    )
+    p.add_argument("dir", type=Path, metavar="DIR", help="an experiment folder")
+    p.add_argument("--out", type=Path, required=True, metavar="DEST", help="the archive folder")
+    p.set_defaults(func=cmd_archive)
