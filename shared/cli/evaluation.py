@@ -38,18 +38,26 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.dry_run:
         sys.stdout.write(experiment.describe(plan, todo) + "\n")  # the listing is the output
         return 0
+    if args.archive is not None and args.archive.resolve() == args.out.resolve():
+        log.error("--archive must be another folder than --out")
+        return 2
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "plan.yaml").write_text(_plan_yaml(plan))
+    keep = (lambda job: _archive(args.out, args.archive)) if args.archive else None
+    if keep is not None and any(j.done for j in todo):  # e.g. restored from an archive
+        keep(None)
     signal.signal(signal.SIGTERM, _interrupt)  # stop the children as Ctrl-C does
     try:
         if args.executor == "processes":
-            failed = experiment.run_local(todo, args.workers, args.progress_every)
+            failed = experiment.run_local(todo, args.workers, args.progress_every, on_done=keep)
         else:
             cluster = "local" if args.executor == "submitit-local" else "slurm"
             params = {"timeout_min": args.timeout_min, "cpus_per_task": args.cpus_per_task}
             if args.partition:
                 params["slurm_partition"] = args.partition
             failed = experiment.run_submitit(todo, args.out, cluster, params, args.progress_every)
+            if keep is not None and any(j.done for j in todo):
+                keep(None)
     except KeyboardInterrupt:
         log.warning("interrupted: the same command resumes from the runs' checkpoints")
         return 130
@@ -58,6 +66,17 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 1
     log.info("all %d runs done in %s; next: srrl report %s", len(todo), args.out, args.out)
     return 0
+
+
+def _archive(out: Path, dest: Path) -> None:
+    from shared.eval.archive import archive
+
+    try:
+        done = archive(out, dest)
+    except (ValueError, OSError) as err:  # the runs go on: the archive can be made later
+        log.error("archive %s: %s (later: srrl archive %s --out %s)", dest, err, out, dest)
+        return
+    log.info("archived %d finished seeds in %s", len(done.written) + len(done.kept), dest)
 
 
 def _interrupt(signum, frame) -> None:
@@ -95,6 +114,13 @@ def add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=None, help="runs at once (processes: #cores)")
     p.add_argument("--only", action="append", default=[], metavar="NAME", help="only these runs")
     p.add_argument("--dry-run", action="store_true", help="list the runs and their commands")
+    p.add_argument(
+        "--archive",
+        type=Path,
+        default=None,
+        metavar="DEST",
+        help="after each finished run: srrl archive DIR --out DEST",
+    )
     p.add_argument("--progress-every", type=float, default=30.0, metavar="S", help="(30 s)")
     p.add_argument("--timeout-min", type=int, default=24 * 60, help="submitit: per job (1 day)")
     p.add_argument("--cpus-per-task", type=int, default=4, help="submitit: cores per job (4)")

@@ -20,7 +20,7 @@ import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ..storage.run_folder import RunFolder
@@ -110,8 +110,10 @@ def run_local(
     workers: int | None = None,
     progress_every_s: float = 30.0,
     poll_s: float = 1.0,
+    on_done: Callable[[Job], None] | None = None,
 ) -> list[Job]:
-    """Run the jobs as child processes, `workers` at a time; returns the jobs that failed."""
+    """Run the jobs as child processes, `workers` at a time; returns the jobs that failed.
+    `on_done(job)` runs after each job that finished (`srrl experiment --archive`)."""
     todo = [j for j in jobs if not j.done]
     cores = available_cores()
     workers = max(1, min(workers or cores, len(todo) or 1))
@@ -143,6 +145,8 @@ def run_local(
                 if proc.returncode == 0:
                     mark_done(job, time.monotonic() - started)
                     log.info("finished %s seed %d", job.name, job.seed)
+                    if on_done is not None:
+                        on_done(job)
                 else:
                     failed.append(job)
                     log.error(

@@ -40,9 +40,10 @@ PLAN = {
 }
 
 
-def _experiment(plan: Path, out: Path) -> subprocess.Popen:
+def _experiment(plan: Path, out: Path, *more: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "shared.cli", "experiment", str(plan), "--out", str(out)]
-    return subprocess.Popen([*cmd, "--progress-every", "1"], stderr=subprocess.PIPE, text=True)
+    cmd += ["--progress-every", "1", *more]
+    return subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
 
 
 def _lines(folder: Path) -> list[dict]:
@@ -67,9 +68,14 @@ def test_small_experiment_interrupted_once_resumes_and_reports(tmp_path):
         proc.kill()
     assert proc.returncode == 130, err
     assert not all(j.done for j in all_jobs)
-    proc = _experiment(plan_file, out)
+    proc = _experiment(plan_file, out, "--archive", str(tmp_path / "kept"))
     _, err = proc.communicate(timeout=180)
     assert proc.returncode == 0, err
+    kept = sorted(
+        p.parent.relative_to(tmp_path / "kept").as_posix()
+        for p in (tmp_path / "kept").glob("*/seed-*/done.json")
+    )
+    assert kept == ["external/seed-0", "external/seed-1", "sac/seed-0", "sac/seed-1"]
     assert "runs done" in err and "steps/s" in err and "ETA" in err
     for job in all_jobs:
         assert job.done
