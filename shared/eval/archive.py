@@ -12,11 +12,11 @@ Unfinished seeds are left out: without their checkpoints they could not resume.
 from __future__ import annotations
 
 import dataclasses
-import json
 import shutil
 from pathlib import Path
 
 from ..storage.run_folder import RunFolder
+from .runs import eval_records
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,15 +30,7 @@ class Archived:
 
 def eval_lines(metrics: Path) -> str:
     """The `eval` lines of a metrics.jsonl, as they are (a torn or foreign line is skipped)."""
-    out = []
-    for text in metrics.read_text().splitlines() if metrics.is_file() else []:
-        try:
-            line = json.loads(text)
-        except ValueError:
-            continue
-        if isinstance(line, dict) and line.get("kind") == "eval":
-            out.append(text)
-    return "".join(t + "\n" for t in out)
+    return "".join(text + "\n" for text, _ in eval_records(metrics))
 
 
 def archive(out: Path, dest: Path) -> Archived:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -53,18 +54,21 @@ def _with_derived(line: dict[str, Any]) -> dict[str, Any]:
     return line
 
 
-def read_evals(folder: Path) -> list[dict[str, Any]]:
-    """The `eval` lines of folder/metrics.jsonl (a torn last line is skipped), plus degrees."""
-    out = []
-    path = RunFolder(folder).metrics
+def eval_records(path: Path) -> Iterator[tuple[str, dict[str, Any]]]:
+    """Each `eval` line of a metrics.jsonl as (its text, its parsed value); a torn or foreign
+    line is skipped."""
     for text in path.read_text().splitlines() if path.is_file() else []:
         try:
             line = json.loads(text)
         except ValueError:
             continue
-        if line.get("kind") == "eval":
-            out.append(_with_derived(line))
-    return out
+        if isinstance(line, dict) and line.get("kind") == "eval":
+            yield text, line
+
+
+def read_evals(folder: Path) -> list[dict[str, Any]]:
+    """The `eval` lines of folder/metrics.jsonl (a torn last line is skipped), plus degrees."""
+    return [_with_derived(line) for _, line in eval_records(RunFolder(folder).metrics)]
 
 
 def run_kind(folder: Path) -> str:
