@@ -8,7 +8,8 @@ the same path on a laptop. Ray would need its own cluster started on top of SLUR
 
 Resuming: a run whose folder holds `done.json` is skipped; one with a checkpoint continues with
 `srrl train --resume` (exactly, the trainers guarantee it); one interrupted before its first
-checkpoint starts over.
+checkpoint starts over. Each attempt writes a header line to `RUN/train.log`; `done.json` holds
+the last attempt's wall time, the step it started from and how many attempts the run took.
 """
 
 from __future__ import annotations
@@ -71,8 +72,30 @@ def current_step(folder: Path) -> int:
     return 0
 
 
-def mark_done(job: Job, wall_s: float) -> None:
+ATTEMPT = "# srrl experiment: attempt from step "
+
+
+def start_attempt(job: Job) -> tuple[tuple[str, ...], int]:
+    """The job's arguments and the step this attempt starts from (the newest checkpoint's, 0
+    when it starts over), noted as a header line in its train.log."""
+    argv = command(job)
+    folder = RunFolder(job.folder)
+    newest = folder.step_checkpoints()
+    from_step = newest[0][0] if argv != job.argv and newest else 0
+    job.folder.mkdir(parents=True, exist_ok=True)
+    with folder.train_log.open("a") as out:
+        out.write(f"{ATTEMPT}{from_step} at {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+    return argv, from_step
+
+
+def mark_done(job: Job, wall_s: float, from_step: int = 0) -> None:
+    """done.json: `wall_s` is the last attempt's (steps from_step to steps), `attempts` counts
+    every start in train.log."""
+    log_file = RunFolder(job.folder).train_log
+    text = log_file.read_text(errors="replace") if log_file.is_file() else ""
+    attempts = max(1, sum(line.startswith(ATTEMPT) for line in text.splitlines()))
     data = {"name": job.name, "seed": job.seed, "steps": job.steps, "wall_s": wall_s}
+    data |= {"from_step": from_step, "attempts": attempts}
     RunFolder(job.folder).done.write_text(json.dumps(data))
 
 
@@ -126,24 +149,23 @@ def run_local(
         threads,
     )
     env, progress = thread_env(threads), Progress(jobs, progress_every_s)
-    running: dict[subprocess.Popen, tuple[Job, float]] = {}
+    running: dict[subprocess.Popen, tuple[Job, float, int]] = {}
     failed: list[Job] = []
     try:
         while todo or running:
             while todo and len(running) < workers:
                 job = todo.pop(0)
-                argv = command(job)
-                job.folder.mkdir(parents=True, exist_ok=True)
+                argv, from_step = start_attempt(job)
                 with (RunFolder(job.folder).train_log).open("ab") as out:
                     proc = subprocess.Popen(
                         train_command(argv), stdout=out, stderr=subprocess.STDOUT, env=env
                     )
-                running[proc] = (job, time.monotonic())
+                running[proc] = (job, time.monotonic(), from_step)
                 log.debug("started %s seed %d: %s", job.name, job.seed, " ".join(argv))
             for proc in [p for p in running if p.poll() is not None]:
-                job, started = running.pop(proc)
+                job, started, from_step = running.pop(proc)
                 if proc.returncode == 0:
-                    mark_done(job, time.monotonic() - started)
+                    mark_done(job, time.monotonic() - started, from_step)
                     log.info("finished %s seed %d", job.name, job.seed)
                     if on_done is not None:
                         on_done(job)
@@ -176,13 +198,12 @@ def train_command(argv: Sequence[str]) -> list[str]:
 def run_job(argv: Sequence[str], folder: str, name: str, seed: int, steps: int) -> int:
     """One job in a submitit worker (SLURM or local): `srrl train` beside this process."""
     job = Job(name, seed, Path(folder), steps, tuple(argv))
-    started, argv = time.monotonic(), command(job)
-    job.folder.mkdir(parents=True, exist_ok=True)
+    started, (argv, from_step) = time.monotonic(), start_attempt(job)
     with RunFolder(job.folder).train_log.open("ab") as out:
         rc = subprocess.run(train_command(argv), stdout=out, stderr=subprocess.STDOUT).returncode
     if rc != 0:
         raise RuntimeError(f"{name} seed {seed}: srrl train exited {rc}")
-    mark_done(job, time.monotonic() - started)
+    mark_done(job, time.monotonic() - started, from_step)
     return rc
 
 

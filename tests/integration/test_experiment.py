@@ -81,6 +81,11 @@ def test_small_experiment_interrupted_once_resumes_and_reports(tmp_path):
         assert job.done
         steps = [r["step"] for r in _lines(job.folder) if r["kind"] == "eval"]
         assert steps == [300, 600]  # resumed exactly: no line twice, none missing
+    # done.json says which attempt its wall time covers: a resumed run took 2, from a checkpoint.
+    done = [json.loads((j.folder / "done.json").read_text()) for j in all_jobs]
+    assert all(d["attempts"] in (1, 2) and d["from_step"] in (0, 150, 300, 450) for d in done)
+    assert any(d["attempts"] == 2 and d["from_step"] > 0 for d in done), done
+    assert all(d["attempts"] == 2 for d in done if d["from_step"] > 0), done
     # A finished plan is not rerun.
     assert experiment.run_local(all_jobs) == []
     from shared import cli
@@ -108,3 +113,5 @@ def test_submitit_local_executor_runs_a_job(tmp_path):
     assert experiment.run_submitit([job], tmp_path / "out", "local", params, 1.0) == []
     assert job.done
     assert [r["step"] for r in _lines(job.folder) if r["kind"] == "eval"] == [200]
+    done = json.loads((job.folder / "done.json").read_text())
+    assert (done["attempts"], done["from_step"], done["steps"]) == (1, 0, 200)
