@@ -85,7 +85,8 @@ def _interrupt(signum, frame) -> None:
 
 def _changed_runs(path: Path, plan) -> list[str]:
     """What the plan in DIR (if any) sets differently: `steps`, or a run of the same name with
-    other arguments. More seeds or more runs are fine (they are new runs)."""
+    other arguments. More seeds or more runs are fine (they are new runs), and so is another
+    `cost` (it orders the runs, it is not an argument of theirs)."""
     import yaml
 
     if not path.is_file():
@@ -93,9 +94,15 @@ def _changed_runs(path: Path, plan) -> list[str]:
     old = yaml.safe_load(path.read_text()) or {}
     new = yaml.safe_load(_plan_yaml(plan)) or {}
     changed = ["steps"] if old.get("steps") != new.get("steps") else []
-    old_runs, new_runs = old.get("runs") or {}, new.get("runs") or {}
+    old_runs, new_runs = (
+        {n: _without_cost(r) for n, r in (d.get("runs") or {}).items()} for d in (old, new)
+    )
     changed += [n for n in new_runs if n in old_runs and old_runs[n] != new_runs[n]]
     return changed
+
+
+def _without_cost(run):
+    return {k: v for k, v in run.items() if k != "cost"} if isinstance(run, dict) else run
 
 
 def _plan_yaml(plan) -> str:

@@ -40,6 +40,12 @@ class RunSpec(BaseModel):
     steps: int | None = Field(None, ge=1, description="overrides the plan's steps")
     set: dict[str, Any] = Field(default_factory=dict, description="`--set key=value` pairs")
     env_set: dict[str, Any] = Field(default_factory=dict, description="`--env-set` pairs")
+    cost: float = Field(
+        1.0,
+        gt=0,
+        description="its wall time relative to the plan's other runs (measured); scheduling only: "
+        "within a seed the costliest start first, so that the runs left at the end are short",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> RunSpec:
@@ -138,13 +144,17 @@ def train_argv(spec: RunSpec, steps: int, seed: int, folder: Path) -> tuple[str,
 
 def jobs(plan: Plan, out: Path, only: list[str] | None = None) -> list[Job]:
     """Every (configuration, seed) of the plan into out/<name>/seed-<s>/, seeds outermost: a
-    plan stopped half-way has every configuration at its first seeds, a reportable comparison."""
+    plan stopped half-way has every configuration at its first seeds, a reportable comparison.
+    Within a seed the costliest configurations come first (`cost`, ties in the plan's order):
+    runs start in this order as workers free up, so a long run never starts last and leaves
+    the other workers idle while it finishes alone."""
     unknown = sorted(set(only or []) - set(plan.runs))
     if unknown:
         raise ValueError(f"unknown run(s) {unknown}; the plan has {', '.join(plan.runs)}")
     out_jobs = []
+    by_cost = sorted(plan.runs.items(), key=lambda item: -item[1].cost)  # sorted() is stable
     for seed in plan.seeds:
-        for name, spec in plan.runs.items():
+        for name, spec in by_cost:
             if only and name not in only:
                 continue
             steps = spec.steps or plan.steps

@@ -97,3 +97,30 @@ def test_a_folder_started_with_another_plan_is_refused(tmp_path, caplog):
     more = tmp_path / "more.yaml"  # more seeds and runs, same settings: not refused
     more.write_text("seeds: [0, 1]\nsteps: 10\nruns: {a: {agent: sac}, b: {agent: sac}}\n")
     assert cli.main(["experiment", str(more), "--out", str(out), "--dry-run"]) == 0
+
+
+def test_within_a_seed_the_costliest_runs_start_first(tmp_path):
+    path = tmp_path / "plan.yaml"
+    path.write_text(
+        "seeds: [0, 1]\nsteps: 10\nruns: {a: {agent: sac}, b: {agent: dredq, cost: 3},"
+        " c: {agent: dsac, cost: 1.5}, d: {agent: sac}}\n"
+    )
+    plan = load_plan(path)
+    order = [(j.name, j.seed) for j in jobs(plan, tmp_path / "out")]
+    assert order == [(n, s) for s in (0, 1) for n in ("b", "c", "a", "d")]  # ties: plan order
+    assert list(plan.runs) == ["a", "b", "c", "d"]  # the tables keep the plan's order
+    assert all("cost=" not in arg for j in jobs(plan, tmp_path) for arg in j.argv)
+    for shipped in ("table1-cpu", "tables23-cpu"):  # their DREDQ runs start each seed
+        assert jobs(load_plan(shipped), tmp_path / shipped)[0].name.startswith("dredq")
+    path.write_text("seeds: [0]\nsteps: 10\nruns: {a: {agent: sac, cost: 0}}\n")
+    with pytest.raises(ValueError, match="cost"):
+        load_plan(path)
+
+
+def test_another_cost_is_not_another_plan(tmp_path):
+    out = tmp_path / "exp"
+    out.mkdir()
+    (out / "plan.yaml").write_text("seeds: [0]\nsteps: 10\nruns: {a: {agent: sac}}\n")
+    costed = tmp_path / "costed.yaml"
+    costed.write_text("seeds: [0]\nsteps: 10\nruns: {a: {agent: sac, cost: 2}}\n")
+    assert cli.main(["experiment", str(costed), "--out", str(out), "--dry-run"]) == 0

@@ -11,5 +11,7 @@ seeds: [0, 1, 2]
 steps: 150000
 runs:
   sac: {agent: sac, profile: small, set: &cadence {compile: true, eval_every: 10000, checkpoint_every: 10000}}
-  dsac: {agent: dsac, profile: small, set: *cadence}
-  dredq: {agent: dredq, profile: small, set: *cadence}
+  # cost: wall time relative to SAC's (2026-12-23's runs, two at once: 13-16, 22-27, 39-44 min),
+  # so that each seed starts DREDQ first and the plan does not end on a DREDQ run alone.
+  dsac: {agent: dsac, profile: small, set: *cadence, cost: 1.8}
+  dredq: {agent: dredq, profile: small, set: *cadence, cost: 2.9}

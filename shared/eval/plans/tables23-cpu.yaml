@@ -33,4 +33,6 @@ runs:
   lnt-dense:
     {framework: srrl, forward: sac, reset: lnt, profile: small, set: {<<: *cadence, reset_reward: dense}}
   sac-ebsac: {framework: srrl, forward: sac, reset: ebsac, profile: small, set: *cadence}
-  dredq-ebsac: {framework: srrl, forward: dredq, reset: ebsac, profile: small, set: *cadence}
+  # cost: wall time relative to the others (2026-12-23's seeds 1-2: 27-29 min against 12-15), so
+  # that each seed starts it first and the plan does not end on it alone (98 -> ~87 min for them).
+  dredq-ebsac: {framework: srrl, forward: dredq, reset: ebsac, profile: small, set: *cadence, cost: 2}
