@@ -7,7 +7,8 @@ description: >-
   150 000 steps, every learner's update captured as one graph (compile: true). 150 k steps is 1/10
   of the paper's 1.5·10^6: the forward agents park by then (Table 1's CPU curves), so the hard
   resets counted are those of agents that reach the bay. Measured on 2-core AMD EPYC VMs, 2 runs at
-  once: 2.1 h (2026-12-23) to 2.8 h (2026-12-21) — SAC-forward runs 12-20 min, DREDQ + EBSAC 27-35.
+  once, DREDQ + EBSAC first: ~2.2 h (2026-12-23; one seed measured at 44.6 min) to 2.8 h
+  (2026-12-21) — SAC-forward runs 12-20 min, DREDQ + EBSAC 27-35.
 paper: tables23
 seeds: [0, 1, 2]
 steps: 150000
