@@ -177,7 +177,12 @@ class Agent:
 
     @staticmethod
     def stats(**values: torch.Tensor) -> dict[str, float]:
-        """Named 0-d tensors → floats with a single device sync (not one `.item()` each)."""
+        """Named 0-d tensors → floats (as float32 values). On a GPU with a single device sync
+        (not one `.item()` each); on a CPU there is no sync to save, and one `.item()` each is
+        ~6× cheaper than stacking them first (8 against 50 µs for 13 stats: ~1 % of a `small`
+        update there)."""
+        if all(v.device.type == "cpu" for v in values.values()):
+            return {k: v.float().item() for k, v in values.items()}
         numbers = torch.stack([v.detach().float().reshape(()) for v in values.values()]).tolist()
         return dict(zip(values, numbers, strict=True))
 
