@@ -43,7 +43,11 @@ def command(job: Job) -> tuple[str, ...]:
     if folder.latest.is_file() or folder.step_checkpoints():  # the trainer finds an intact one
         return job.resume_argv()
     if job.folder.exists():  # interrupted before its first checkpoint: nothing to resume from
+        kept = folder.train_log.read_bytes() if folder.train_log.is_file() else None
         shutil.rmtree(job.folder)
+        if kept is not None:  # the earlier attempts' output (and headers) stay: it starts over
+            job.folder.mkdir(parents=True)
+            folder.train_log.write_bytes(kept)
     return job.argv
 
 
@@ -76,21 +80,24 @@ ATTEMPT = "# srrl experiment: attempt from step "
 
 
 def start_attempt(job: Job) -> tuple[tuple[str, ...], int]:
-    """The job's arguments and the step this attempt starts from (the newest checkpoint's, 0
-    when it starts over), noted as a header line in its train.log."""
+    """The job's arguments and the step this attempt starts from, noted as a header line in its
+    train.log: 0 when it starts over; on a resume the newest step_<N>.pt's N (save_trainer
+    writes latest.pt as its copy, so the trainer resumes there unless both are damaged);
+    None (unknown here) where latest.pt is left without its step files."""
     argv = command(job)
     folder = RunFolder(job.folder)
     newest = folder.step_checkpoints()
-    from_step = newest[0][0] if argv != job.argv and newest else 0
+    from_step = 0 if argv == job.argv else newest[0][0] if newest else None
     job.folder.mkdir(parents=True, exist_ok=True)
     with folder.train_log.open("a") as out:
-        out.write(f"{ATTEMPT}{from_step} at {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        step = "?" if from_step is None else from_step
+        out.write(f"{ATTEMPT}{step} at {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
     return argv, from_step
 
 
-def mark_done(job: Job, wall_s: float, from_step: int = 0) -> None:
+def mark_done(job: Job, wall_s: float, from_step: int | None = 0) -> None:
     """done.json: `wall_s` is the last attempt's (steps from_step to steps), `attempts` counts
-    every start in train.log."""
+    every start in train.log (a start over keeps it)."""
     log_file = RunFolder(job.folder).train_log
     text = log_file.read_text(errors="replace") if log_file.is_file() else ""
     attempts = max(1, sum(line.startswith(ATTEMPT) for line in text.splitlines()))

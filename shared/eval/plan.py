@@ -43,6 +43,8 @@ class RunSpec(BaseModel):
     cost: float = Field(
         1.0,
         gt=0,
+        strict=True,  # a number, not `true` or "2"
+        allow_inf_nan=False,
         description="its wall time relative to the plan's other runs (measured); scheduling only: "
         "within a seed the costliest start first, so that the runs left at the end are short",
     )

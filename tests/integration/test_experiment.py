@@ -68,6 +68,7 @@ def test_small_experiment_interrupted_once_resumes_and_reports(tmp_path):
         proc.kill()
     assert proc.returncode == 130, err
     assert not all(j.done for j in all_jobs)
+    cut = [j.folder for j in all_jobs if j.folder.exists() and not j.done]  # stopped mid-run
     proc = _experiment(plan_file, out, "--archive", str(tmp_path / "kept"))
     _, err = proc.communicate(timeout=180)
     assert proc.returncode == 0, err
@@ -86,6 +87,8 @@ def test_small_experiment_interrupted_once_resumes_and_reports(tmp_path):
     assert all(d["attempts"] in (1, 2) and d["from_step"] in (0, 150, 300, 450) for d in done)
     assert any(d["attempts"] == 2 and d["from_step"] > 0 for d in done), done
     assert all(d["attempts"] == 2 for d in done if d["from_step"] > 0), done
+    cut_done = [d for j, d in zip(all_jobs, done, strict=True) if j.folder in cut]
+    assert cut_done and all(d["attempts"] == 2 for d in cut_done), done  # a start over counts
     # A finished plan is not rerun.
     assert experiment.run_local(all_jobs) == []
     from shared import cli

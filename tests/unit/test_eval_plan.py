@@ -112,9 +112,10 @@ def test_within_a_seed_the_costliest_runs_start_first(tmp_path):
     assert all("cost=" not in arg for j in jobs(plan, tmp_path) for arg in j.argv)
     for shipped in ("table1-cpu", "tables23-cpu"):  # their DREDQ runs start each seed
         assert jobs(load_plan(shipped), tmp_path / shipped)[0].name.startswith("dredq")
-    path.write_text("seeds: [0]\nsteps: 10\nruns: {a: {agent: sac, cost: 0}}\n")
-    with pytest.raises(ValueError, match="cost"):
-        load_plan(path)
+    for bad in ("0", "-1", "true", "'2'", ".inf", ".nan"):  # a positive, finite number
+        path.write_text(f"seeds: [0]\nsteps: 10\nruns: {{a: {{agent: sac, cost: {bad}}}}}\n")
+        with pytest.raises(ValueError, match="cost"):
+            load_plan(path)
 
 
 def test_another_cost_is_not_another_plan(tmp_path):

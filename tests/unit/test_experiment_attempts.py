@@ -1,0 +1,66 @@
+"""done.json's `attempts` and `from_step` (shared/eval/experiment.py), on run folders made by hand:
+a run that starts over keeps its train.log, so its earlier attempts still count; a resume names
+the step it resumes from, and says when it cannot tell."""
+
+import json
+
+import pytest
+
+from shared.eval import experiment
+from shared.eval.plan import jobs, load_plan
+
+
+@pytest.fixture
+def job(tmp_path):
+    path = tmp_path / "plan.yaml"
+    path.write_text("seeds: [0]\nsteps: 600\nruns: {sac: {agent: sac, profile: small}}\n")
+    (job,) = jobs(load_plan(path), tmp_path / "out")
+    return job
+
+
+def _done(job) -> dict:
+    return json.loads((job.folder / "done.json").read_text())
+
+
+def test_a_first_attempt_starts_from_step_0(job):
+    argv, from_step = experiment.start_attempt(job)
+    assert argv == job.argv and from_step == 0
+    experiment.mark_done(job, 12.5, from_step)
+    assert _done(job) | {"wall_s": 0} == {
+        "name": "sac", "seed": 0, "steps": 600, "wall_s": 0, "from_step": 0, "attempts": 1
+    }  # fmt: skip
+
+
+def test_a_start_over_keeps_the_earlier_attempts_output(job):
+    experiment.start_attempt(job)
+    (job.folder / "train.log").open("a").write("the first attempt's output\n")
+    (job.folder / "metrics.jsonl").write_text('{"kind": "step", "step": 10}\n')
+    argv, from_step = experiment.start_attempt(job)  # killed before its first checkpoint
+    assert argv == job.argv and from_step == 0
+    assert not (job.folder / "metrics.jsonl").exists()  # the run itself starts over
+    log = (job.folder / "train.log").read_text()
+    assert "the first attempt's output" in log and log.count(experiment.ATTEMPT) == 2
+    experiment.mark_done(job, 1.0, from_step)
+    assert _done(job)["attempts"] == 2 and _done(job)["from_step"] == 0
+
+
+def test_a_resume_starts_from_the_newest_step_file(job):
+    experiment.start_attempt(job)
+    checkpoints = job.folder / "checkpoints"
+    checkpoints.mkdir()
+    for name in ("step_150.pt", "step_300.pt", "latest.pt"):  # latest.pt: step_300's copy
+        (checkpoints / name).write_bytes(b"")
+    argv, from_step = experiment.start_attempt(job)
+    assert argv == job.resume_argv() and from_step == 300
+    experiment.mark_done(job, 1.0, from_step)
+    assert _done(job)["attempts"] == 2 and _done(job)["from_step"] == 300
+
+
+def test_latest_pt_alone_resumes_from_a_step_this_cannot_tell(job):
+    (job.folder / "checkpoints").mkdir(parents=True)
+    (job.folder / "checkpoints" / "latest.pt").write_bytes(b"")
+    argv, from_step = experiment.start_attempt(job)
+    assert argv == job.resume_argv() and from_step is None
+    assert f"{experiment.ATTEMPT}? at" in (job.folder / "train.log").read_text()
+    experiment.mark_done(job, 1.0, from_step)
+    assert _done(job)["from_step"] is None
