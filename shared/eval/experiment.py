@@ -43,11 +43,11 @@ def command(job: Job) -> tuple[str, ...]:
     if folder.latest.is_file() or folder.step_checkpoints():  # the trainer finds an intact one
         return job.resume_argv()
     if job.folder.exists():  # interrupted before its first checkpoint: nothing to resume from
-        kept = folder.train_log.read_bytes() if folder.train_log.is_file() else None
-        shutil.rmtree(job.folder)
-        if kept is not None:  # the earlier attempts' output (and headers) stay: it starts over
-            job.folder.mkdir(parents=True)
-            folder.train_log.write_bytes(kept)
+        for path in job.folder.iterdir():  # it starts over; the earlier attempts' train.log stays
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            elif path != folder.train_log:
+                path.unlink()
     return job.argv
 
 

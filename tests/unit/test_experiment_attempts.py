@@ -33,7 +33,8 @@ def test_a_first_attempt_starts_from_step_0(job):
 
 def test_a_start_over_keeps_the_earlier_attempts_output(job):
     experiment.start_attempt(job)
-    (job.folder / "train.log").open("a").write("the first attempt's output\n")
+    with (job.folder / "train.log").open("a") as log:
+        log.write("the first attempt's output\n")
     (job.folder / "metrics.jsonl").write_text('{"kind": "step", "step": 10}\n')
     argv, from_step = experiment.start_attempt(job)  # killed before its first checkpoint
     assert argv == job.argv and from_step == 0
