@@ -10,6 +10,7 @@ import torch.nn.functional as F
 from torch import nn
 
 LOG_2 = math.log(2.0)
+SMALL_WIDTH = 8  # an input part this narrow (an action) enters a layer as products, not a matmul
 
 
 def init_linear_(weight: torch.Tensor, bias: torch.Tensor, fan_in: int, scheme: str) -> None:
@@ -34,7 +35,7 @@ class EnsembleLinear(nn.Module):
     """N independent linear layers in one batched matmul.
 
     x (B, in) is shared by all members, x (N, B, in) is per member; the output is (N, B, out).
-    Weights are stacked (N, in, out): one `baddbmm`/`matmul` call, never a loop over members."""
+    Weights are stacked (N, in, out): one `bmm`/`matmul` call, never a loop over members."""
 
     def __init__(self, n: int, d_in: int, d_out: int, scheme: str = "lecun"):
         super().__init__()
@@ -44,13 +45,52 @@ class EnsembleLinear(nn.Module):
             init_linear_(self.weight.data[i].T, self.bias.data[i, 0], d_in, scheme)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.weight.shape[-1] == 1:  # one output (a critic's value): a dot product per row
+            return self.dot(x)
         if x.dim() == 2:  # shared input: (B, in) @ (N, in, out) broadcasts to (N, B, out)
             return torch.matmul(x, self.weight) + self.bias
+        # bmm, then the bias: inside a captured update the addition fuses into the ReLU after
+        # it, where baddbmm would first copy the broadcast bias into its output (for DREDQ
+        # `small`'s (4, 1024, 64) quantile layers ~0.7 ms of a 12 ms update on a CPU)
         if x.dim() == 3:
-            return torch.baddbmm(self.bias, x, self.weight)
+            return torch.bmm(x, self.weight) + self.bias
         # (N, B, H, in): flatten the quantile axis into the batch for one bmm
         n, b, h, d = x.shape
-        return torch.baddbmm(self.bias, x.reshape(n, b * h, d), self.weight).view(n, b, h, -1)
+        return (torch.bmm(x.reshape(n, b * h, d), self.weight) + self.bias).view(n, b, h, -1)
+
+    def dot(self, x: torch.Tensor) -> torch.Tensor:
+        """The layer with one output as multiply-and-sum, not a matmul: a (rows, in) × (in, 1)
+        batched matmul runs at ~1 % of a CPU core's matmul rate (MKL's bmm; ~290 µs for
+        DREDQ `small`'s 4×1024×64 against ~5 µs fused), and summed the rows fuse into the
+        ReLU before them."""
+        n, d_in, _ = self.weight.shape
+        between = [1] * (max(x.dim(), 3) - 2)  # the row axes: (B,) or (B, H)
+        w = self.weight.view(n, *between, d_in)  # (N, in, 1) → (N, 1, [1,] in)
+        return (x * w).sum(-1, keepdim=True) + self.bias.view(n, *between, 1)
+
+    def forward_cat(self, *parts: torch.Tensor) -> torch.Tensor:
+        """`self(torch.cat(parts, -1))` for inputs (B, in_k) shared by the members, without the
+        concatenation: one matmul per part. The sum is the same up to float rounding; what
+        changes is the backward pass: a gradient asked for one small part only (the actor's
+        loss through the critics wants ∂Q/∂a, not ∂Q/∂s) costs that part's matmul, not one
+        over the whole (B, obs + act) input (~8 % of a `small` SAC update)."""
+        if sum(x.shape[-1] for x in parts) != self.weight.shape[1]:
+            raise ValueError(
+                f"forward_cat: parts of widths {[x.shape[-1] for x in parts]} do not add up "
+                f"to the layer's input {self.weight.shape[1]}"
+            )
+        out, start = self.bias, 0
+        for x in parts:
+            if x.dim() != 2:
+                raise ValueError(f"forward_cat: parts must be (B, in), got {tuple(x.shape)}")
+            width = x.shape[-1]
+            w = self.weight[:, start : start + width]  # (N, width, out)
+            if width <= SMALL_WIDTH:  # (the action): products summed, not a k = 2 matmul
+                out = out + (x.unsqueeze(-1) * w.unsqueeze(1)).sum(-2)  # (N, B, out)
+            else:
+                out = out + torch.matmul(x, w)
+            start += width
+        return out
 
 
 class Actor(nn.Module):
@@ -135,8 +175,9 @@ class EnsembleCritic(nn.Module):
         self.out = EnsembleLinear(n, dims[-1], 1, scheme)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([obs, action], dim=-1)  # (B, obs+act), shared by the members
-        for layer in self.layers:
+        first, *rest = self.layers
+        x = F.relu(first.forward_cat(obs, action))  # [s, a] (B, obs+act), shared by the members
+        for layer in rest:
             x = F.relu(layer(x))  # (N, B, hidden)
         return self.out(x).squeeze(-1)  # (N, B)
 
@@ -185,7 +226,7 @@ class EnsembleIQNCritic(nn.Module):
     def forward(self, obs: torch.Tensor, action: torch.Tensor, taus: torch.Tensor) -> torch.Tensor:
         n = self.w1.weight.shape[0]
         b, h = taus.shape
-        psi = F.relu(self.w2(F.relu(self.w1(torch.cat([obs, action], dim=-1)))))  # (N, B, E)
+        psi = F.relu(self.w2(F.relu(self.w1.forward_cat(obs, action))))  # ψ(s, a): (N, B, E)
         cos = torch.cos(taus.unsqueeze(-1) * self.j_pi)  # (B, H, E), shared by the members
         with torch.autocast(
             obs.device.type, self.amp_dtype or torch.bfloat16, enabled=self.amp_dtype is not None

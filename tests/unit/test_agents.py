@@ -33,11 +33,12 @@ def small(name, **kw):
 
 
 class Fixed(torch.nn.Module):
-    """A stand-in target critic: member i outputs `values[i]` for every input."""
+    """A stand-in target critic: member i outputs `values[i]` for every input (a parameter
+    with the members first, as an ensemble's: a target over a subset evaluates those alone)."""
 
     def __init__(self, values):
         super().__init__()
-        self.values = values
+        self.values = torch.nn.Parameter(values, requires_grad=False)
 
     def forward(self, obs, action, taus=None):
         v = self.values

@@ -101,3 +101,28 @@ def test_tanh_gaussian_log_prob_is_finite_at_saturation():
     lp = tanh_gaussian_log_prob(u, torch.zeros(1, 2), torch.zeros(1, 2))
     assert torch.isfinite(lp).all()
     assert actor.deterministic(torch.zeros(1, 2)).abs().max() < 1
+
+
+def test_one_output_layer_is_the_matmul_for_shared_per_member_and_quantile_inputs():
+    layer = EnsembleLinear(3, 5, 1)
+    for x in (torch.randn(4, 5), torch.randn(3, 4, 5), torch.randn(3, 4, 6, 5)):
+        w = layer.weight if x.dim() < 4 else layer.weight.unsqueeze(1)  # (N, [1,] in, 1)
+        b = layer.bias if x.dim() < 4 else layer.bias.unsqueeze(1)
+        torch.testing.assert_close(layer(x), torch.matmul(x, w) + b)
+
+
+def test_forward_cat_is_the_layer_on_the_concatenation_and_asks_no_gradient_of_the_obs():
+    layer = EnsembleLinear(3, 9 + 2, 4)
+    obs, act = torch.randn(6, 9), torch.randn(6, 2, requires_grad=True)
+    out = layer.forward_cat(obs, act)
+    torch.testing.assert_close(out, layer(torch.cat([obs, act], -1)))
+    (grad,) = torch.autograd.grad(out.square().sum(), act)
+    act_ref = act.detach().requires_grad_(True)
+    (want,) = torch.autograd.grad(layer(torch.cat([obs, act_ref], -1)).square().sum(), act_ref)
+    torch.testing.assert_close(grad, want)
+    try:
+        layer.forward_cat(obs, torch.randn(6, 3))
+    except ValueError as err:
+        assert "do not add up" in str(err)
+    else:
+        raise AssertionError("forward_cat took parts wider than the layer")

@@ -61,8 +61,10 @@ class DREDQ(Agent):
         min taken element-wise per quantile; the target (B, H′) and its weights p′ (B, H′)."""
         _, tau_hats_next, weights_next = taus_from_uniform(draws["u_next"])
         next_action, next_log_pi = nets.sample(batch.next_obs, draws["eps_next"])
-        z_next = nets.critic_target(batch.next_obs, next_action, tau_hats_next)  # (N, B, H′)
-        z_next = z_next[draws["subset"]].min(0).values - alpha * next_log_pi.unsqueeze(-1)
+        z_next = nets.critic_target(
+            batch.next_obs, next_action, tau_hats_next, members=draws["subset"]
+        )  # (M, B, H′): the subset's members only
+        z_next = z_next.min(0).values - alpha * next_log_pi.unsqueeze(-1)
         not_done = (1.0 - batch.done).unsqueeze(-1)
         y = batch.reward.unsqueeze(-1) + self.config.gamma * not_done * z_next
         return {"y": y, "weights": weights_next}

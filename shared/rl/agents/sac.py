@@ -48,7 +48,7 @@ class SAC(Agent):
     def target_q(self, nets, next_obs, reward, done, eps, subset, alpha) -> torch.Tensor:
         """y = r + γ(1 − d)·(min_{m∈M} Q̄_m(s′, a′) − α log π(a′|s′)), a′ ~ π(·|s′)."""
         next_action, next_log_pi = nets.sample(next_obs, eps)
-        q_next = nets.critic_target(next_obs, next_action)[subset].min(0).values  # (B,)
+        q_next = nets.critic_target(next_obs, next_action, members=subset).min(0).values  # (B,)
         return reward + self.config.gamma * (1.0 - done) * (q_next - alpha * next_log_pi)
 
     def td_target(self, nets, batch: TorchBatch, draws, alpha) -> dict[str, torch.Tensor]:

@@ -33,6 +33,13 @@ from ..networks import squash
 from ..optim import AdaBelief, adabelief_, adam_, adam_prepare, polyak_
 
 
+def pick(params: dict[str, torch.Tensor], members: torch.Tensor) -> dict[str, torch.Tensor]:
+    """An ensemble's parameters (N, …) reduced to `members` (M indices): the M critics alone,
+    so that a target over a subset (REDQ's min over M of N) evaluates M critics, not N (the
+    same numbers; DREDQ `small`: half its target critics' work, ~8 % of an update)."""
+    return {k: v[members] for k, v in params.items()}
+
+
 class ModuleNets:
     """The agent's networks as they are (eager)."""
 
@@ -45,8 +52,12 @@ class ModuleNets:
     def critic(self, *args):
         return self.agent.critic(*args)
 
-    def critic_target(self, *args):
-        return self.agent.critic_target(*args)
+    def critic_target(self, *args, members: torch.Tensor | None = None):
+        """The target critics, or only the ensemble `members` given (REDQ's subset M)."""
+        module = self.agent.critic_target
+        if members is None:
+            return module(*args)
+        return functional_call(module, pick(dict(module.named_parameters()), members), args)
 
     def critic_frozen(self, *args):
         """The critics with no gradient into their parameters (the actor's loss)."""
@@ -71,8 +82,11 @@ class ParamNets:
     def critic(self, *args):
         return functional_call(self.agent.critic, self.params["critic"], args)
 
-    def critic_target(self, *args):
-        return functional_call(self.agent.critic_target, self.params["critic_target"], args)
+    def critic_target(self, *args, members: torch.Tensor | None = None):
+        params = self.params["critic_target"]
+        if members is not None:
+            params = pick(params, members)
+        return functional_call(self.agent.critic_target, params, args)
 
     def critic_frozen(self, *args):
         return self.critic(*args)  # the parameters given are plain tensors: no gradient
