@@ -75,7 +75,7 @@ def _finite(name: str, arr: np.ndarray) -> np.ndarray:
 def _checked_done(value: Any, shape: tuple[int, ...]) -> np.ndarray:
     arr = _checked("done", value, shape)
     # done multiplies the bootstrap term; anything but 0/1 is a caller bug, not a soft terminal.
-    if not np.isin(arr, (0.0, 1.0)).all():
+    if not ((arr == 0.0) | (arr == 1.0)).all():  # (np.isin: ~10x the time for one row)
         raise ValueError(f"done must be 0 or 1, got {value!r}")
     return arr
 
