@@ -52,11 +52,14 @@ class EnsembleLinear(nn.Module):
         # bmm, then the bias: inside a captured update the addition fuses into the ReLU after
         # it, where baddbmm would first copy the broadcast bias into its output (for DREDQ
         # `small`'s (4, 1024, 64) quantile layers ~0.7 ms of a 12 ms update on a CPU)
+        # (the bias in the product's dtype: under bf16 autocast the layer stays bf16, as before)
         if x.dim() == 3:
-            return torch.bmm(x, self.weight) + self.bias
+            y = torch.bmm(x, self.weight)
+            return y + self.bias.to(y.dtype)
         # (N, B, H, in): flatten the quantile axis into the batch for one bmm
         n, b, h, d = x.shape
-        return (torch.bmm(x.reshape(n, b * h, d), self.weight) + self.bias).view(n, b, h, -1)
+        y = torch.bmm(x.reshape(n, b * h, d), self.weight)
+        return (y + self.bias.to(y.dtype)).view(n, b, h, -1)
 
     def dot(self, x: torch.Tensor) -> torch.Tensor:
         """The layer with one output as multiply-and-sum, not a matmul: a (rows, in) × (in, 1)
@@ -69,8 +72,9 @@ class EnsembleLinear(nn.Module):
         return (x * w).sum(-1, keepdim=True) + self.bias.view(n, *between, 1)
 
     def forward_cat(self, *parts: torch.Tensor) -> torch.Tensor:
-        """`self(torch.cat(parts, -1))` for inputs (B, in_k) shared by the members, without the
-        concatenation: one matmul per part. The sum is the same up to float rounding; what
+        """`self(torch.cat(parts, -1))` for inputs (B, in_k) shared by the members or (N, B, in_k)
+        per member, without the concatenation: a matmul per wide part, products summed for a
+        narrow one. The sum is the same up to float rounding; what
         changes is the backward pass: a gradient asked for one small part only (the actor's
         loss through the critics wants ∂Q/∂a, not ∂Q/∂s) costs that part's matmul, not one
         over the whole (B, obs + act) input (~8 % of a `small` SAC update)."""
@@ -81,8 +85,10 @@ class EnsembleLinear(nn.Module):
             )
         out, start = self.bias, 0
         for x in parts:
-            if x.dim() != 2:
-                raise ValueError(f"forward_cat: parts must be (B, in), got {tuple(x.shape)}")
+            if x.dim() not in (2, 3):
+                raise ValueError(
+                    f"forward_cat: parts must be (B, in) or (N, B, in), got {tuple(x.shape)}"
+                )
             width = x.shape[-1]
             w = self.weight[:, start : start + width]  # (N, width, out)
             if width <= SMALL_WIDTH:  # (the action): products summed, not a k = 2 matmul
@@ -175,6 +181,8 @@ class EnsembleCritic(nn.Module):
         self.out = EnsembleLinear(n, dims[-1], 1, scheme)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        if not self.layers:  # no hidden layer: Q is linear in [s, a]
+            return self.out(torch.cat([obs, action], dim=-1)).squeeze(-1)
         first, *rest = self.layers
         x = F.relu(first.forward_cat(obs, action))  # [s, a] (B, obs+act), shared by the members
         for layer in rest:

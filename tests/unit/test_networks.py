@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -120,9 +121,16 @@ def test_forward_cat_is_the_layer_on_the_concatenation_and_asks_no_gradient_of_t
     act_ref = act.detach().requires_grad_(True)
     (want,) = torch.autograd.grad(layer(torch.cat([obs, act_ref], -1)).square().sum(), act_ref)
     torch.testing.assert_close(grad, want)
-    try:
+    per_member = torch.randn(3, 6, 9)  # (N, B, in): per-member inputs as the layer takes them
+    torch.testing.assert_close(
+        layer.forward_cat(per_member, act), layer(torch.cat([per_member, act.expand(3, 6, 2)], -1))
+    )
+    with pytest.raises(ValueError, match="do not add up"):
         layer.forward_cat(obs, torch.randn(6, 3))
-    except ValueError as err:
-        assert "do not add up" in str(err)
-    else:
-        raise AssertionError("forward_cat took parts wider than the layer")
+
+
+def test_a_critic_without_hidden_layers_is_linear_in_obs_and_action():
+    critic = EnsembleCritic(2, 4, 2, ())
+    obs, act = torch.randn(5, 4), torch.randn(5, 2)
+    want = torch.matmul(torch.cat([obs, act], -1), critic.out.weight) + critic.out.bias
+    torch.testing.assert_close(critic(obs, act), want.squeeze(-1))

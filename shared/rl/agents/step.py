@@ -36,7 +36,10 @@ from ..optim import AdaBelief, adabelief_, adam_, adam_prepare, polyak_
 def pick(params: dict[str, torch.Tensor], members: torch.Tensor) -> dict[str, torch.Tensor]:
     """An ensemble's parameters (N, …) reduced to `members` (M indices): the M critics alone,
     so that a target over a subset (REDQ's min over M of N) evaluates M critics, not N (the
-    same numbers; DREDQ `small`: half its target critics' work, ~8 % of an update)."""
+    same numbers; DREDQ `small`: half its target critics' work, ~8 % of an update). With all N
+    members (SAC's M = N = 2) the parameters as they are: the min does not depend on order."""
+    if members.shape[0] == next(iter(params.values())).shape[0]:
+        return params
     return {k: v[members] for k, v in params.items()}
 
 
