@@ -9,7 +9,7 @@ description: >-
   resets counted are those of agents that reach the bay. Measured on 2-core AMD EPYC VMs, 2 runs at
   once, DREDQ + EBSAC first: ~2.2 h (2026-12-23; one seed measured at 44.6 min) to 2.8 h
   (2026-12-21) — SAC-forward runs 12-20 min, DREDQ + EBSAC 27-35; since 2026-12-24's critic layers
-  the runs are 8-15 % shorter (measured in pairs): 116-120 min simulated.
+  3 of the 5 runs of seed 0 took 8-15 % less in pairs, old code beside new: 116-120 min simulated.
 paper: tables23
 seeds: [0, 1, 2]
 steps: 150000
