@@ -74,10 +74,10 @@ class EnsembleLinear(nn.Module):
     def forward_cat(self, *parts: torch.Tensor) -> torch.Tensor:
         """`self(torch.cat(parts, -1))` for inputs (B, in_k) shared by the members or (N, B, in_k)
         per member, without the concatenation: a matmul per wide part, products summed for a
-        narrow one. The sum is the same up to float rounding; what
-        changes is the backward pass: a gradient asked for one small part only (the actor's
-        loss through the critics wants ∂Q/∂a, not ∂Q/∂s) costs that part's matmul, not one
-        over the whole (B, obs + act) input (~8 % of a `small` SAC update)."""
+        narrow one. The sum is the same up to float rounding; what changes is the backward
+        pass: a gradient asked for one small part only (the actor's loss through the critics
+        wants ∂Q/∂a, not ∂Q/∂s) costs that part's products, not a matmul over the whole
+        (B, obs + act) input (~8 % of a `small` SAC update)."""
         if sum(x.shape[-1] for x in parts) != self.weight.shape[1]:
             raise ValueError(
                 f"forward_cat: parts of widths {[x.shape[-1] for x in parts]} do not add up "
