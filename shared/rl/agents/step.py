@@ -33,12 +33,12 @@ from ..networks import squash
 from ..optim import AdaBelief, adabelief_, adam_, adam_prepare, polyak_
 
 
-def pick(params: dict[str, torch.Tensor], members: torch.Tensor) -> dict[str, torch.Tensor]:
+def pick(params: dict[str, torch.Tensor], members: torch.Tensor | None) -> dict[str, torch.Tensor]:
     """An ensemble's parameters (N, …) reduced to `members` (M indices): the M critics alone,
     so that a target over a subset (REDQ's min over M of N) evaluates M critics, not N (the
-    same numbers; DREDQ `small`: half its target critics' work, ~8 % of an update). With all N
-    members (SAC's M = N = 2) the parameters as they are: the min does not depend on order."""
-    if members.shape[0] == next(iter(params.values())).shape[0]:
+    same numbers; DREDQ `small`: half its target critics' work, ~8 % of an update). With no
+    members given or all N (SAC's M = N = 2) `params` itself: the min does not depend on order."""
+    if members is None or members.shape[0] == next(iter(params.values())).shape[0]:
         return params
     return {k: v[members] for k, v in params.items()}
 
@@ -58,9 +58,9 @@ class ModuleNets:
     def critic_target(self, *args, members: torch.Tensor | None = None):
         """The target critics, or only the ensemble `members` given (REDQ's subset M)."""
         module = self.agent.critic_target
-        if members is None:
-            return module(*args)
-        return functional_call(module, pick(dict(module.named_parameters()), members), args)
+        params = dict(module.named_parameters())
+        picked = pick(params, members)
+        return module(*args) if picked is params else functional_call(module, picked, args)
 
     def critic_frozen(self, *args):
         """The critics with no gradient into their parameters (the actor's loss)."""
@@ -86,9 +86,7 @@ class ParamNets:
         return functional_call(self.agent.critic, self.params["critic"], args)
 
     def critic_target(self, *args, members: torch.Tensor | None = None):
-        params = self.params["critic_target"]
-        if members is not None:
-            params = pick(params, members)
+        params = pick(self.params["critic_target"], members)
         return functional_call(self.agent.critic_target, params, args)
 
     def critic_frozen(self, *args):
