@@ -9,7 +9,8 @@ the same path on a laptop. Ray would need its own cluster started on top of SLUR
 Resuming: a run whose folder holds `done.json` is skipped; one with a checkpoint continues with
 `srrl train --resume` (exactly, the trainers guarantee it); one interrupted before its first
 checkpoint starts over. Each attempt writes a header line to `RUN/train.log`; `done.json` holds
-the last attempt's wall time, the step it started from and how many attempts the run took.
+the last attempt's wall time, the step it started from, how many attempts the run took and
+which code versions they ran (`code`, provenance.py).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pathlib import Path
 
 from ..storage.run_folder import RunFolder
 from .plan import Job, Plan
+from .provenance import UNRECORDED, code_version
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +79,7 @@ def current_step(folder: Path) -> int:
 
 
 ATTEMPT = "# srrl experiment: attempt from step "
+CODE = ", code "  # then the code version (provenance.py)
 
 
 def start_attempt(job: Job) -> tuple[tuple[str, ...], int]:
@@ -91,18 +94,22 @@ def start_attempt(job: Job) -> tuple[tuple[str, ...], int]:
     job.folder.mkdir(parents=True, exist_ok=True)
     with folder.train_log.open("a") as out:
         step = "?" if from_step is None else from_step
-        out.write(f"{ATTEMPT}{step} at {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        when = time.strftime("%Y-%m-%d %H:%M:%S")
+        out.write(f"{ATTEMPT}{step} at {when}{CODE}{code_version()}\n")
     return argv, from_step
 
 
 def mark_done(job: Job, wall_s: float, from_step: int | None = 0) -> None:
     """done.json: `wall_s` is the last attempt's (steps from_step to steps), `attempts` counts
-    every start in train.log (a start over keeps it)."""
+    every start in train.log (a start over keeps it), `code` the code versions they ran
+    (provenance.py; UNRECORDED for a header line from before the version was noted)."""
     log_file = RunFolder(job.folder).train_log
     text = log_file.read_text(errors="replace") if log_file.is_file() else ""
-    attempts = max(1, sum(line.startswith(ATTEMPT) for line in text.splitlines()))
+    heads = [line for line in text.splitlines() if line.startswith(ATTEMPT)]
+    codes = [h.rsplit(CODE, 1)[1].strip() if CODE in h else UNRECORDED for h in heads]
     data = {"name": job.name, "seed": job.seed, "steps": job.steps, "wall_s": wall_s}
-    data |= {"from_step": from_step, "attempts": attempts}
+    data |= {"from_step": from_step, "attempts": max(1, len(heads))}
+    data["code"] = list(dict.fromkeys(codes)) or [code_version()]
     RunFolder(job.folder).done.write_text(json.dumps(data))
 
 

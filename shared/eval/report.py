@@ -9,7 +9,9 @@ from pathlib import Path
 
 import yaml
 
+from ..storage.run_folder import RunFolder
 from .paper import PAPER, PAPER_STEPS
+from .provenance import UNRECORDED, mixed_note, versions_of
 from .runs import RunGroup, load_experiment
 from .stats import iqm_ci
 
@@ -172,6 +174,11 @@ def write_report(
     parts = [f"# Report of {root}", ""]
     if steps is not None:
         parts.append(f"Final eval line of each seed; plan of {steps} steps per run.\n")
+    versions = versions_of(RunFolder(s.folder).done for g in groups for s in g.seeds)
+    if len(versions) == 1 and UNRECORDED not in versions:
+        parts.append(f"Code: {next(iter(versions))} (every seed).\n")
+    elif (note := mixed_note(versions)) is not None:
+        parts.append(note)
     for name in TABLES:
         ref = PAPER.get(paper or "") if _paper_matches(paper, name) else None
         made = table(name, rows, groups, ref)

@@ -118,3 +118,17 @@ def test_figures_are_written(experiment):
 
 def test_report_of_an_empty_folder_is_a_usage_error(tmp_path):
     assert cli.main(["report", str(tmp_path)]) == 2
+
+
+def test_a_report_says_when_its_seeds_come_from_several_code_versions(tmp_path):
+    evals = [{"step": 200, "return_mean": 12.0, "violations": 3, "hard_resets": 40}]
+    for seed, code in enumerate(["aaaaaaaaaaaa", "bbbbbbbbbbbb"]):
+        folder = tmp_path / "sac" / f"seed-{seed}"
+        _write_run(folder, False, evals)
+        (folder / "done.json").write_text(json.dumps({"name": "sac", "code": [code]}))
+    assert cli.main(["report", str(tmp_path), "--reps", str(REPS)]) == 0
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "2 code versions: aaaaaaaaaaaa (sac/seed-0); bbbbbbbbbbbb (sac/seed-1)" in text
+    (tmp_path / "sac" / "seed-1" / "done.json").write_text(json.dumps({"code": ["aaaaaaaaaaaa"]}))
+    assert cli.main(["report", str(tmp_path), "--reps", str(REPS)]) == 0
+    assert "Code: aaaaaaaaaaaa (every seed)." in (tmp_path / "report" / "report.md").read_text()

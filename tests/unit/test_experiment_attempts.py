@@ -8,6 +8,7 @@ import pytest
 
 from shared.eval import experiment
 from shared.eval.plan import jobs, load_plan
+from shared.eval.provenance import UNRECORDED, code_version
 
 
 @pytest.fixture
@@ -27,7 +28,8 @@ def test_a_first_attempt_starts_from_step_0(job):
     assert argv == job.argv and from_step == 0
     experiment.mark_done(job, 12.5, from_step)
     assert _done(job) | {"wall_s": 0} == {
-        "name": "sac", "seed": 0, "steps": 600, "wall_s": 0, "from_step": 0, "attempts": 1
+        "name": "sac", "seed": 0, "steps": 600, "wall_s": 0, "from_step": 0, "attempts": 1,
+        "code": [code_version()],
     }  # fmt: skip
 
 
@@ -65,3 +67,20 @@ def test_latest_pt_alone_resumes_from_a_step_this_cannot_tell(job):
     assert f"{experiment.ATTEMPT}? at" in (job.folder / "train.log").read_text()
     experiment.mark_done(job, 1.0, from_step)
     assert _done(job)["from_step"] is None
+
+
+def test_done_json_names_every_code_version_the_attempts_ran(job):
+    job.folder.mkdir(parents=True)
+    with (job.folder / "train.log").open("w") as log:  # an attempt from before codes were noted,
+        log.write(f"{experiment.ATTEMPT}0 at 2026-12-23 10:00:00\n")  # then one with another code
+        log.write(f"{experiment.ATTEMPT}0 at 2026-12-23 11:00:00{experiment.CODE}0123456789ab\n")
+    experiment.start_attempt(job)
+    assert (
+        (job.folder / "train.log")
+        .read_text()
+        .splitlines()[-1]
+        .endswith(f"{experiment.CODE}{code_version()}")
+    )
+    experiment.mark_done(job, 1.0, 0)
+    assert _done(job)["attempts"] == 3
+    assert _done(job)["code"] == [UNRECORDED, "0123456789ab", code_version()]
