@@ -77,6 +77,12 @@ def _tradeoff(ax, groups: list[RunGroup], kind: str, reps: int) -> None:
         r = iqm_ci_curve(values[:, np.isin(steps_r, common)], reps)[0]
         ax.plot(np.maximum(v, 0.5), r, marker=".", lw=1.2, label=g.name, color=f"C{i}")
     ax.set_xscale("log")
+    from matplotlib.ticker import LogFormatter
+
+    # Plain numbers ("20", "100"), not 2×10¹: a span of under a decade labels its minor ticks,
+    # and the scientific labels overlapped there.
+    ax.xaxis.set_major_formatter(LogFormatter())
+    ax.xaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.4)))
     ax.set_xlabel("violations (IQM, log)")
     ax.set_ylabel("return (IQM)")
 

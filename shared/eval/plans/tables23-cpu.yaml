@@ -6,10 +6,10 @@ description: >-
   no forward agent can park and most reset phases time out. 3 seeds (IQM of 3 is their mean) ×
   150 000 steps, every learner's update captured as one graph (compile: true). 150 k steps is 1/10
   of the paper's 1.5·10^6: the forward agents park by then (Table 1's CPU curves), so the hard
-  resets counted are those of agents that reach the bay. Measured on 2-core AMD EPYC VMs, 2 runs at
-  once, DREDQ + EBSAC first: ~2.2 h (2026-12-23; one seed measured at 44.6 min) to 2.8 h
-  (2026-12-21) — SAC-forward runs 12-20 min, DREDQ + EBSAC 27-35; since 2026-12-24's critic layers
-  3 of the 5 runs of seed 0 took 8-15 % less in pairs, old code beside new: 116-120 min simulated.
+  resets counted are those of agents that reach the bay. Measured whole on a 2-core AMD EPYC VM, 2
+  runs at once, DREDQ + EBSAC first: 109 min (2026-12-24, with that day's critic layers;
+  SAC-forward runs 11-14 min, DREDQ + EBSAC 23-25). Before them ~2.2 h (2026-12-23) to 2.8 h
+  (2026-12-21), on other VMs.
 paper: tables23
 seeds: [0, 1, 2]
 steps: 150000
