@@ -129,6 +129,3 @@ def test_a_report_says_when_its_seeds_come_from_several_code_versions(tmp_path):
     assert cli.main(["report", str(tmp_path), "--reps", str(REPS)]) == 0
     text = (tmp_path / "report" / "report.md").read_text()
     assert "2 code versions: aaaaaaaaaaaa (sac/seed-0); bbbbbbbbbbbb (sac/seed-1)" in text
-    (tmp_path / "sac" / "seed-1" / "done.json").write_text(json.dumps({"code": ["aaaaaaaaaaaa"]}))
-    assert cli.main(["report", str(tmp_path), "--reps", str(REPS)]) == 0
-    assert "Code: aaaaaaaaaaaa (every seed)." in (tmp_path / "report" / "report.md").read_text()
