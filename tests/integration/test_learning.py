@@ -54,10 +54,13 @@ def test_reaches_pendulum_bar(agent, tmp_path):
 
 # The uniform random policy on the bay (300 episodes of 300 steps, seeds 0-299): return mean 1.25,
 # 99th percentile 4.76, max 5.9 of single episodes; a mean of 10 deterministic evaluation
-# episodes ≥ 5 is a policy that drives into the bay. This test, seed 2: 1.6 at 15 k steps, 5.7 at
-# 20 k (Δx 3.0 m from the bay's centre against ~14 m at the start), 2 min of one core; Table 1's
-# seed-2 SAC run (5 evaluation episodes) went on to 6.9 at 30 k and 8.1 at 70 k (Δx 0.5-1.6 m).
-# Seed 0 needed 40 k steps (5.8), seeds 3 and 4 were at 4.3 and 1.6 at 15 k.
+# episodes ≥ 5 is a policy that drives into the bay. This test, seed 2, at 23b12a3: 2.3 at 25 k
+# steps and 5.9 at 40 k (Δx 3.3 m from the bay's centre against 12-14 m in the first evals; 85 s
+# on one core of 2026-12-24's second EPYC VM). Earlier that day, on another VM, it reached 5 at
+# ~30 k (198-234 s in CI): another trajectory, from the VM or from that day's earlier commits
+# (not pinned down). Table 1's seed-2 SAC run (5 eval episodes) ended at 9.2 at 150 k (Δx 1.3 m).
+# The 90 k-step budget is room for another trajectory; the test stops at the first eval that
+# reaches the bar.
 BAY_STEPS, BAY_BAR, BAY_SEED = 90_000, 5.0, 2
 
 
