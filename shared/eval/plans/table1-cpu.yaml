@@ -5,7 +5,7 @@ description: >-
   on a CPU; the same update to float rounding); WCSAC's update is not captured and runs eagerly,
   with cost_margin 0 (cost = collision, the public cfg/wcsac.yaml). Measured on 2026-12-24's
   2-core EPYC, two runs at once (docs/results/table1-cpu-2026-12-24.md): SAC, DSAC and DREDQ
-  as one plan 49 min, the three WCSAC runs after them 39 min; a run takes SAC ~6 min, DSAC ~10,
+  as one plan 49 min, the three WCSAC runs after them 38 min; a run takes SAC ~6 min, DSAC ~10,
   DREDQ ~16, WCSAC ~19. Curves (seed 0): SAC 4.5 at 40 k, 9.9 at 150 k; DREDQ 5.8 at 40 k.
 paper: table1
 seeds: [0, 1, 2]
