@@ -111,8 +111,9 @@ def test_within_a_seed_the_costliest_runs_start_first(tmp_path):
     assert list(plan.runs) == ["a", "b", "c", "d"]  # the tables keep the plan's order
     assert all("cost=" not in arg for j in jobs(plan, tmp_path) for arg in j.argv)
     for shipped in ("table1-cpu", "tables23-cpu"):  # each seed starts with its costliest run
-        costs = {n: r.cost for n, r in load_plan(shipped).runs.items()}
-        first = jobs(load_plan(shipped), tmp_path / shipped)[0].name
+        shipped_plan = load_plan(shipped)
+        costs = {n: r.cost for n, r in shipped_plan.runs.items()}
+        first = jobs(shipped_plan, tmp_path / shipped)[0].name
         assert costs[first] == max(costs.values()) > 1, costs
     for bad in ("0", "-1", "true", "'2'", ".inf", ".nan"):  # a positive, finite number
         path.write_text(f"seeds: [0]\nsteps: 10\nruns: {{a: {{agent: sac, cost: {bad}}}}}\n")
