@@ -104,7 +104,7 @@ def bench_agent(
 VARIANTS = {
     "fp32-default-malloc": {"allocator": "default"},
     "fp32": {},
-    "compile": {"compile": True},  # the whole update captured (not for WCSAC: eager only)
+    "compile": {"compile": True},  # the whole update captured as one graph
     "bf16": {"amp": "bf16"},
 }
 
@@ -152,9 +152,6 @@ def main() -> None:
     )
     for agent in args.agents:
         for v in variants:
-            if agent == "wcsac" and VARIANTS[v].get("compile"):
-                print(f"{agent:7} {v:19} skipped: WCSAC's update is not captured")
-                continue
             try:
                 rate, flops = bench_agent(agent, device, VARIANTS[v], args.seconds, args.profile)
             except Exception as err:  # report the failed try, keep measuring the others

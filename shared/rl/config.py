@@ -67,8 +67,6 @@ class SACConfig(BaseModel):
             )
         if self.compile and self.amp != "off":
             raise ValueError("compile: the captured update is fp32 (amp off)")
-        if self.compile and self.agent == "wcsac":
-            raise ValueError("compile: WCSAC's update is not captured; run it with compile false")
         return self
 
 

@@ -144,7 +144,7 @@ def test_entropy_temperature_moves_toward_the_target(entropy_gap, direction):
     log_pi = torch.full((B,), -(target + entropy_gap))  # entropy = target + gap
     before = agent.alpha.item()
     for _ in range(20):
-        agent.step_alpha(log_pi)
+        agent.step_multipliers(log_pi, {})
     assert np.sign(agent.alpha.item() - before) == direction
 
 

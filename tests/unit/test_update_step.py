@@ -66,14 +66,14 @@ def sums(a) -> dict[str, list[float]]:
     return out
 
 
-def close(got: dict, want: dict, rtol: float) -> None:
-    assert list(got) == list(want)
+def close(got: dict, want: dict, rtol: float, atol: float = 1e-6) -> None:
+    assert sorted(got) == sorted(want)  # the same names (WCSAC's come in step.py's order now)
     for k in want:
         torch.testing.assert_close(
             torch.tensor(got[k], dtype=torch.float64),
             torch.tensor(want[k], dtype=torch.float64),
             rtol=rtol,
-            atol=1e-6,
+            atol=atol,
             msg=lambda m, k=k: f"{k}: {m}",
         )
 
@@ -96,13 +96,16 @@ DEVICES = ["cpu", pytest.param("cuda", marks=[CUDA, pytest.mark.cuda])]
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("device", DEVICES)
-@pytest.mark.parametrize("name", ["sac", "ebsac", "dredq"])
+@pytest.mark.parametrize("name", ["sac", "ebsac", "dredq", "wcsac"])
 def test_captured_update_equals_eager(name, device):
     eager, captured = agent(name, device=device), agent(name, device=device, compile=True)
     runs = zip(run(captured, name, 0, 3, device), run(eager, name, 0, 3, device), strict=True)
     for got, want in runs:
         close(got, want, rtol=1e-4)
-    close(sums(captured), sums(eager), rtol=1e-4)
+    # AdaBelief moves a parameter with a steady gradient (an output bias) by ~lr a step whatever
+    # the gradient's size, so the gradient's float rounding shows there as a fraction of lr
+    # (lr = 3e-4; WCSAC's cost critic's bias sum: 2e-6 after 3 updates): atol 1e-5 on the sums.
+    close(sums(captured), sums(eager), rtol=1e-4, atol=1e-5)
     assert captured.generator.get_state().equal(eager.generator.get_state())
     # a checkpoint loaded into the captured agent: its optimisers' state tensors are new objects
     saved = copy.deepcopy(captured.state_dict())  # (state_dict shares the live tensors)
@@ -110,14 +113,12 @@ def test_captured_update_equals_eager(name, device):
     captured.load_state_dict(saved)
     assert run(captured, name, 3, 2, device) == after
     run(eager, name, 3, 2, device)
-    close(sums(captured), sums(eager), rtol=1e-4)
+    close(sums(captured), sums(eager), rtol=1e-4, atol=1e-5)
     if name == "sac":  # a batch of another size is compiled anew, not run on the old graph
         for b in (to(batch(7, b=9), device), to(batch(8), device)):
             close(captured.update(b), eager.update(b), rtol=1e-4)
 
 
 def test_configurations_the_captured_update_does_not_cover_are_refused():
-    with pytest.raises(ValueError, match="compile"):
-        agent_config("wcsac", "small", compile=True)
     with pytest.raises(ValueError, match="adabelief"):
         agent_config("sac", "small", compile=True, optimizer="adam")

@@ -70,7 +70,8 @@ def test_cost_limit_is_spread_over_the_episode_and_discounted():
 
 def test_worst_case_fractions_lie_in_the_upper_tail():
     agent = make_agent(config(risk_param=0.25), OBS, ACT, seed=0)
-    taus, weights = agent.worst_case_taus(64)
+    _, tau_hats, weights = agent.taus(agent.config.n_actor_quantiles, 64)
+    taus = agent.upper_tail(tau_hats)
     assert taus.shape == weights.shape == (64, agent.config.n_actor_quantiles)
     assert (taus > 0.75).all() and (taus < 1.0).all()
     torch.testing.assert_close(weights.sum(-1), torch.ones(64))

@@ -42,8 +42,10 @@ def resolve_device(name: str) -> torch.device:
 class Agent:
     """Actor, entropy temperature and the bookkeeping every agent shares. Subclasses build their
     critics in `__init__`, register them in `self.nets` / `self.optims`, and supply the pieces
-    step.py runs as the update: `draw`, `td_target`, `critic_loss`, `actor_loss` (WCSAC writes its
-    own `update`)."""
+    step.py runs as the update: `draw`, `td_target`, `critic_loss`, `actor_loss`, and name their
+    critic groups (each with its target "<name>_target")."""
+
+    critic_groups: tuple[str, ...] = ("critic",)
 
     def __init__(self, config: SACConfig, obs_dim: int, act_dim: int, seed: int = 0):
         self.config = config
@@ -127,15 +129,29 @@ class Agent:
         actor_loss.backward()
         self.actor_optim.step()
 
-    def step_alpha(self, log_pi: torch.Tensor) -> torch.Tensor:
-        """α ← α − λ_α ∇ α·(H(π) − H̄): α grows when the entropy falls below the target."""
-        if not self.config.autotune_alpha:
-            return torch.zeros((), device=self.device)
-        alpha_loss = self.alpha_objective(self.log_alpha, log_pi)
-        self.alpha_optim.zero_grad(set_to_none=True)
-        alpha_loss.backward()
-        self.alpha_optim.step()
-        return alpha_loss.detach()
+    def multipliers(self) -> dict[str, torch.Tensor]:
+        """The scalars stepped after the actor, each by the optimiser of its name: log α (when
+        tuned); WCSAC adds log λ."""
+        return {"alpha": self.log_alpha} if self.config.autotune_alpha else {}
+
+    def multiplier_loss(
+        self, name: str, value: torch.Tensor, log_pi: torch.Tensor, aux: dict
+    ) -> torch.Tensor:
+        """The objective multiplier `name` descends, as a function of its `value`; `aux` holds
+        the actor loss's stats (its "_"-names included)."""
+        return self.alpha_objective(value, log_pi)
+
+    def step_multipliers(self, log_pi: torch.Tensor, aux: dict) -> dict[str, torch.Tensor]:
+        """One optimiser step of each multiplier (eager); their losses, detached."""
+        losses = {}
+        for name, value in self.multipliers().items():
+            loss = self.multiplier_loss(name, value, log_pi.detach(), aux)
+            optim = self.optims[name]
+            optim.zero_grad(set_to_none=True)
+            loss.backward()
+            optim.step()
+            losses[name] = loss.detach()
+        return losses
 
     def alpha_objective(self, log_alpha: torch.Tensor, log_pi: torch.Tensor) -> torch.Tensor:
         """α·(H(π) − H̄) as a function of log α, the entropy H(π) = −mean log π taken as given."""
@@ -152,28 +168,6 @@ class Agent:
         if self._update is None:
             self._update = Update(self)
         return self._update(batch, **kwargs)
-
-    def finish_update(
-        self,
-        critic_loss: torch.Tensor,
-        actor_loss: torch.Tensor,
-        alpha_loss: torch.Tensor,
-        log_pi: torch.Tensor,
-        **more: torch.Tensor,
-    ) -> dict[str, float]:
-        """The end of an update written by hand (WCSAC's; step.py does this for the others): the
-        target critics follow (Polyak), the update count rises, and the step's stats come back
-        as floats (one device sync)."""
-        self.soft_update(self.critic, self.critic_target)
-        self.updates += 1
-        return self.stats(
-            critic_loss=critic_loss,
-            actor_loss=actor_loss,
-            alpha_loss=alpha_loss,
-            alpha=self.alpha,
-            entropy=-log_pi.mean(),
-            **more,
-        )
 
     @staticmethod
     def stats(**values: torch.Tensor) -> dict[str, float]:

@@ -1,12 +1,18 @@
 """One gradient update of an actor-critic agent (Algorithm 1 of the paper): critics, then actor,
 then α, then the targets follow — run eagerly, or captured once as one graph.
 
-An agent supplies four pure pieces (SAC, EBSAC and DREDQ each write theirs):
+An agent supplies four pure pieces (SAC, EBSAC, DREDQ and WCSAC each write theirs):
 
     draws = agent.draw(batch, **kw)                          # every random number of the update
     target = agent.td_target(nets, batch, draws, alpha)      # no gradient
     loss, stats = agent.critic_loss(nets, batch, draws, target)
     loss, (log_pi, stats) = agent.actor_loss(nets, batch, draws, alpha)
+
+and names its critic groups (`agent.critic_groups`: SAC's ("critic",), WCSAC's reward and cost
+critics) and the scalars stepped after the actor, each by its own Adam (`agent.multipliers()`:
+log α, WCSAC's log λ too, with `agent.multiplier_loss`). The critic loss is the sum over the
+groups (their parameters are disjoint, so each gets its own loss's gradient); stats whose name
+begins with "_" are handed to the multipliers' losses and not reported.
 
 `nets` calls the agent's networks: the modules themselves (eager, `ModuleNets`), or the same
 modules on given parameter tensors (`ParamNets`, inside the captured graph). The draws are made
@@ -52,28 +58,38 @@ class ModuleNets:
     def sample(self, obs: torch.Tensor, eps: torch.Tensor):
         return self.agent.actor.sample(obs, eps=eps)
 
-    def critic(self, *args):
-        return self.agent.critic(*args)
-
-    def critic_target(self, *args, members: torch.Tensor | None = None):
-        """The target critics, or only the ensemble `members` given (REDQ's subset M)."""
-        module = self.agent.critic_target
+    def call(self, name: str, *args, members: torch.Tensor | None = None):
+        """Network `name` of `agent.nets` on `args`; an ensemble's `members` only if given (REDQ's
+        target subset M)."""
+        module = getattr(self.agent, name)  # (tests swap the attribute for a stand-in)
+        if members is None:
+            return module(*args)
         params = dict(module.named_parameters())
         picked = pick(params, members)
         return module(*args) if picked is params else functional_call(module, picked, args)
 
-    def critic_frozen(self, *args):
-        """The critics with no gradient into their parameters (the actor's loss)."""
-        critic = self.agent.critic
-        critic.requires_grad_(False)
+    def frozen(self, name: str, *args):
+        """Network `name` with no gradient into its parameters (the actor's loss)."""
+        module = getattr(self.agent, name)  # (tests swap the attribute for a stand-in)
+        module.requires_grad_(False)
         try:
-            return critic(*args)
+            return module(*args)
         finally:
-            critic.requires_grad_(True)
+            module.requires_grad_(True)
+
+    def critic(self, *args):
+        return self.call("critic", *args)
+
+    def critic_target(self, *args, members: torch.Tensor | None = None):
+        """The target critics, or only the ensemble `members` given (REDQ's subset M)."""
+        return self.call("critic_target", *args, members=members)
+
+    def critic_frozen(self, *args):
+        return self.frozen("critic", *args)
 
 
-class ParamNets:
-    """The agent's modules on given parameters: {"actor", "critic", "critic_target"} → tensors."""
+class ParamNets(ModuleNets):
+    """The agent's modules on given parameters: {"actor", "critic", …} → name → tensor."""
 
     def __init__(self, agent, params: dict[str, dict[str, torch.Tensor]]):
         self.agent, self.params = agent, params
@@ -82,15 +98,12 @@ class ParamNets:
         mean, log_std = functional_call(self.agent.actor, self.params["actor"], (obs,))
         return squash(mean, log_std, eps)
 
-    def critic(self, *args):
-        return functional_call(self.agent.critic, self.params["critic"], args)
+    def call(self, name: str, *args, members: torch.Tensor | None = None):
+        params = pick(self.params[name], members)
+        return functional_call(getattr(self.agent, name), params, args)
 
-    def critic_target(self, *args, members: torch.Tensor | None = None):
-        params = pick(self.params["critic_target"], members)
-        return functional_call(self.agent.critic_target, params, args)
-
-    def critic_frozen(self, *args):
-        return self.critic(*args)  # the parameters given are plain tensors: no gradient
+    def frozen(self, name: str, *args):
+        return self.call(name, *args)  # the parameters given are plain tensors: no gradient
 
 
 class Update:
@@ -98,6 +111,7 @@ class Update:
 
     def __init__(self, agent):
         self.agent = agent
+        self.groups = tuple(agent.critic_groups)
         self.captured = None
         self.signature: tuple | None = None  # the batch and draws of the first captured call
         if agent.config.compile:  # (the config allows it only with AdaBelief and Adam for α)
@@ -110,11 +124,12 @@ class Update:
                 self.graph, fullgraph=True, dynamic=False, options=options
             )
             # Plain-tensor aliases of the parameters (same storage, updated in place).
+            names = ("actor", *self.groups, *(f"{g}_target" for g in self.groups))
             self.aliases = {
                 name: {k: v.detach() for k, v in agent.nets[name].named_parameters()}
-                for name in ("actor", "critic", "critic_target")
+                for name in names
             }
-            for name in ("actor", "critic"):  # optimiser state lists pair with the aliases by order
+            for name in ("actor", *self.groups):  # optimiser states pair with aliases by order
                 optimised = agent.optims[name].param_groups[0]["params"]
                 if [id(p) for p in optimised] != [id(p) for p in agent.nets[name].parameters()]:
                     raise ValueError(
@@ -137,25 +152,36 @@ class Update:
         with torch.no_grad():
             target = agent.td_target(nets, batch, draws, alpha)
         critic_loss, critic_stats = agent.critic_loss(nets, batch, draws, target)
-        agent.critic_optim.zero_grad(set_to_none=True)
+        for g in self.groups:
+            agent.optims[g].zero_grad(set_to_none=True)
         critic_loss.backward()
-        agent.critic_optim.step()
+        for g in self.groups:
+            agent.optims[g].step()
         actor_loss, (log_pi, actor_stats) = agent.actor_loss(nets, batch, draws, alpha)
         agent.step_actor(actor_loss)
-        alpha_loss = agent.step_alpha(log_pi)
-        agent.soft_update(agent.critic, agent.critic_target)
-        return self.summary(critic_loss, actor_loss, alpha_loss, log_pi, critic_stats, actor_stats)
+        losses = agent.step_multipliers(log_pi, actor_stats)  # α, then WCSAC's λ
+        for g in self.groups:
+            agent.soft_update(agent.nets[g], agent.nets[f"{g}_target"])
+        return self.summary(critic_loss, actor_loss, losses, log_pi, critic_stats, actor_stats)
 
-    def summary(self, critic_loss, actor_loss, alpha_loss, log_pi, critic_stats, actor_stats):
-        return dict(
+    def summary(self, critic_loss, actor_loss, losses, log_pi, critic_stats, actor_stats):
+        """The update's stats: the losses, α, the entropy, then the agent's own (a stat of the
+        agent's named "critic_loss" replaces the summed one: WCSAC's reward critics' alone)."""
+        agent = self.agent
+        zero = torch.zeros((), device=log_pi.device)
+        out = dict(
             critic_loss=critic_loss.detach(),
             actor_loss=actor_loss.detach(),
-            alpha_loss=alpha_loss,
-            alpha=self.agent.log_alpha.detach().exp(),
+            alpha_loss=losses.get("alpha", zero),
+            alpha=agent.log_alpha.detach().exp(),
             entropy=-log_pi.detach().mean(),
-            **critic_stats,
-            **actor_stats,
         )
+        for name, value in agent.multipliers().items():
+            if name != "alpha":
+                out[f"{name}_loss"], out[name] = losses[name], value.detach().exp()
+        out.update(critic_stats)
+        out.update(actor_stats)
+        return {k: v for k, v in out.items() if not k.startswith("_")}
 
     # --- captured --------------------------------------------------------------------------------
     def run_captured(self, batch, draws) -> dict[str, torch.Tensor]:
@@ -181,11 +207,12 @@ class Update:
 
     def state(self) -> dict[str, Any]:
         """The optimisers' state tensors and this step's scalars, counted on the host as the
-        optimisers count (read anew each update: load_state_dict replaces the tensors)."""
+        optimisers count (read anew each update: load_state_dict replaces the tensors). The
+        scalars: two per critic group, two for the actor, two per multiplier, in that order."""
         agent = self.agent
         out: dict[str, Any] = {}
         scalars = []
-        for name in ("critic", "actor"):
+        for name in (*self.groups, "actor"):
             optim = agent.optims[name]
             group = optim.param_groups[0]
             states = [optim.init_state(p) for p in group["params"]]
@@ -197,28 +224,29 @@ class Update:
                 s["step"] = count
             out[name] = ([s["mu"] for s in states], [s["nu"] for s in states])
             scalars += AdaBelief.scalars(group, count)
-        if agent.config.autotune_alpha:
-            adam, step_size, bc2_sqrt = adam_prepare(agent.alpha_optim, agent.log_alpha)
-            out["alpha"] = ([adam["exp_avg"]], [adam["exp_avg_sq"]])
+        for name, value in agent.multipliers().items():
+            adam, step_size, bc2_sqrt = adam_prepare(agent.optims[name], value)
+            out[name] = ([adam["exp_avg"]], [adam["exp_avg_sq"]])
             scalars += [step_size, bc2_sqrt]
         out["scalars"] = torch.tensor(scalars, dtype=torch.float32).to(agent.device)
         return out
 
     def graph(self, params, state, batch, draws) -> dict[str, torch.Tensor]:
         """The whole update as one function of tensors (what torch.compile captures)."""
-        agent = self.agent
-        log_alpha = agent.log_alpha.detach()
-        alpha = log_alpha.exp()
-        s = state["scalars"]
+        agent, groups = self.agent, self.groups
+        alpha = agent.log_alpha.detach().exp()
+        s = iter(state["scalars"].unbind())
         with torch.no_grad():
             target = agent.td_target(ParamNets(agent, params), batch, draws, alpha)
 
-        def critic_loss(critic):
-            nets = ParamNets(agent, {**params, "critic": critic})
+        def critic_loss(critics):
+            nets = ParamNets(agent, {**params, **critics})
             return agent.critic_loss(nets, batch, draws, target)
 
-        grads, (loss_c, critic_stats) = grad_and_value(critic_loss, has_aux=True)(params["critic"])
-        self.apply("critic", params["critic"], grads, state["critic"], s[0], s[1])
+        critics = {g: params[g] for g in groups}
+        grads, (loss_c, critic_stats) = grad_and_value(critic_loss, has_aux=True)(critics)
+        for g in groups:
+            self.apply(g, params[g], grads[g], state[g], next(s), next(s))
 
         def actor_loss(actor):
             nets = ParamNets(agent, {**params, "actor": actor})
@@ -227,19 +255,20 @@ class Update:
         grads, (loss_a, (log_pi, actor_stats)) = grad_and_value(actor_loss, has_aux=True)(
             params["actor"]
         )
-        self.apply("actor", params["actor"], grads, state["actor"], s[2], s[3])
+        self.apply("actor", params["actor"], grads, state["actor"], next(s), next(s))
         log_pi = log_pi.detach()
-        if agent.config.autotune_alpha:  # α ← α − λ_α ∇ α·(H(π) − H̄)
-            objective = partial(agent.alpha_objective, log_pi=log_pi)
-            grad, alpha_loss = grad_and_value(objective)(log_alpha)
+        losses = {}
+        for name, value in agent.multipliers().items():  # e.g. α ← α − λ_α ∇ α·(H(π) − H̄)
+            value = value.detach()  # the same storage: adam_ steps it in place
+            objective = partial(agent.multiplier_loss, name, log_pi=log_pi, aux=actor_stats)
+            grad, losses[name] = grad_and_value(objective)(value)
             with torch.no_grad():
-                group = agent.alpha_optim.param_groups[0]
-                adam_([log_alpha], [grad], *state["alpha"], s[4], s[5], group)
-        else:
-            alpha_loss = torch.zeros((), device=log_alpha.device)
+                group = agent.optims[name].param_groups[0]
+                adam_([value], [grad], *state[name], next(s), next(s), group)
         with torch.no_grad():
-            polyak_(params["critic_target"].values(), params["critic"].values(), agent.config.tau)
-        return self.summary(loss_c, loss_a, alpha_loss, log_pi, critic_stats, actor_stats)
+            for g in groups:
+                polyak_(params[f"{g}_target"].values(), params[g].values(), agent.config.tau)
+        return self.summary(loss_c, loss_a, losses, log_pi, critic_stats, actor_stats)
 
     def apply(self, name, params, grads, state, step_size, bc2) -> None:
         group = self.agent.optims[name].param_groups[0]

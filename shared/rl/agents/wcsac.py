@@ -6,7 +6,8 @@ constrained RL with a distributional safety critic"), and an actor that minimise
 λ = exp(log λ) ≥ 0 that rises while CVaR_η exceeds the per-step cost limit.
 
 Follows the public code (tgottwald/srrl `src/WCSAC_IQN.py`, `cfg/wcsac.yaml`) step by step:
-critics, then actor, then α, then λ, then the targets; the same τ sampler as DREDQ.
+critics, then actor, then α, then λ, then the targets (step.py runs them, eager or captured);
+the same τ sampler as DREDQ.
 "Y23 Eq. 7 / Eq. 23" below are the equations the public code's comments cite."""
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import torch.nn.functional as F
 from ..config import WCSACConfig
 from ..networks import EnsembleCritic, EnsembleIQNCritic
 from ..optim import make_optimizer
-from ..quantiles import quantile_huber_loss, sample_taus
+from ..quantiles import quantile_huber_loss, sample_taus, taus_from_uniform
 from ..replay import TorchBatch
 from .base import Agent
 
@@ -81,99 +82,111 @@ class WCSAC(Agent):
     def lagrange(self) -> torch.Tensor:
         return self.log_lagrange.detach().exp()
 
+    critic_groups = ("critic", "cost_critic")
+
     def taus(self, n: int, batch: int):
         return sample_taus(batch, n, self.generator, self.device)
 
-    def worst_case_taus(self, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """Fractions of the upper tail τ′ = 1 − η + η·τ̂ ∈ (1 − η, 1) and their widths p (rows
-        sum to 1), so Σ_k p_k Z_c(τ′_k) = CVaR_η of the cost (Y23 Eq. 23). A high cost is the
-        bad outcome, hence the upper tail, not DREDQ's lower one (the public `_sample_iota`)."""
+    def upper_tail(self, tau_hats: torch.Tensor) -> torch.Tensor:
+        """Fractions of the upper tail τ′ = 1 − η + η·τ̂ ∈ (1 − η, 1), so that with the cells'
+        widths p (rows sum to 1) Σ_k p_k Z_c(τ′_k) = CVaR_η of the cost (Y23 Eq. 23). A high
+        cost is the bad outcome, hence the upper tail, not DREDQ's lower one (the public
+        `_sample_iota`)."""
         eta = self.config.risk_param
-        _, tau_hats, weights = self.taus(self.config.n_actor_quantiles, batch)
-        return 1.0 - eta + eta * tau_hats, weights  # (B, K), (B, K)
+        return 1.0 - eta + eta * tau_hats  # (B, K)
 
-    def cvar_cost(
-        self,
-        critic: EnsembleIQNCritic,
-        obs: torch.Tensor,
-        action: torch.Tensor,
-        taus_risk: torch.Tensor,
-        weights: torch.Tensor,
-    ) -> torch.Tensor:
-        """CVaR_η(Z_c(s, a)) = Σ_k p_k Z_c(s, a; τ′_k): (B,)."""
-        return (weights * critic(obs, action, taus_risk)[0]).sum(-1)
+    @staticmethod
+    def cvar(z: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        """CVaR_η(Z_c(s, a)) = Σ_k p_k Z_c(s, a; τ′_k) from the one member's (1, B, K): (B,)."""
+        return (weights * z[0]).sum(-1)
 
-    def update(self, batch: TorchBatch, **_) -> dict[str, float]:
+    def draw(self, batch: TorchBatch, **_) -> dict[str, torch.Tensor]:
+        """The update's random numbers, in the order the public code uses them: the target
+        fractions τ′, a′ ~ π(·|s′), the subset (M = N: drawn, all used), the cost critic's τ,
+        the actor's fractions, a ~ π(·|s)."""
+        cfg, b = self.config, batch.obs.shape[0]
+        u = lambda n: torch.rand((b, n), generator=self.generator, device=self.device)  # noqa: E731
+        u_next = u(cfg.n_target_quantiles)
+        eps_next, subset = self.noise(b), self.sample_subset()
+        u_critic = u(cfg.n_quantiles)
+        u_actor = u(cfg.n_actor_quantiles)
+        return {
+            "u_next": u_next,
+            "eps_next": eps_next,
+            "subset": subset,
+            "u_critic": u_critic,
+            "u_actor": u_actor,
+            "eps_pi": self.noise(b),
+        }
+
+    def td_target(self, nets, batch: TorchBatch, draws, alpha) -> dict[str, torch.Tensor]:
+        """From one a′ ~ π(·|s′) and the target critics, SAC's target for the reward critics,
+        y = r + γ(1 − d)(min_i Q̄_r,i(s′, a′) − α log π(a′|s′)), and the cost critic's
+        y_c,j = c + γ_c(1 − d) Z̄_c(s′, a′; τ̂′_j), no entropy term (B, H′), weighted by p′."""
+        cfg, done = self.config, batch.done
+        _, tau_hats_next, weights_next = taus_from_uniform(draws["u_next"])  # (B, H′)
+        next_action, next_log_pi = nets.sample(batch.next_obs, draws["eps_next"])
+        q_next = nets.critic_target(batch.next_obs, next_action, members=draws["subset"])
+        q_next = q_next.min(0).values  # (B,)
+        y = batch.reward + cfg.gamma * (1.0 - done) * (q_next - alpha * next_log_pi)
+        z_next = nets.call("cost_critic_target", batch.next_obs, next_action, tau_hats_next)[0]
+        y_cost = batch.cost.unsqueeze(-1) + cfg.cost_gamma * (1.0 - done).unsqueeze(-1) * z_next
+        return {"y": y, "y_cost": y_cost, "weights": weights_next}
+
+    def critic_loss(self, nets, batch: TorchBatch, draws, target):
+        """Huber(Q_r,i(s, a) − y), mean over members and batch, plus the safety critic's
+        quantile Huber loss at τ̂ ∈ (0, 1) (Y23 Eq. 7); the two critics' parameters are apart."""
         cfg = self.config
-        obs, action, done = batch.obs, batch.action, batch.done
-        b = obs.shape[0]
-        # --- targets, from one a′ ~ π(·|s′) and the target critics
-        with torch.no_grad():
-            _, tau_hats_next, weights_next = self.taus(cfg.n_target_quantiles, b)  # (B, H′)
-            next_action, next_log_pi = self.actor.sample(batch.next_obs, self.generator)
-            subset = self.sample_subset()
-            q_next = self.critic_target(batch.next_obs, next_action)[subset].min(0).values  # (B,)
-            # y = r + γ(1 − d)(min_i Q̄_r,i(s′, a′) − α log π(a′|s′))   (SAC)
-            y = batch.reward + cfg.gamma * (1.0 - done) * (q_next - self.alpha * next_log_pi)
-            z_cost_next = self.cost_critic_target(batch.next_obs, next_action, tau_hats_next)[0]
-            # y_c,j = c + γ_c(1 − d) Z̄_c(s′, a′; τ̂′_j), no entropy term   (B, H′)
-            z_cost_target = (
-                batch.cost.unsqueeze(-1) + cfg.cost_gamma * (1.0 - done).unsqueeze(-1) * z_cost_next
-            )
-        # --- reward critics: Huber(Q_r,i(s, a) − y), mean over members and batch
-        q = self.critic(obs, action)  # (N, B)
-        critic_loss = F.huber_loss(q, y.expand_as(q), delta=cfg.huber_delta)
-        self.critic_optim.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_optim.step()
-        # --- safety critic: quantile Huber loss, τ̂ ∈ (0, 1), targets y_c weighted by p′ (Y23 Eq. 7)
-        _, tau_hats, _ = self.taus(cfg.n_quantiles, b)  # (B, H)
-        z_cost = self.cost_critic(obs, action, tau_hats)  # (1, B, H)
-        cost_critic_loss = quantile_huber_loss(
-            z_cost, z_cost_target, tau_hats, weights_next, cfg.kappa
+        q = nets.critic(batch.obs, batch.action)  # (N, B)
+        loss = F.huber_loss(q, target["y"].expand_as(q), delta=cfg.huber_delta)
+        _, tau_hats, _ = taus_from_uniform(draws["u_critic"])  # (B, H)
+        z_cost = nets.call("cost_critic", batch.obs, batch.action, tau_hats)  # (1, B, H)
+        cost_loss = quantile_huber_loss(
+            z_cost, target["y_cost"], tau_hats, target["weights"], cfg.kappa
         )
-        self.cost_critic_optim.zero_grad(set_to_none=True)
-        cost_critic_loss.backward()
-        self.cost_critic_optim.step()
-        # --- actor: minimise α log π − min_i Q_r,i + (λ − damp)·CVaR_η(Z_c(s, a)), a ~ π(·|s)
-        taus_risk, weights_risk = self.worst_case_taus(b)  # (B, K) in (1 − η, 1)
+        stats = {
+            "critic_loss": loss.detach(),  # the reward critics' alone
+            "cost_critic_loss": cost_loss.detach(),
+            "q_mean": q.detach().mean(),
+            "z_cost_mean": z_cost.detach().mean(),
+        }
+        return loss + cost_loss, stats
+
+    def actor_loss(self, nets, batch: TorchBatch, draws, alpha):
+        """α log π − min_i Q_r,i + (λ − damp)·CVaR_η(Z_c(s, a)), a ~ π(·|s), the critics'
+        parameters frozen. The public code damps λ by how far CVaR sits from d̄ at the buffer's
+        actions: damp = s_damp·mean(d̄ − CVaR_η(s, a_buffer)); λ clipped to ≤ 1e2 here only.
+        Returns (loss, (log π, stats)); "_cost_gap" = mean(d̄ − CVaR_η) is λ's loss's."""
+        cfg = self.config
+        _, tau_hats, weights = taus_from_uniform(draws["u_actor"])
+        taus_risk = self.upper_tail(tau_hats)  # (B, K) in (1 − η, 1)
         with torch.no_grad():  # CVaR at the buffer's actions: the constraint's current state
-            cvar_buffer = self.cvar_cost(self.cost_critic, obs, action, taus_risk, weights_risk)
-        a_pi, log_pi = self.actor.sample(obs, self.generator)
-        self.critic.requires_grad_(False)  # gradients flow to a, not into the critics
-        self.cost_critic.requires_grad_(False)
-        q_pi = self.critic(obs, a_pi)  # (N, B)
-        cvar_pi = self.cvar_cost(self.cost_critic, obs, a_pi, taus_risk, weights_risk)  # (B,)
-        self.critic.requires_grad_(True)
-        self.cost_critic.requires_grad_(True)
+            z = nets.call("cost_critic", batch.obs, batch.action, taus_risk)
+            cvar_buffer = self.cvar(z, weights)
+        a_pi, log_pi = nets.sample(batch.obs, draws["eps_pi"])
+        q_pi = nets.critic_frozen(batch.obs, a_pi)  # (N, B)
+        cvar_pi = self.cvar(nets.frozen("cost_critic", batch.obs, a_pi, taus_risk), weights)
         q_pi = q_pi.mean(0) if cfg.actor_reduce == "mean" else q_pi.min(0).values  # (B,)
-        # The public code damps λ by how far CVaR sits from d̄:
-        # damp = s_damp·mean(d̄ − CVaR_η(s, a_buffer)); λ clipped to ≤ 1e2 here only.
-        damp = cfg.damp_scale * (self.cost_target - cvar_buffer).mean()
+        gap = (self.cost_target - cvar_buffer).mean()
+        damp = cfg.damp_scale * gap
         lagrange_eff = self.lagrange.clamp(max=cfg.lagrange_clip) - damp
-        actor_loss = (self.alpha * log_pi - q_pi + lagrange_eff * cvar_pi).mean()
-        self.step_actor(actor_loss)
-        alpha_loss = self.step_alpha(log_pi)
-        # --- multiplier: descend λ·(d̄ − CVaR_η) in log λ: λ grows while CVaR_η > d̄, else shrinks
-        lagrange_loss = self.log_lagrange.exp() * (self.cost_target - cvar_buffer).mean()
-        self.lagrange_optim.zero_grad(set_to_none=True)
-        lagrange_loss.backward()
-        self.lagrange_optim.step()
-        self.soft_update(self.cost_critic, self.cost_critic_target)
-        return self.finish_update(
-            critic_loss,
-            actor_loss,
-            alpha_loss,
-            log_pi,
-            cost_critic_loss=cost_critic_loss,
-            lagrange_loss=lagrange_loss.detach(),
-            lagrange=self.lagrange,
-            damp=damp,
-            q_mean=q.mean(),
-            z_cost_mean=z_cost.mean(),
-            cvar_cost=cvar_buffer.mean(),
-            cvar_cost_pi=cvar_pi.mean(),
-        )
+        loss = (alpha * log_pi - q_pi + lagrange_eff * cvar_pi).mean()
+        stats = {
+            "damp": damp,
+            "cvar_cost": cvar_buffer.mean(),
+            "cvar_cost_pi": cvar_pi.detach().mean(),
+            "_cost_gap": gap,
+        }
+        return loss, (log_pi, stats)
+
+    def multipliers(self) -> dict[str, torch.Tensor]:
+        return {**super().multipliers(), "lagrange": self.log_lagrange}
+
+    def multiplier_loss(self, name, value, log_pi, aux) -> torch.Tensor:
+        """λ descends λ·(d̄ − CVaR_η) in log λ: it grows while CVaR_η > d̄, else shrinks."""
+        if name == "lagrange":
+            return value.exp() * aux["_cost_gap"]
+        return super().multiplier_loss(name, value, log_pi, aux)
 
     @torch.no_grad()
     def q_value(self, obs: torch.Tensor, action: torch.Tensor, target: bool = True) -> torch.Tensor:
@@ -187,7 +200,8 @@ class WCSAC(Agent):
     ) -> torch.Tensor:
         """CVaR_η of the discounted cost at (s, a), the quantity held below d̄: (B,)."""
         critic = self.cost_critic_target if target else self.cost_critic
-        return self.cvar_cost(critic, obs, action, *self.worst_case_taus(obs.shape[0]))
+        _, tau_hats, weights = self.taus(self.config.n_actor_quantiles, obs.shape[0])
+        return self.cvar(critic(obs, action, self.upper_tail(tau_hats)), weights)
 
     # --- checkpoints: the base class's state plus log λ
     def state_dict(self) -> dict[str, Any]:
