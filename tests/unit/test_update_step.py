@@ -104,8 +104,11 @@ def test_captured_update_equals_eager(name, device):
         close(got, want, rtol=1e-4)
     # AdaBelief moves a parameter with a steady gradient (an output bias) by ~lr a step whatever
     # the gradient's size, so the gradient's float rounding shows there as a fraction of lr
-    # (lr = 3e-4; WCSAC's cost critic's bias sum: 2e-6 after 3 updates): atol 1e-5 on the sums.
-    close(sums(captured), sums(eager), rtol=1e-4, atol=1e-5)
+    # (lr = 3e-4; WCSAC's cost critic's bias sum: 2e-6 after 3 updates): atol 1e-5 on its sums.
+    atol = 1e-5 if name == "wcsac" else 1e-6
+    close(sums(captured), sums(eager), rtol=1e-4, atol=atol)
+    if name == "wcsac":
+        torch.testing.assert_close(captured.log_lagrange, eager.log_lagrange, rtol=1e-5, atol=0)
     assert captured.generator.get_state().equal(eager.generator.get_state())
     # a checkpoint loaded into the captured agent: its optimisers' state tensors are new objects
     saved = copy.deepcopy(captured.state_dict())  # (state_dict shares the live tensors)
@@ -113,7 +116,7 @@ def test_captured_update_equals_eager(name, device):
     captured.load_state_dict(saved)
     assert run(captured, name, 3, 2, device) == after
     run(eager, name, 3, 2, device)
-    close(sums(captured), sums(eager), rtol=1e-4, atol=1e-5)
+    close(sums(captured), sums(eager), rtol=1e-4, atol=atol)
     if name == "sac":  # a batch of another size is compiled anew, not run on the old graph
         for b in (to(batch(7, b=9), device), to(batch(8), device)):
             close(captured.update(b), eager.update(b), rtol=1e-4)

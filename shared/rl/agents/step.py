@@ -1,5 +1,5 @@
 """One gradient update of an actor-critic agent (Algorithm 1 of the paper): critics, then actor,
-then α, then the targets follow — run eagerly, or captured once as one graph.
+then α (and WCSAC's λ), then the targets follow — run eagerly, or captured once as one graph.
 
 An agent supplies four pure pieces (SAC, EBSAC, DREDQ and WCSAC each write theirs):
 
@@ -9,10 +9,11 @@ An agent supplies four pure pieces (SAC, EBSAC, DREDQ and WCSAC each write their
     loss, (log_pi, stats) = agent.actor_loss(nets, batch, draws, alpha)
 
 and names its critic groups (`agent.critic_groups`: SAC's ("critic",), WCSAC's reward and cost
-critics) and the scalars stepped after the actor, each by its own Adam (`agent.multipliers()`:
-log α, WCSAC's log λ too, with `agent.multiplier_loss`). The critic loss is the sum over the
-groups (their parameters are disjoint, so each gets its own loss's gradient); stats whose name
-begins with "_" are handed to the multipliers' losses and not reported.
+critics) and the scalars stepped after the actor, each by the optimiser of its name
+(`agent.multipliers()`: log α, WCSAC's log λ too, with `agent.multiplier_loss`; Adam when
+captured). The critic loss is the sum over the groups (their parameters are disjoint, so each
+gets its own loss's gradient); the actor loss's stats whose name begins with "_" are handed to
+the multipliers' losses, and no stat so named is reported.
 
 `nets` calls the agent's networks: the modules themselves (eager, `ModuleNets`), or the same
 modules on given parameter tensors (`ParamNets`, inside the captured graph). The draws are made
