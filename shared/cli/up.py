@@ -1,4 +1,4 @@
-"""`srrl up` — the whole system as separate processes — and `srrl router`.
+"""`srrl up` — the whole system as separate processes (its flags and checks: up_options.py).
 
     srrl up --max-steps 300 --profile small --auto-ack     # all here, peers on loopback
     srrl up --side learner --listen tcp/0.0.0.0:7447      # GPU host: a router + the learners
@@ -24,17 +24,17 @@ import time
 from pathlib import Path
 from typing import Any
 
-from shared.runtime.flags import add_run_args, run_request
-from shared.runtime.net import fetch_json, free_port, port_free
+from shared.runtime.net import fetch_json, free_port
 from shared.storage.run_folder import RunFolder
 from shared.transport.keys import service_name
 
+from . import network, up_options
 from .children import Children
+from .up_options import checked
 
 log = logging.getLogger("srrl.up")
 
 PROGRESS_S = 2.0
-MAX_ROBOTS = 32  # a learner's heartbeat holds 7 numbers per robot (≤ 256 in all)
 LEARNER_NICE = 10  # realtime beside the robot: learners yield the cores to the control path
 
 
@@ -254,212 +254,8 @@ def finished(out: Path, supervisor: str, max_steps: int, fleet: bool) -> bool:
     return RunFolder(out).robot(supervisor.removeprefix("supervisor-")).ran_to(max_steps)
 
 
-def checked(args: argparse.Namespace) -> Path:
-    """Everything that can be refused before a process starts (one line each, exit 2): the
-    sides and endpoints, the run configuration, the operator tokens, the HTTP port, the run
-    folder. Returns the run folder."""
-    from shared.config import run_spec
-    from shared.config.operators import operator_tokens
-
-    if not 1 <= args.robots <= MAX_ROBOTS:
-        raise ValueError(f"--robots {args.robots}: give 1 to {MAX_ROBOTS}")
-    if args.robots > 1 and args.robot != "r0":
-        raise ValueError("--robot names one robot; a fleet's (--robots N) are r0 … rN-1")
-    with_site(args)
-    if args.side != "all" and not (args.connect or args.listen):
-        raise ValueError(
-            f"--side {args.side} runs on two machines: give --listen ENDPOINT or --connect"
-        )
-    if args.connect and args.listen:
-        raise ValueError("give --listen (start a router here) or --connect (use one), not both")
-    if args.tls is not None and not Path(args.tls).is_dir():
-        raise ValueError(f"--tls {args.tls}: no such folder (make one with `srrl certs DIR`)")
-    run_spec(run_request(args, args.max_steps), args.pacing, "up")  # the same as every child's
-    if args.side != "learner":
-        operator_tokens(args.token_file, args.auto_ack)
-    if args.http_port == 0:
-        args.http_port = free_port()
-    elif args.side != "learner" and not port_free(args.http_host, args.http_port):
-        raise ValueError(f"port {args.http_port} is in use: pass --http-port N (0: any free port)")
-    out = args.out or Path("runs") / time.strftime(f"up-{args.side}-%Y%m%d-%H%M%S")
-    if RunFolder(out).metrics.exists():
-        raise ValueError(f"{out} already holds a run: pick another --out")
-    return out
-
-
-def with_site(args: argparse.Namespace) -> None:
-    """--robot-driver ros2 --site FILE: the site's env joins the run flags (every process, the
-    learner host's too, resolves the same env), its robot id is the run's, and the pacing must
-    be realtime (a real robot cannot wait for a learner)."""
-    from shared.config.resolve import parse_pairs
-    from shared.config.site import load_site
-
-    paths = args.site or []
-    if args.robot_driver == "ros2" and not paths and args.side != "learner":
-        raise ValueError("--robot-driver ros2 needs --site FILE (the robot's site file)")
-    if not paths:
-        return
-    sites = [load_site(p) for p in paths]
-    site = sites[0]
-    if args.robot_driver == "ros2" and args.pacing != "realtime" and args.side != "learner":
-        raise ValueError(
-            "--robot-driver ros2: a real robot runs in realtime pacing: pass --pacing realtime "
-            "(lockstep waits for the learners, and a robot cannot stop time)"
-        )
-    ids = [s.robot for s in sites]
-    if len(set(ids)) < len(ids):
-        raise ValueError(f"--site: two site files name the same robot ({', '.join(ids)})")
-    other = [str(p) for p, s in zip(paths, sites, strict=True) if s.env_pairs() != site.env_pairs()]
-    if other:
-        raise ValueError(
-            f"--site {', '.join(other)}: a fleet's robots learn one task, so their site files "
-            f"must give the same corridor and bay as {paths[0]} (env and bay sections)"
-        )
-    if args.robots > 1:
-        raise ValueError("--robots N with --site files: the site files name the fleet's robots")
-    args.sites = list(zip(ids, paths, strict=True)) if len(sites) > 1 else []
-    if args.robot != site.robot and len(sites) == 1:
-        if args.robot != "r0":
-            raise ValueError(f"--robot {args.robot} but the site file is robot {site.robot!r}")
-        args.robot = site.robot
-    both = set(parse_pairs(args.env_set, "--env-set")) & set(site.env_settings())
-    if both:
-        raise ValueError(f"--env-set {', '.join(sorted(both))}: the site file sets it (--site)")
-    args.env_set = [*args.env_set, *site.env_pairs()]
-
-
-def cmd_router(args: argparse.Namespace) -> int:
-    from shared.transport.bus import run_router
-    from shared.transport.tls import access_control, link_config
-
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    tls = acl = None
-    if args.tls is not None:
-        tls = link_config(args.tls, "router")
-        acl = None if args.no_acl else access_control()
-    default = "tls/0.0.0.0:7447" if tls else "tcp/0.0.0.0:7447"
-    run_router(args.listen or [default], stop, tls, acl)
-    return 0
-
-
-def cmd_certs(args: argparse.Namespace) -> int:
-    from shared.transport.tls import make_certs
-
-    folder = make_certs(args.folder, args.host)
-    log.info("certificates in %s: ca.pem, and <kind>.pem/.key for each process kind", folder)
-    log.info("copy the folder to every host, without ca.key; pass --tls %s", folder)
-    return 0
-
-
 def add_up(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("up", help="start the whole system (sim, actors, learners, supervisor)")
-    add_run_args(p)
-    p.add_argument("--max-steps", type=int, default=1_500_000, help="executed steps (1.5e6)")
-    p.add_argument("--out", type=Path, default=None, help="run folder (runs/up-…)")
-    p.add_argument("--robot", default="r0", help="robot id (r0)")
-    p.add_argument("--prefix", default="srrl", help="Zenoh key prefix (srrl)")
-    p.add_argument("--http-host", default="127.0.0.1", help="status API host (127.0.0.1)")
-    p.add_argument("--http-port", type=int, default=8080, help="status API port (8080; 0: any)")
-    p.add_argument("--auto-ack", action="store_true", help="simulation: ack hard resets at once")
-    p.add_argument(
-        "--robot-driver",
-        choices=("sim", "ros2"),
-        default="sim",
-        help="the robot: our simulator (sim) or a ROS 2 robot over Zenoh (ros2: needs --site)",
-    )
-    p.add_argument(
-        "--site",
-        type=Path,
-        action="append",
-        default=[],
-        metavar="FILE",
-        help="the robot's site file (docs/ros2.md); on the learner host too: its env. Once per "
-        "robot: a fleet of real robots, ids from the site files",
-    )
-    p.add_argument(
-        "--robots",
-        type=int,
-        default=1,
-        metavar="N",
-        help="a fleet of N simulated robots (r0 … rN-1, each its own sim, seed, supervisor and "
-        "OUT/robots/<id>), one learner and one actor per role, one operator page (1)",
-    )
-    p.add_argument(
-        "--token-file",
-        type=Path,
-        default=None,
-        help="operator tokens (lines name:token); or env SRRL_OPERATOR_TOKEN",
-    )
-    p.add_argument(
-        "--side",
-        choices=("all", "robot", "learner"),
-        default="all",
-        help="all here, or the robot / learning side of a two-host setup",
-    )
-    p.add_argument(
-        "--listen",
-        default=None,
-        metavar="ENDPOINT",
-        help="start a router here on ENDPOINT (e.g. tcp/0.0.0.0:7447)",
-    )
-    p.add_argument(
-        "--connect",
-        default=None,
-        metavar="ENDPOINT",
-        help="the router to connect to (e.g. tcp/gpu-host:7447)",
-    )
-    p.add_argument("--device", default=None, help="the learners' device (their config: auto)")
-    p.add_argument(
-        "--tls",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="mutual TLS (and the router's access control) with `srrl certs DIR`'s files",
-    )
-    p.add_argument(
-        "--checkpoint-every",
-        type=float,
-        default=60.0,
-        metavar="S",
-        help="the learners checkpoint every S seconds and at exit into OUT/checkpoints (60)",
-    )
-    p.add_argument(
-        "--max-restarts",
-        type=int,
-        default=10,
-        metavar="N",
-        help="a child that dies is restarted (backoff 1, 2, 4 … 30 s), at most N times (10)",
-    )
-    p.add_argument(
-        "--learner-threads",
-        type=int,
-        default=None,
-        metavar="N",
-        help="torch threads per learner (0: torch's default; default 1 for realtime "
-        "with --side all, where the robot's control path shares the cores)",
-    )
+    up_options.add_arguments(p)
     p.set_defaults(func=cmd_up)
-    r = sub.add_parser("router", help="a Zenoh router (a Python session; no zenohd needed)")
-    r.add_argument(
-        "--listen",
-        action="append",
-        default=[],
-        metavar="ENDPOINT",
-        help="endpoint(s) to listen on (tcp/0.0.0.0:7447; tls/0.0.0.0:7447 with --tls)",
-    )
-    r.add_argument("--tls", type=Path, default=None, metavar="DIR", help="`srrl certs` folder")
-    r.add_argument(
-        "--no-acl", action="store_true", help="with --tls: no access control (not advised)"
-    )
-    r.set_defaults(func=cmd_router)
-    c = sub.add_parser("certs", help="make a CA and TLS certificates for every process kind")
-    c.add_argument("folder", type=Path, metavar="DIR", help="where to write them")
-    c.add_argument(
-        "--host",
-        action="append",
-        default=[],
-        help="a name or IP the router is reached by (repeatable; localhost is always in)",
-    )
-    c.set_defaults(func=cmd_certs)
+    network.add_network(sub)

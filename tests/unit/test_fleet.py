@@ -139,7 +139,8 @@ def test_a_fleet_is_one_sim_and_supervisor_per_robot_and_one_actor_and_learner_p
 
 
 def test_a_fleet_of_site_files_needs_one_corridor_and_distinct_robots(tmp_path):
-    from shared.cli.up import robots_of, with_site
+    from shared.cli.up import robots_of
+    from shared.cli.up_options import with_site
 
     def site(name: str, robot: str, lidar: float = 12.0) -> str:
         path = tmp_path / name

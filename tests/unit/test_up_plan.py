@@ -31,7 +31,7 @@ def test_learners_yield_the_cores_only_in_realtime_beside_the_robot():
 
 
 def test_a_ros2_robot_takes_the_sims_place_with_the_sites_env(tmp_path):
-    from shared.cli.up import with_site
+    from shared.cli.up_options import with_site
 
     site = tmp_path / "site.yaml"
     site.write_text("robot: lab1\nbay:\n  bay_x: -8.0\nenv:\n  lidar_range: 12.0\n")
@@ -47,7 +47,7 @@ def test_a_ros2_robot_takes_the_sims_place_with_the_sites_env(tmp_path):
 
 
 def test_a_ros2_robot_is_refused_in_lockstep_and_without_a_site(tmp_path):
-    from shared.cli.up import with_site
+    from shared.cli.up_options import with_site
 
     site = tmp_path / "site.yaml"
     site.write_text("robot: r0\n")
