@@ -28,9 +28,9 @@ from shared.runtime.net import fetch_json, free_port
 from shared.storage.run_folder import RunFolder
 from shared.transport.keys import service_name
 
-from . import network, up_options
 from .children import Children
-from .up_options import checked
+from .network import add_network
+from .up_options import add_arguments, checked
 
 log = logging.getLogger("srrl.up")
 
@@ -256,6 +256,6 @@ def finished(out: Path, supervisor: str, max_steps: int, fleet: bool) -> bool:
 
 def add_up(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("up", help="start the whole system (sim, actors, learners, supervisor)")
-    up_options.add_arguments(p)
+    add_arguments(p)
     p.set_defaults(func=cmd_up)
-    network.add_network(sub)
+    add_network(sub)
