@@ -36,8 +36,11 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.services import Tap, _supervisor_endpoint, fetch_status, free_port, srrl_command
+from benchmarks.service_procs import srrl_command
+from benchmarks.service_runs import Tap, _supervisor_endpoint
 from benchmarks.soak import children_of
+from shared.runtime.net import fetch_json as fetch_status
+from shared.runtime.net import free_port
 
 DT = 0.05  # the charging bay's control period (20 Hz)
 FAULTS = ("actor", "sim", "learner-forward", "supervisor")

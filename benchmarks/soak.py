@@ -24,7 +24,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.services import _service_name, free_port, srrl_command
+from benchmarks.service_procs import _service_name, srrl_command
+from shared.runtime.net import free_port
 
 
 def rss_mb(pid: int) -> float | None:
