@@ -25,6 +25,7 @@ from ..optim import make_optimizer
 from ..quantiles import quantile_huber_loss, sample_taus, taus_from_uniform
 from ..replay import TorchBatch
 from .base import Agent
+from .dredq import DREDQ
 
 
 def cost_limit_per_step(cost_limit: float, cost_gamma: float, steps: int) -> float:
@@ -100,24 +101,11 @@ class WCSAC(Agent):
         """CVaR_η(Z_c(s, a)) = Σ_k p_k Z_c(s, a; τ′_k) from the one member's (1, B, K): (B,)."""
         return (weights * z[0]).sum(-1)
 
-    def draw(self, batch: TorchBatch, **_) -> dict[str, torch.Tensor]:
-        """The update's random numbers, in the order the public code uses them: the target
-        fractions τ′, a′ ~ π(·|s′), the subset (M = N: drawn, all used), the cost critic's τ,
-        the actor's fractions, a ~ π(·|s)."""
-        cfg, b = self.config, batch.obs.shape[0]
-        u = lambda n: torch.rand((b, n), generator=self.generator, device=self.device)  # noqa: E731
-        u_next = u(cfg.n_target_quantiles)
-        eps_next, subset = self.noise(b), self.sample_subset()
-        u_critic = u(cfg.n_quantiles)
-        u_actor = u(cfg.n_actor_quantiles)
-        return {
-            "u_next": u_next,
-            "eps_next": eps_next,
-            "subset": subset,
-            "u_critic": u_critic,
-            "u_actor": u_actor,
-            "eps_pi": self.noise(b),
-        }
+    # The update's random numbers are DREDQ's, in the same order (the public code's): the target
+    # fractions τ′, a′ ~ π(·|s′), the subset (M = N: drawn, all used), the cost critic's τ, the
+    # actor's fractions, a ~ π(·|s).
+    uniform = DREDQ.uniform
+    draw = DREDQ.draw
 
     def td_target(self, nets, batch: TorchBatch, draws, alpha) -> dict[str, torch.Tensor]:
         """From one a′ ~ π(·|s′) and the target critics, SAC's target for the reward critics,
