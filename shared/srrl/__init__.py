@@ -1,16 +1,16 @@
 """The SRRL framework (paper §4.3, Fig. 1; SPEC §3): the state machine and what it counts."""
 
 from .counters import Counters, HardResetCause
-from .machine import (
+from .events import (
     ROLES,
     MachineConfig,
     Role,
-    SRRLMachine,
     StepEvent,
     StepOutcome,
     Transition,
     Verdict,
 )
+from .machine import SRRLMachine
 
 __all__ = [
     "ROLES",

@@ -8,8 +8,8 @@ from typing import Literal
 from pydantic import Field
 
 from ..rl.config import TrainConfig
+from .events import MachineConfig
 from .lnt import DenseTarget, ResetReward
-from .machine import MachineConfig
 
 
 class SRRLRunConfig(TrainConfig):

@@ -20,8 +20,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from .events import Role, StepEvent, Transition, Verdict
 from .lnt import reset_reward_fn
-from .machine import Role, SRRLMachine, StepEvent, Transition, Verdict
+from .machine import SRRLMachine
 from .wiring import robot_seeds
 
 

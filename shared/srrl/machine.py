@@ -27,28 +27,7 @@ from collections.abc import Mapping
 from typing import Any, Literal
 
 from .counters import Counters, HardResetCause
-from .events import (  # re-exported: the machine's vocabulary
-    ROLES,
-    MachineConfig,
-    Mode,
-    Role,
-    StepEvent,
-    StepOutcome,
-    Transition,
-    Verdict,
-)
-
-__all__ = [
-    "ROLES",
-    "MachineConfig",
-    "Mode",
-    "Role",
-    "SRRLMachine",
-    "StepEvent",
-    "StepOutcome",
-    "Transition",
-    "Verdict",
-]
+from .events import MachineConfig, Role, StepEvent, StepOutcome, Transition, Verdict
 
 _Check = Literal["idle", "scoring", "retrying"]
 

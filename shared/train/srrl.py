@@ -23,8 +23,8 @@ from ..rl.envs import Recorder, flat, make_env, space_dims, success_examples
 from ..rl.learning import learn_step
 from ..rl.replay import ExampleBuffer, ReplayBuffer
 from ..srrl.config import SRRLRunConfig
+from ..srrl.events import Role, Transition
 from ..srrl.loop import SRRLLoop
-from ..srrl.machine import Role, Transition
 from ..srrl.wiring import abort_score, run_seeds
 
 log = logging.getLogger(__name__)

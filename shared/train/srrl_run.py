@@ -16,7 +16,7 @@ from ..rl.config import SACConfig
 from ..rl.envs import run_episodes
 from ..rl.perf import tune_allocator
 from ..srrl.config import SRRLRunConfig
-from ..srrl.machine import Role
+from ..srrl.events import Role
 from ..storage import checkpoint
 from ..storage.metrics import MetricsWriter, StepLines, write_trajectories
 from ..storage.run_folder import RunFolder

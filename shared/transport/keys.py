@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import re
 
-from ..srrl.machine import ROLES
+from ..srrl.events import ROLES
 
 _NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 

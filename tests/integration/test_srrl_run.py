@@ -11,7 +11,7 @@ import torch
 
 from shared.rl.config import agent_config
 from shared.srrl.config import SRRLRunConfig
-from shared.srrl.machine import Role
+from shared.srrl.events import Role
 from shared.storage import checkpoint
 from shared.train.srrl import SRRLTrainer
 from shared.train.srrl_run import train_srrl

@@ -14,9 +14,9 @@ from shared.rl.config import TrainConfig, agent_config
 from shared.rl.envs import flat
 from shared.srrl import MachineConfig, SRRLMachine, StepEvent
 from shared.srrl.config import SRRLRunConfig
+from shared.srrl.events import Role
 from shared.srrl.lnt import dense_target, lnt_reset_reward
 from shared.srrl.loop import SRRLLoop
-from shared.srrl.machine import Role
 from shared.srrl.wiring import abort_score
 from shared.train.standalone import Trainer
 

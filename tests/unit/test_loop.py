@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from shared.srrl.config import SRRLRunConfig
+from shared.srrl.events import Role
 from shared.srrl.loop import SRRLLoop
-from shared.srrl.machine import Role
 
 
 class Scripted:
