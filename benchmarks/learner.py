@@ -2,8 +2,10 @@
 
 Run: `python benchmarks/learner.py [--device cpu|cuda] [--agents dredq sac …] [--variants …]`.
 Prints updates/s, the FLOPs of one update (torch's FlopCounterMode: matmuls, 2·m·n·k), achieved
-GFLOP/s and its share of the peak measured in the same run. Sizes: obs 302, batch 128,
-H = H′ = K = 32, embedding 512, N = 10 for REDQ/DREDQ (the `paper` profile).
+GFLOP/s and its share of the peak measured in the same run. On a CPU the peak is the better of
+MKL's and oneDNN's (rl/perf.py routes the agents' matmuls to oneDNN on AMD CPUs with AVX-512,
+where MKL runs AVX2 code); the `-mkl` variants keep MKL, as before that route. Sizes: obs 302,
+batch 128, H = H′ = K = 32, embedding 512, N = 10 for REDQ/DREDQ (the `paper` profile).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from shared.rl.agents import make_agent
 from shared.rl.config import agent_config
-from shared.rl.perf import tune_allocator
+from shared.rl.perf import mkl_matmuls, route_matmuls, tune_allocator
 from shared.rl.replay import TorchBatch
 
 OBS_DIM, ACT_DIM, BATCH = 302, 2, 128
@@ -79,6 +81,9 @@ def bench_agent(
 ):
     variant = dict(variant)
     tune_allocator(variant.pop("allocator", "tuned") == "tuned")  # shared/rl/perf.py
+    if variant.pop("matmul", None) == "mkl":
+        with mkl_matmuls():
+            return bench_agent(name, device, variant, min_seconds, profile)
     cfg = agent_config(name, profile, device=str(device), **variant)
     agent = make_agent(cfg, OBS_DIM, ACT_DIM, seed=0)
     batch = TorchBatch(*(t.to(device) for t in random_batch(device)))
@@ -105,6 +110,8 @@ VARIANTS = {
     "fp32-default-malloc": {"allocator": "default"},
     "fp32": {},
     "compile": {"compile": True},  # the whole update captured as one graph
+    "fp32-mkl": {"matmul": "mkl"},  # MKL's matmuls (torch's default; before the oneDNN route)
+    "compile-mkl": {"compile": True, "matmul": "mkl"},
     "bf16": {"amp": "bf16"},
 }
 
@@ -133,10 +140,16 @@ def main() -> None:
         f"device {name}, threads {torch.get_num_threads()}, torch {torch.__version__}, "
         f"profile {args.profile}"
     )
+    route = route_matmuls()  # as make_agent does (before any peak, so that it is the agents')
     peak32 = matmul_peak(device, torch.float32)
+    peak = f"matmul peak: fp32 {peak32:,.0f} GFLOP/s"
+    if device.type == "cpu" and route == "onednn":  # MKL's rate beside it
+        with mkl_matmuls():
+            mkl = matmul_peak(device, torch.float32)
+        peak = f"matmul peak: fp32 {peak32:,.0f} GFLOP/s on oneDNN, {mkl:,.0f} on MKL"
+        peak32 = max(peak32, mkl)
     variants = list(args.variants)
     bf16 = [v for v in variants if VARIANTS[v].get("amp") == "bf16"]
-    peak = f"matmul peak: fp32 {peak32:,.0f} GFLOP/s"
     if bf16:  # only measured when asked for, and only where bf16 is not emulated
         native, r32, r16 = bf16_is_native(device)
         if native or args.force_bf16:

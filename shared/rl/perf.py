@@ -1,4 +1,7 @@
-"""Process-level speed settings for a learner: glibc's allocator on Linux.
+"""Process-level speed settings: glibc's allocator on Linux (`tune_allocator`), and which library
+does the fp32 CPU matmuls (`route_matmuls`, applied by `make_agent`).
+
+The allocator.
 
 A DREDQ update at the paper's sizes allocates and frees tensors of ~80 MB many times. glibc serves
 blocks that large with fresh `mmap`s, so every update page-faults ~2 GB of memory in anew and hands
@@ -12,7 +15,12 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import logging
+import os
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import torch
 
 log = logging.getLogger(__name__)
 
@@ -53,3 +61,79 @@ def trim_heap() -> bool:
     if libc is None or not hasattr(libc, "malloc_trim"):
         return False
     return bool(libc.malloc_trim(0))
+
+
+# The matmuls. torch's fp32 CPU matmuls (mm, bmm, addmm, in eager code and from Inductor's graphs
+# alike) call MKL, which on an AMD CPU runs its AVX2 code: on the AVX-512 EPYCs here (Zen 5) that
+# is ~70 GFLOP/s a core, where oneDNN, which torch also carries, does 110–185 for the networks'
+# shapes (benchmarks/matmul.py) and the public code's XLA ~110. torch sends fp32 matmuls to oneDNN
+# when `torch.backends.mkldnn.matmul.fp32_precision` is "bf16": that setting *allows* oneDNN to
+# compute in bf16, and on a CPU with AMX (recent Intel Xeons) it does. On these AMD CPUs oneDNN
+# has no such kernel and computes fp32 (its avx512_core brgemm), which a probe checks before the
+# route is taken: fp32 products agree with float64 to ~1e-6 relative, bf16 ones to ~1e-3.
+MATMUL_ROUTES = ("auto", "mkl", "onednn")
+PROBE_RTOL = 1e-5  # fp32 rounding of these probes ≤ ~2e-6; bf16 inputs give ~1e-3
+_route: dict[str, str] = {}  # the decision, once per process
+
+
+def _amd_avx512() -> bool:
+    if torch.backends.cpu.get_cpu_capability() != "AVX512":
+        return False
+    try:
+        with open("/proc/cpuinfo") as f:
+            return "AuthenticAMD" in f.read(4096)
+    except OSError:
+        return False
+
+
+def _probe_is_fp32() -> bool:
+    """Products with the oneDNN route on, against float64: True where they are fp32's."""
+    g = torch.Generator().manual_seed(0)
+    worst = 0.0
+    for batch, m, k, n in ((), 128, 302, 256), ((4,), 256, 512, 64), ((), 512, 512, 512):
+        a = torch.randn(*batch, m, k, generator=g)
+        b = torch.randn(*batch, k, n, generator=g)
+        exact = torch.matmul(a.double(), b.double())
+        got = torch.matmul(a, b).double()
+        worst = max(worst, ((got - exact).abs().max() / exact.abs().max()).item())
+    return worst <= PROBE_RTOL
+
+
+def route_matmuls(requested: str | None = None) -> str:
+    """Send this process's fp32 CPU matmuls to oneDNN where that is faster and exact: "auto"
+    (the default; env SRRL_MATMUL) takes it on an AMD CPU with AVX-512 when the probe passes,
+    "onednn" wherever the probe passes (else ValueError), "mkl" never. Decided once per process
+    (a later call with another request raises); returns the route taken, "onednn" or "mkl"."""
+    want = requested or os.environ.get("SRRL_MATMUL", "auto")
+    if want not in MATMUL_ROUTES:
+        raise ValueError(f"SRRL_MATMUL={want!r}: expected one of {', '.join(MATMUL_ROUTES)}")
+    if _route:
+        if requested and _route["want"] != want:
+            raise ValueError(f"matmuls already routed ({_route['want']}), not {want!r}")
+        return _route["taken"]
+    taken = "mkl"
+    wanted = want == "onednn" or (want == "auto" and _amd_avx512())
+    if wanted and torch.backends.mkldnn.is_available():
+        before = torch.backends.mkldnn.matmul.fp32_precision
+        torch.backends.mkldnn.matmul.fp32_precision = "bf16"
+        if _probe_is_fp32():
+            taken = "onednn"
+        else:
+            torch.backends.mkldnn.matmul.fp32_precision = before
+            if want == "onednn":
+                raise ValueError("SRRL_MATMUL=onednn: oneDNN computes fp32 matmuls in bf16 here")
+    _route.update(want=want, taken=taken)
+    log.debug("fp32 CPU matmuls: %s (asked %s)", taken, want)
+    return taken
+
+
+@contextmanager
+def mkl_matmuls() -> Iterator[None]:
+    """MKL for the fp32 CPU matmuls inside the block, whatever the route (benchmarks: before
+    and after in one process; the route is read at every matmul, captured graphs' too)."""
+    before = torch.backends.mkldnn.matmul.fp32_precision
+    torch.backends.mkldnn.matmul.fp32_precision = "none"
+    try:
+        yield
+    finally:
+        torch.backends.mkldnn.matmul.fp32_precision = before

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from ..config import SACConfig
+from ..perf import route_matmuls
 from .base import Agent
 
 
 def make_agent(config: SACConfig, obs_dim: int, act_dim: int, seed: int = 0) -> Agent:
-    """The agent named by `config.agent` (variants share a file: redq/lnt → SAC, dsac → DREDQ)."""
+    """The agent named by `config.agent` (variants share a file: redq/lnt → SAC, dsac → DREDQ).
+    First routes this process's fp32 CPU matmuls (rl/perf.py: oneDNN where that is faster and
+    exact), so that every process of a run, and the in-process trainer, computes alike."""
+    route_matmuls()
     name = config.agent
     if name in ("sac", "redq", "lnt"):
         from .sac import SAC as cls
