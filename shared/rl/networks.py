@@ -47,8 +47,8 @@ class EnsembleLinear(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.weight.shape[-1] == 1:  # one output (a critic's value): a dot product per row
             return self.dot(x)
-        if x.dim() == 2:  # shared input: (B, in) @ (N, in, out) broadcasts to (N, B, out)
-            return torch.matmul(x, self.weight) + self.bias
+        if x.dim() == 2:  # shared input (B, in): one matmul for all members (`shared_matmul`)
+            return shared_matmul(x, self.weight) + self.bias
         # bmm, then the bias: inside a captured update the addition fuses into the ReLU after
         # it, where baddbmm would first copy the broadcast bias into its output (for DREDQ
         # `small`'s (4, 1024, 64) quantile layers ~0.7 ms of a 12 ms update on a CPU)
@@ -94,9 +94,27 @@ class EnsembleLinear(nn.Module):
             if width <= SMALL_WIDTH:  # (the action): products summed, not a k = 2 matmul
                 out = out + (x.unsqueeze(-1) * w.unsqueeze(1)).sum(-2)  # (N, B, out)
             else:
-                out = out + torch.matmul(x, w)
+                out = out + (shared_matmul(x, w) if x.dim() == 2 else torch.bmm(x, w))
             start += width
         return out
+
+
+def shared_matmul(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """x (B, in) @ w (N, in, out) → (N, B, out) as one (B, in) @ (in, N·out) matmul. The
+    broadcasting `torch.matmul(x, w)` is a `bmm` on x expanded N times, and its backward a `bmm`
+    on that expansion transposed: MKL reads it in place, oneDNN (rl/perf.py) copies it first
+    (profiled: 4 such copies in a captured SAC `small` update, about a quarter of its time).
+    Here the copy is of w, permuted, a tenth of that."""
+    n, d_in, d_out = w.shape
+    y = x @ w.transpose(0, 1).reshape(d_in, n * d_out)  # (B, N·out)
+    return y.view(-1, n, d_out).transpose(0, 1)
+
+
+def narrow_linear(layer: nn.Linear, x: torch.Tensor) -> torch.Tensor:
+    """`layer(x)` for a layer with few outputs (the actor's heads: the action's width) as
+    products summed: a matmul with 2 columns costs oneDNN's fixed ~10 µs per call (and its
+    backward two more), where the products fuse into the kernels around them."""
+    return (x.unsqueeze(-2) * layer.weight).sum(-1) + layer.bias
 
 
 class Actor(nn.Module):
@@ -124,8 +142,8 @@ class Actor(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         features = self.trunk(obs)
-        log_std = self.log_std(features).clamp(self.log_std_min, self.log_std_max)
-        return self.mean(features), log_std
+        log_std = narrow_linear(self.log_std, features).clamp(self.log_std_min, self.log_std_max)
+        return narrow_linear(self.mean, features), log_std
 
     def sample(
         self,

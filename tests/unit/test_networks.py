@@ -6,7 +6,14 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from shared.rl.networks import Actor, EnsembleCritic, EnsembleIQNCritic, EnsembleLinear
+from shared.rl.networks import (
+    Actor,
+    EnsembleCritic,
+    EnsembleIQNCritic,
+    EnsembleLinear,
+    narrow_linear,
+    shared_matmul,
+)
 
 torch.manual_seed(0)
 
@@ -134,3 +141,33 @@ def test_a_critic_without_hidden_layers_is_linear_in_obs_and_action():
     obs, act = torch.randn(5, 4), torch.randn(5, 2)
     want = torch.matmul(torch.cat([obs, act], -1), critic.out.weight) + critic.out.bias
     torch.testing.assert_close(critic(obs, act), want.squeeze(-1))
+
+
+def test_shared_matmul_is_the_broadcast_matmul_values_and_gradients():
+    x = torch.randn(9, 13, requires_grad=True)
+    w = torch.randn(3, 13, 5, requires_grad=True)
+    got = shared_matmul(x, w)
+    ref = torch.matmul(x, w)  # (B, in) @ (N, in, out) broadcast: (N, B, out)
+    torch.testing.assert_close(got, ref)
+    seed = torch.randn_like(ref)
+    gx, gw = torch.autograd.grad((got * seed).sum(), (x, w))
+    rx, rw = torch.autograd.grad((ref * seed).sum(), (x, w))
+    torch.testing.assert_close(gx, rx)
+    torch.testing.assert_close(gw, rw)
+
+
+def test_narrow_linear_is_the_layer_values_and_gradients():
+    layer = torch.nn.Linear(16, 2)
+    x = torch.randn(4, 16, requires_grad=True)
+    got, ref = narrow_linear(layer, x), layer(x)
+    torch.testing.assert_close(got, ref)
+    seed = torch.randn_like(ref)
+    got_grads = torch.autograd.grad((got * seed).sum(), (x, *layer.parameters()))
+    ref_grads = torch.autograd.grad((ref * seed).sum(), (x, *layer.parameters()))
+    for g, r in zip(got_grads, ref_grads, strict=True):
+        torch.testing.assert_close(g, r)
+    actor = Actor(16, 2, (8,))
+    features = actor.trunk(x)
+    mean, log_std = actor(x)
+    torch.testing.assert_close(mean, actor.mean(features))
+    torch.testing.assert_close(log_std, actor.log_std(features).clamp(-5.0, 2.0))
