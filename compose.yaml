@@ -12,7 +12,8 @@
 # SRRL_PACING (realtime | lockstep), SRRL_PROFILE (paper | small), SRRL_SEED (0), SRRL_MAX_STEPS,
 # SRRL_RUN (the supervisor's run folder in the `runs` volume; must be new), SRRL_HTTP_PORT (8080),
 # SRRL_OPERATOR_TOKEN (the operator's ack token), SRRL_DEVICE (learners: auto | cpu | cuda),
-# SRRL_AUTO_ACK (1: simulation, the supervisor acknowledges hard resets itself), SRRL_TAG (image tag).
+# SRRL_AUTO_ACK (1: simulation, the supervisor acknowledges hard resets itself), SRRL_TAG (image tag),
+# SRRL_MATMUL (auto | mkl | onednn: which library does the fp32 CPU matmuls, shared/rl/perf.py).
 #
 # Every process is a Zenoh *client* of the router: a router does not relay between peers. The run
 # configuration flags (--profile, --seed, --pacing, ...) must be the same in every command: each
@@ -26,6 +27,8 @@ x-srrl: &srrl
   init: true  # PID 1 that forwards SIGTERM and reaps; the services exit within a second of it
   restart: unless-stopped
   stop_grace_period: 5s
+  environment:
+    SRRL_MATMUL: ${SRRL_MATMUL:-auto}  # the same in every process of a run
   volumes:
     - runs:/app/runs
   logging:

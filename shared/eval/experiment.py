@@ -27,7 +27,7 @@ from pathlib import Path
 
 from ..storage.run_folder import RunFolder
 from .plan import Job, Plan
-from .provenance import UNRECORDED, code_version
+from .provenance import UNRECORDED, run_version
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +79,7 @@ def current_step(folder: Path) -> int:
 
 
 ATTEMPT = "# srrl experiment: attempt from step "
-CODE = ", code "  # then the code version (provenance.py)
+CODE = ", code "  # then the code version and matmul library (provenance.run_version)
 
 
 def start_attempt(job: Job) -> tuple[tuple[str, ...], int]:
@@ -95,7 +95,7 @@ def start_attempt(job: Job) -> tuple[tuple[str, ...], int]:
     with folder.train_log.open("a") as out:
         step = "?" if from_step is None else from_step
         when = time.strftime("%Y-%m-%d %H:%M:%S")
-        out.write(f"{ATTEMPT}{step} at {when}{CODE}{code_version()}\n")
+        out.write(f"{ATTEMPT}{step} at {when}{CODE}{run_version()}\n")
     return argv, from_step
 
 
@@ -109,7 +109,7 @@ def mark_done(job: Job, wall_s: float, from_step: int | None = 0) -> None:
     codes = [h.rsplit(CODE, 1)[1].strip() if CODE in h else UNRECORDED for h in heads]
     data = {"name": job.name, "seed": job.seed, "steps": job.steps, "wall_s": wall_s}
     data |= {"from_step": from_step, "attempts": max(1, len(heads))}
-    data["code"] = list(dict.fromkeys(codes)) or [code_version()]
+    data["code"] = list(dict.fromkeys(codes)) or [run_version()]
     RunFolder(job.folder).done.write_text(json.dumps(data))
 
 

@@ -4,7 +4,9 @@ and in done.json (`code`: every code version the run's attempts used, oldest fir
 
 Why: a plan resumed from an archive keeps the archived seeds, and a change to a network layer
 changes a run's trajectory (float rounding alone does), so one report may mix code versions
-without anything in it showing that. The version is the git commit of the checkout the package
+without anything in it showing that. The matmul library (rl/perf.py: oneDNN on AMD CPUs with
+AVX-512, MKL elsewhere) rounds differently too, so the version noted is `run_version`: the code
+and the library. The version is the git commit of the checkout the package
 runs from (12 hex digits, `+dirty` with uncommitted changes to tracked files), or the installed
 package's version where it does not run from a git checkout.
 """
@@ -44,6 +46,14 @@ def code_version(root: Path = PACKAGE_ROOT) -> str:
         return f"srrl {metadata.version('srrl')}"
     except metadata.PackageNotFoundError:
         return "srrl (unknown version)"
+
+
+def run_version(root: Path = PACKAGE_ROOT) -> str:
+    """`code_version(root)` and the library this machine's fp32 CPU matmuls take (rl/perf.py:
+    `0ba0583c1d2e, matmuls onednn`): both set a run's trajectory, the second per CPU."""
+    from ..rl.perf import route_matmuls  # (torch: only where a run starts)
+
+    return f"{code_version(root)}, matmuls {route_matmuls()}"
 
 
 def versions_of(done_files: Iterable[Path]) -> dict[str, list[str]]:

@@ -63,22 +63,27 @@ def trim_heap() -> bool:
     return bool(libc.malloc_trim(0))
 
 
-# The matmuls. torch's fp32 CPU matmuls (mm, bmm, addmm, in eager code and from Inductor's graphs
-# alike) call MKL, which on an AMD CPU runs its AVX2 code: on the AVX-512 EPYCs here (Zen 5) that
-# is ~70 GFLOP/s a core, where oneDNN, which torch also carries, does 110–185 for the networks'
-# shapes (benchmarks/matmul.py) and the public code's XLA ~110. torch sends fp32 matmuls to oneDNN
-# when `torch.backends.mkldnn.matmul.fp32_precision` is "bf16": that setting *allows* oneDNN to
-# compute in bf16, and on a CPU with AMX (recent Intel Xeons) it does. On these AMD CPUs oneDNN
-# has no such kernel and computes fp32 (its avx512_core brgemm), which a probe checks before the
-# route is taken: fp32 products agree with float64 to ~1e-6 relative, bf16 ones to ~1e-3.
+# The matmuls. torch's fp32 CPU matmuls (mm, bmm, addmm and linear, in eager code and from
+# Inductor's graphs alike; products of m·k·n ≤ 4096 stay on MKL either way) call MKL, which on an
+# AMD CPU runs its AVX2 code: on the AVX-512 EPYCs here (Zen 5) that is ~70 GFLOP/s a core, where
+# oneDNN, which torch also carries, does 111–196 for the networks' shapes (benchmarks/matmul.py)
+# and the public code's XLA ~110. torch sends fp32 matmuls to oneDNN when
+# `torch.backends.mkldnn.matmul.fp32_precision` is "bf16": that setting *allows* oneDNN to compute
+# in bf16, and on a CPU with AMX (recent Intel Xeons) it does. On these AMD CPUs oneDNN has no
+# such kernel and computes fp32 (its avx512_core brgemm), which a probe checks before the route is
+# taken: fp32 products agree with float64 to ~1e-6 relative, bf16 ones to ~1e-3. (With the route
+# on, torch's legacy `torch.get_float32_matmul_precision()` raises — Inductor's max-autotune calls
+# it; the default compile does not — and `torch.set_float32_matmul_precision` would undo it.)
 MATMUL_ROUTES = ("auto", "mkl", "onednn")
 PROBE_RTOL = 1e-5  # fp32 rounding of these probes ≤ ~2e-6; bf16 inputs give ~1e-3
 _route: dict[str, str] = {}  # the decision, once per process
 
 
-def _amd_avx512() -> bool:
-    if torch.backends.cpu.get_cpu_capability() != "AVX512":
-        return False
+def _avx512() -> bool:
+    return torch.backends.cpu.get_cpu_capability() == "AVX512"
+
+
+def _amd() -> bool:
     try:
         with open("/proc/cpuinfo") as f:
             return "AuthenticAMD" in f.read(4096)
@@ -87,50 +92,65 @@ def _amd_avx512() -> bool:
 
 
 def _probe_is_fp32() -> bool:
-    """Products with the oneDNN route on, against float64: True where they are fp32's."""
+    """Products with the oneDNN route on, against float64: True where they are fp32's. A batch
+    row (acting), the layers' shapes, a batched product, a transposed operand (as every
+    backward has), a large square."""
     g = torch.Generator().manual_seed(0)
     worst = 0.0
-    for batch, m, k, n in ((), 128, 302, 256), ((4,), 256, 512, 64), ((), 512, 512, 512):
+    cases = [((), 1, 302, 256), ((), 128, 302, 256), ((4,), 256, 512, 64), ((), 512, 512, 512)]
+    for batch, m, k, n in cases:
         a = torch.randn(*batch, m, k, generator=g)
         b = torch.randn(*batch, k, n, generator=g)
-        exact = torch.matmul(a.double(), b.double())
-        got = torch.matmul(a, b).double()
-        worst = max(worst, ((got - exact).abs().max() / exact.abs().max()).item())
+        column_major = (a.mT.contiguous().mT, b.mT.contiguous().mT)  # the same values
+        for x, y in ((a, b), column_major):
+            exact = torch.matmul(x.double(), y.double())
+            got = torch.matmul(x, y).double()
+            worst = max(worst, ((got - exact).abs().max() / exact.abs().max()).item())
     return worst <= PROBE_RTOL
 
 
 def route_matmuls(requested: str | None = None) -> str:
     """Send this process's fp32 CPU matmuls to oneDNN where that is faster and exact: "auto"
     (the default; env SRRL_MATMUL) takes it on an AMD CPU with AVX-512 when the probe passes,
-    "onednn" wherever the probe passes (else ValueError), "mkl" never. Decided once per process
-    (a later call with another request raises); returns the route taken, "onednn" or "mkl"."""
+    "onednn" on any AVX-512 CPU where the probe passes (else ValueError), "mkl" never. Decided
+    once per process (a later request for the other route raises); returns the route taken,
+    "onednn" or "mkl"."""
+    source = "matmul route" if requested else "SRRL_MATMUL"
     want = requested or os.environ.get("SRRL_MATMUL", "auto")
     if want not in MATMUL_ROUTES:
-        raise ValueError(f"SRRL_MATMUL={want!r}: expected one of {', '.join(MATMUL_ROUTES)}")
+        raise ValueError(f"{source}={want!r}: expected one of {', '.join(MATMUL_ROUTES)}")
     if _route:
-        if requested and _route["want"] != want:
-            raise ValueError(f"matmuls already routed ({_route['want']}), not {want!r}")
+        if want != "auto" and want != _route["taken"]:
+            raise ValueError(f"matmuls already routed to {_route['taken']}, not {want!r}")
         return _route["taken"]
     taken = "mkl"
-    wanted = want == "onednn" or (want == "auto" and _amd_avx512())
-    if wanted and torch.backends.mkldnn.is_available():
+    if want == "onednn" and not (torch.backends.mkldnn.is_available() and _avx512()):
+        raise ValueError(f"{source}=onednn: torch sends fp32 matmuls to oneDNN on AVX-512 CPUs "
+                         f"only (this one: {torch.backends.cpu.get_cpu_capability()})")  # fmt: skip
+    if want == "onednn" or (want == "auto" and _avx512() and _amd()):
         before = torch.backends.mkldnn.matmul.fp32_precision
-        torch.backends.mkldnn.matmul.fp32_precision = "bf16"
-        if _probe_is_fp32():
+        exact = False
+        try:
+            torch.backends.mkldnn.matmul.fp32_precision = "bf16"
+            exact = _probe_is_fp32()
+        finally:
+            if not exact:
+                torch.backends.mkldnn.matmul.fp32_precision = before
+        if exact:
             taken = "onednn"
-        else:
-            torch.backends.mkldnn.matmul.fp32_precision = before
-            if want == "onednn":
-                raise ValueError("SRRL_MATMUL=onednn: oneDNN computes fp32 matmuls in bf16 here")
+        elif want == "onednn":
+            raise ValueError(f"{source}=onednn: oneDNN computes fp32 matmuls in bf16 here")
     _route.update(want=want, taken=taken)
-    log.debug("fp32 CPU matmuls: %s (asked %s)", taken, want)
+    log.info("fp32 CPU matmuls on %s (asked: %s; shared/rl/perf.py)", taken, want)
     return taken
 
 
 @contextmanager
 def mkl_matmuls() -> Iterator[None]:
     """MKL for the fp32 CPU matmuls inside the block, whatever the route (benchmarks: before
-    and after in one process; the route is read at every matmul, captured graphs' too)."""
+    and after in one process; the route is read at every matmul, captured graphs' too). The
+    route is decided first, so that a `make_agent` inside the block cannot turn it back on."""
+    route_matmuls()
     before = torch.backends.mkldnn.matmul.fp32_precision
     torch.backends.mkldnn.matmul.fp32_precision = "none"
     try:

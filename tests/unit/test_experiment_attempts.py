@@ -8,7 +8,7 @@ import pytest
 
 from shared.eval import experiment
 from shared.eval.plan import jobs, load_plan
-from shared.eval.provenance import UNRECORDED, code_version
+from shared.eval.provenance import UNRECORDED, run_version
 
 
 @pytest.fixture
@@ -29,7 +29,7 @@ def test_a_first_attempt_starts_from_step_0(job):
     experiment.mark_done(job, 12.5, from_step)
     assert _done(job) | {"wall_s": 0} == {
         "name": "sac", "seed": 0, "steps": 600, "wall_s": 0, "from_step": 0, "attempts": 1,
-        "code": [code_version()],
+        "code": [run_version()],
     }  # fmt: skip
 
 
@@ -79,8 +79,8 @@ def test_done_json_names_every_code_version_the_attempts_ran(job):
         (job.folder / "train.log")
         .read_text()
         .splitlines()[-1]
-        .endswith(f"{experiment.CODE}{code_version()}")
+        .endswith(f"{experiment.CODE}{run_version()}")
     )
     experiment.mark_done(job, 1.0, 0)
     assert _done(job)["attempts"] == 3
-    assert _done(job)["code"] == [UNRECORDED, "0123456789ab", code_version()]
+    assert _done(job)["code"] == [UNRECORDED, "0123456789ab", run_version()]

@@ -49,14 +49,15 @@ def test_the_probe_tells_bf16_from_fp32(monkeypatch):
 
 
 def test_auto_takes_onednn_only_on_amd_avx512_and_only_if_exact(fresh):
-    fresh.setattr(perf, "_amd_avx512", lambda: False)
+    fresh.setattr(perf, "_amd", lambda: False)  # an Intel CPU: MKL is fast there
     torch.backends.mkldnn.matmul.fp32_precision = "none"
     assert perf.route_matmuls() == "mkl"
     assert torch.backends.mkldnn.matmul.fp32_precision == "none"
 
     fresh.setattr(perf, "_route", {})
     torch.backends.mkldnn.matmul.fp32_precision = "none"
-    fresh.setattr(perf, "_amd_avx512", lambda: True)
+    fresh.setattr(perf, "_amd", lambda: True)
+    fresh.setattr(perf, "_avx512", lambda: True)
     fresh.setattr(perf, "_probe_is_fp32", lambda: False)  # a CPU where oneDNN would use bf16
     assert perf.route_matmuls() == "mkl"
     assert torch.backends.mkldnn.matmul.fp32_precision == "none"  # put back
@@ -65,6 +66,10 @@ def test_auto_takes_onednn_only_on_amd_avx512_and_only_if_exact(fresh):
     fresh.setattr(perf, "_probe_is_fp32", lambda: True)
     if torch.backends.mkldnn.is_available():
         assert perf.route_matmuls() == "onednn"
+        assert torch.backends.mkldnn.matmul.fp32_precision == "bf16"
+        assert perf.route_matmuls("onednn") == "onednn"  # what auto took: no conflict
+        with perf.mkl_matmuls():
+            assert torch.backends.mkldnn.matmul.fp32_precision == "none"
         assert torch.backends.mkldnn.matmul.fp32_precision == "bf16"
 
 
@@ -81,8 +86,25 @@ def test_requests_are_checked(fresh):
         perf.route_matmuls("onednn")
 
 
+def test_onednn_asked_where_torch_would_not_route_is_refused(fresh):
+    fresh.setattr(perf, "_avx512", lambda: False)  # an AVX2 CPU: torch keeps MKL anyway
+    with pytest.raises(ValueError, match="on AVX-512 CPUs only"):
+        perf.route_matmuls("onednn")
+    with pytest.raises(ValueError, match="matmul route='fast'"):
+        perf.route_matmuls("fast")
+
+
+def test_make_agent_routes_the_process(fresh):
+    from shared.rl.agents import make_agent
+    from shared.rl.config import agent_config
+
+    make_agent(agent_config("sac", "small"), 4, 2)
+    assert perf._route["taken"] in ("onednn", "mkl")
+
+
 def test_onednn_asked_where_it_would_use_bf16_is_refused(fresh):
     fresh.setattr(perf, "_probe_is_fp32", lambda: False)
+    fresh.setattr(perf, "_avx512", lambda: True)
     torch.backends.mkldnn.matmul.fp32_precision = "none"
     if not torch.backends.mkldnn.is_available():
         pytest.skip("torch built without oneDNN")

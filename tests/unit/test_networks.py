@@ -144,8 +144,9 @@ def test_a_critic_without_hidden_layers_is_linear_in_obs_and_action():
 
 
 def test_shared_matmul_is_the_broadcast_matmul_values_and_gradients():
-    x = torch.randn(9, 13, requires_grad=True)
-    w = torch.randn(3, 13, 5, requires_grad=True)
+    # sizes above torch's 16³ floor, so that the products take the route (oneDNN on AMD AVX-512)
+    x = torch.randn(64, 302, requires_grad=True)
+    w = torch.randn(4, 302, 64, requires_grad=True)
     got = shared_matmul(x, w)
     ref = torch.matmul(x, w)  # (B, in) @ (N, in, out) broadcast: (N, B, out)
     torch.testing.assert_close(got, ref)
@@ -157,8 +158,8 @@ def test_shared_matmul_is_the_broadcast_matmul_values_and_gradients():
 
 
 def test_narrow_linear_is_the_layer_values_and_gradients():
-    layer = torch.nn.Linear(16, 2)
-    x = torch.randn(4, 16, requires_grad=True)
+    layer = torch.nn.Linear(128, 2)
+    x = torch.randn(64, 128, requires_grad=True)
     got, ref = narrow_linear(layer, x), layer(x)
     torch.testing.assert_close(got, ref)
     seed = torch.randn_like(ref)
@@ -166,7 +167,7 @@ def test_narrow_linear_is_the_layer_values_and_gradients():
     ref_grads = torch.autograd.grad((ref * seed).sum(), (x, *layer.parameters()))
     for g, r in zip(got_grads, ref_grads, strict=True):
         torch.testing.assert_close(g, r)
-    actor = Actor(16, 2, (8,))
+    actor = Actor(128, 2, (8,))
     features = actor.trunk(x)
     mean, log_std = actor(x)
     torch.testing.assert_close(mean, actor.mean(features))
