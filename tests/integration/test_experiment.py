@@ -17,7 +17,7 @@ import yaml
 
 from shared.eval import experiment
 from shared.eval.plan import jobs, load_plan
-from shared.eval.provenance import code_version
+from shared.eval.provenance import run_version
 
 PENDULUM = {"warmup_steps": 100, "eval_episodes": 1, "hidden": [16, 16]}
 PLAN = {
@@ -90,7 +90,7 @@ def test_small_experiment_interrupted_once_resumes_and_reports(tmp_path):
     assert all(d["attempts"] == 2 for d in done if d["from_step"] > 0), done
     cut_done = [d for j, d in zip(all_jobs, done, strict=True) if j.folder in cut]
     assert cut_done and all(d["attempts"] == 2 for d in cut_done), done  # a start over counts
-    assert all(d["code"] == [code_version()] for d in done), done  # one code version
+    assert all(d["code"] == [run_version()] for d in done), done  # one code version
     # A finished plan is not rerun.
     assert experiment.run_local(all_jobs) == []
     from shared import cli
@@ -100,7 +100,7 @@ def test_small_experiment_interrupted_once_resumes_and_reports(tmp_path):
         rows = {(r["run"], r["metric"]): r for r in csv.DictReader(f)}
     assert rows[("external", "hard_resets")]["n"] == "2"
     assert rows[("sac", "return_mean")]["n"] == "2"
-    assert f"Code: {code_version()} (every seed)." in (out / "report" / "report.md").read_text()
+    assert f"Code: {run_version()} (every seed)." in (out / "report" / "report.md").read_text()
     assert (out / "report" / "fig4.png").is_file() and (out / "report" / "table2.md").is_file()
     # The public code's post-training heat map, from a run folder's checkpoint.
     heat = ["plot", "heatmap", str(out / "external" / "seed-0"), "--nx", "3", "--ny", "2"]
