@@ -14,7 +14,7 @@ import time
 
 import torch
 
-from shared.rl.perf import mkl_matmuls, route_matmuls
+from shared.rl.perf import mkl_matmuls, relative_error, route_matmuls
 
 # (m, k, n): SAC `small`'s critic and actor layers, the paper's, a batch and a half, and DREDQ's
 # quantile layers (rows = batch × quantiles)
@@ -30,10 +30,6 @@ def rate(a: torch.Tensor, b: torch.Tensor, flop: float, seconds: float) -> float
         a @ b
         reps += 1
     return flop * reps / (time.perf_counter() - start) / 1e9
-
-
-def error(got: torch.Tensor, exact: torch.Tensor) -> float:
-    return ((got.double() - exact).abs().max() / exact.abs().max()).item()
 
 
 def main() -> None:
@@ -59,9 +55,9 @@ def main() -> None:
             flop = 2.0 * m * k * n * (batch[0] if batch else 1)
             with mkl_matmuls():
                 mkl = rate(a, b, flop, args.seconds)
-                err_mkl = error(a @ b, exact)
+                err_mkl = relative_error(a @ b, exact)
             fast = rate(a, b, flop, args.seconds)
-            err_fast = error(a @ b, exact)
+            err_fast = relative_error(a @ b, exact)
             size = f"{m}×{k}×{n}"
             print(f"{size:16} {batch[0] if batch else 1:>5} {mkl:>9.0f} {fast:>8.0f} "
                   f"{fast / mkl:>5.2f} {err_mkl:>8.1e} {err_fast:>10.1e}")  # fmt: skip

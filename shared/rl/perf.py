@@ -76,7 +76,7 @@ def trim_heap() -> bool:
 # it; the default compile does not — and `torch.set_float32_matmul_precision` would undo it.)
 MATMUL_ROUTES = ("auto", "mkl", "onednn")
 PROBE_RTOL = 1e-5  # fp32 rounding of these probes ≤ ~2e-6; bf16 inputs give ~1e-3
-_route: dict[str, str] = {}  # the decision, once per process
+_route: dict[str, str] = {}  # {"taken": route}: the decision, once per process
 
 
 def _avx512() -> bool:
@@ -89,6 +89,11 @@ def _amd() -> bool:
             return "AuthenticAMD" in f.read(4096)
     except OSError:
         return False
+
+
+def relative_error(got: torch.Tensor, exact: torch.Tensor) -> float:
+    """The largest error of a product against its float64 value, relative to its largest entry."""
+    return ((got.double() - exact).abs().max() / exact.abs().max()).item()
 
 
 def _probe_is_fp32() -> bool:
@@ -104,8 +109,7 @@ def _probe_is_fp32() -> bool:
         column_major = (a.mT.contiguous().mT, b.mT.contiguous().mT)  # the same values
         for x, y in ((a, b), column_major):
             exact = torch.matmul(x.double(), y.double())
-            got = torch.matmul(x, y).double()
-            worst = max(worst, ((got - exact).abs().max() / exact.abs().max()).item())
+            worst = max(worst, relative_error(torch.matmul(x, y), exact))
     return worst <= PROBE_RTOL
 
 
@@ -140,7 +144,7 @@ def route_matmuls(requested: str | None = None) -> str:
             taken = "onednn"
         elif want == "onednn":
             raise ValueError(f"{source}=onednn: oneDNN computes fp32 matmuls in bf16 here")
-    _route.update(want=want, taken=taken)
+    _route["taken"] = taken
     log.info("fp32 CPU matmuls on %s (asked: %s; shared/rl/perf.py)", taken, want)
     return taken
 

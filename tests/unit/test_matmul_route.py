@@ -36,7 +36,7 @@ def test_the_route_taken_here_computes_fp32():
     products = [(a @ b, exact), (torch.bmm(a, b), exact)]
     products.append((torch.nn.functional.linear(a[0], w), exact[0]))
     for got, ref in products:
-        assert ((got.double() - ref).abs().max() / ref.abs().max()).item() < 1e-5
+        assert perf.relative_error(got, ref) < 1e-5
     with perf.mkl_matmuls():
         mkl = a @ b
     assert torch.allclose(a @ b, mkl, rtol=1e-4, atol=1e-4)
@@ -114,6 +114,7 @@ def test_onednn_asked_where_it_would_use_bf16_is_refused(fresh):
 
 
 def test_mkl_matmuls_puts_the_route_back():
+    perf.route_matmuls()  # (mkl_matmuls decides the route first: read the setting after it)
     before = torch.backends.mkldnn.matmul.fp32_precision
     with perf.mkl_matmuls():
         assert torch.backends.mkldnn.matmul.fp32_precision == "none"
