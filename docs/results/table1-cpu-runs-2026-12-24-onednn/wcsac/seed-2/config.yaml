@@ -1,0 +1,57 @@
+run:
+  env_id: srrl/ChargingBay-v0
+  env_kwargs:
+    cost_margin: 0.0
+  steps: 150000
+  seed: 2
+  eval_every: 10000
+  eval_episodes: 5
+  checkpoint_every: 10000
+  log_every: 1000
+  stop_at_return: null
+agent:
+  agent: wcsac
+  gamma: 0.99
+  tau: 0.005
+  batch_size: 128
+  actor_lr: 0.0003
+  critic_lr: 0.0003
+  alpha_lr: 0.0003
+  init_alpha: 1.0
+  autotune_alpha: true
+  target_entropy: null
+  replay_size: 300000
+  warmup_steps: 5000
+  utd: 1
+  n_critics: 2
+  target_subset: 2
+  actor_reduce: min
+  hidden:
+  - 128
+  - 128
+  optimizer: adabelief
+  alpha_optimizer: adam
+  td_loss: huber
+  huber_delta: 1.0
+  init: public
+  log_std_min: -5.0
+  log_std_max: 2.0
+  device: auto
+  compile: true
+  amp: 'off'
+  critic_hidden: 128
+  embedding_dim: 64
+  merge_hidden: 64
+  n_quantiles: 8
+  n_target_quantiles: 8
+  n_actor_quantiles: 8
+  kappa: 1.0
+  risk_measure: cvar
+  risk_param: 0.5
+  cost_limit: 1.0
+  cost_gamma: 0.99
+  episode_steps: 300
+  lagrange_lr: 0.0006
+  init_lagrange: 0.5
+  damp_scale: 10.0
+  lagrange_clip: 100.0
