@@ -6,7 +6,8 @@ description: >-
   cfg/wcsac.yaml). Measured whole on 2026-12-24's third 2-core EPYC, two runs at once
   (docs/results/table1-cpu-2026-12-24-whole.md): 74 min for the 12 runs; a run takes SAC 6-7
   min, DSAC 11-13, WCSAC 11-14, DREDQ 17-20. Curves (seed 0): SAC 4.5 at 40 k, 9.9 at 150 k;
-  DREDQ 5.8 at 40 k.
+  DREDQ 5.8 at 40 k. With the matmul route (oneDNN, 8656423) on AVX-512 EPYCs: 71.5 min in two
+  pieces (docs/results/table1-cpu-2026-12-24-onednn.md).
 paper: table1
 seeds: [0, 1, 2]
 steps: 150000

@@ -9,7 +9,9 @@ description: >-
   resets counted are those of agents that reach the bay. Measured whole on a 2-core AMD EPYC VM, 2
   runs at once, DREDQ + EBSAC first: 109 min (2026-12-24, with that day's critic layers;
   SAC-forward runs 11-14 min, DREDQ + EBSAC 23-25). Before them ~2.2 h (2026-12-23) to 2.8 h
-  (2026-12-21) on other VMs, simulated from their measured runs.
+  (2026-12-21) on other VMs, simulated from their measured runs. With the matmul route (oneDNN,
+  eaab7af) on the day's fifth VM, an AVX-512 EPYC: 51.5 min (runs 4.5-10 min, DREDQ + EBSAC
+  8-12; docs/results/tables23-cpu-2026-12-24-fifth.md).
 paper: tables23
 seeds: [0, 1, 2]
 steps: 150000

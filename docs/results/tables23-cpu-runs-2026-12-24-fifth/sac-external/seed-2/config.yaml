@@ -1,0 +1,59 @@
+run:
+  env_id: srrl/ChargingBay-v0
+  env_kwargs: {}
+  steps: 150000
+  seed: 2
+  eval_every: 10000
+  eval_episodes: 5
+  checkpoint_every: 10000
+  log_every: 100
+  stop_at_return: null
+  framework: external
+  forward_step_limit: 300
+  reset_step_limit: 300
+  early_abort: true
+  abort_min_reset_steps: 5000
+  abort_min_forward_steps: 15
+  q_min: 0.1
+  abort_noise_std: 0.1
+  lnt_reset_reward: 0.05
+  reset_reward: sparse
+  dense_target: reset_set
+  reset_target:
+  - 8.5
+  - 0.0
+  - 0.0
+  lnt_max_return: 15.0
+  takeover_window: 50
+  trajectories_kept: 100
+forward:
+  agent: sac
+  gamma: 0.99
+  tau: 0.005
+  batch_size: 128
+  actor_lr: 0.0003
+  critic_lr: 0.0003
+  alpha_lr: 0.0003
+  init_alpha: 1.0
+  autotune_alpha: true
+  target_entropy: null
+  replay_size: 300000
+  warmup_steps: 5000
+  utd: 1
+  n_critics: 2
+  target_subset: 2
+  actor_reduce: min
+  hidden:
+  - 128
+  - 128
+  optimizer: adabelief
+  alpha_optimizer: adam
+  td_loss: huber
+  huber_delta: 1.0
+  init: public
+  log_std_min: -5.0
+  log_std_max: 2.0
+  device: auto
+  compile: true
+  amp: 'off'
+reset: null
