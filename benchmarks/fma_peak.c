@@ -5,7 +5,8 @@
  * 12 independent accumulators (more than FMA latency × FMA ports on current x86 cores) of
  * 512-bit and of 256-bit vectors, 2·10⁸ FMAs each; prints GFLOP/s (an FMA is 2 FLOP per lane).
  * On 2026-12-24's AVX-512 EPYC (CPU family 26): 150–190 GFLOP/s with zmm, 72 with ymm, where
- * MKL's matmuls ran at 66–75 (its AVX2 code) and oneDNN's at up to ~190 (benchmarks/matmul.py).
+ * MKL's matmuls ran at 66–75 (its AVX2 code) and oneDNN's at up to ~190 (benchmarks/matmul.py);
+ * on that day's fifth VM of the same type 261 (ymm 132), oneDNN's peak in learner.py 194–273.
  * On a CPU without AVX-512: gcc -O3 -mavx2 -mfma -DNO_AVX512 (ymm only). */
 #include <immintrin.h>
 #include <stdio.h>
