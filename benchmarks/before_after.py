@@ -35,7 +35,8 @@ HERE = Path(__file__).resolve().parent.parent
 # a learner.py result line: agent, variant, updates/s, GFLOP/update, GFLOP/s, % of the peak
 ROW = re.compile(r"^(\w+)\s+(\S+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+(\d+)%$")
 
-Rates = dict[tuple[str, str, str, str], list[float]]  # (profile, side, agent, variant) → rounds
+# (profile, side, agent, variant) → {round: updates/s}; a round that failed for one is missing
+Rates = dict[tuple[str, str, str, str], dict[int, float]]
 
 
 def parse(output: str) -> tuple[dict[tuple[str, str], float], list[str]]:
@@ -86,21 +87,24 @@ def run_side(root: Path, profile: str, agents, variants, seconds: float, core: i
 
 
 def table(rates: Rates, profiles, agents, before_variant: str, after_variants) -> list[str]:
-    """One row per profile and agent: each side's rounds, then after/before per round."""
+    """One row per profile and agent: each side's rounds, then after/before for each round both
+    sides measured (a round one of them failed in is left out of the ratios, not misaligned)."""
     lines = ["| sizes | agent | before " + before_variant + " | "
              + " | ".join(f"after {v}" for v in after_variants)
              + f" | after {after_variants[-1]} / before (median) |",
              "| --- | --- | --- |" + " --- |" * (len(after_variants) + 1)]  # fmt: skip
     for profile in profiles:
         for agent in agents:
-            before = rates.get((profile, "before", agent, before_variant), [])
-            after = {v: rates.get((profile, "after", agent, v), []) for v in after_variants}
-            if not before or not after[after_variants[-1]]:
+            before = rates.get((profile, "before", agent, before_variant), {})
+            after = {v: rates.get((profile, "after", agent, v), {}) for v in after_variants}
+            last = after[after_variants[-1]]
+            both = sorted(before.keys() & last.keys())
+            if not both:
                 lines.append(f"| {profile} | {agent} | (no result: see the failures above) |")
                 continue
-            ratios = [a / b for a, b in zip(after[after_variants[-1]], before, strict=False)]
-            cells = [" / ".join(f"{r:.3g}" for r in before)]
-            cells += [" / ".join(f"{r:.3g}" for r in after[v]) for v in after_variants]
+            ratios = [last[r] / before[r] for r in both]
+            cells = [" / ".join(f"{before[r]:.3g}" for r in sorted(before))]
+            cells += [" / ".join(f"{x[r]:.3g}" for r in sorted(x)) for x in after.values()]
             cells.append(" / ".join(f"{r:.2f}" for r in ratios)
                          + f" ({statistics.median(ratios):.2f})")  # fmt: skip
             lines.append(f"| {profile} | {agent} | " + " | ".join(cells) + " |")
@@ -124,7 +128,7 @@ def main() -> None:
     if args.rounds < 1:
         parser.error("--rounds must be at least 1")
     core = None if args.core < 0 else args.core
-    rates: Rates = defaultdict(list)
+    rates: Rates = defaultdict(dict)
     with tree(args.before) as before_root, tree(args.after) as after_root:
         sides = (("before", before_root, args.before_variants),
                  ("after", after_root, args.after_variants))  # fmt: skip
@@ -136,7 +140,7 @@ def main() -> None:
                     got, notes = parse(out)
                     print(f"round {r} {profile} {side}: " + "; ".join(notes), flush=True)
                     for (agent, variant), rate in got.items():
-                        rates[(profile, side, agent, variant)].append(rate)
+                        rates[(profile, side, agent, variant)][r] = rate
     print()
     print("\n".join(table(rates, args.profiles, args.agents, args.before_variants[0],
                           args.after_variants)))  # fmt: skip

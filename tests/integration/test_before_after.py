@@ -32,16 +32,20 @@ def test_learner_table_is_read_back_with_its_peak_and_failures():
     assert "dredq   compile             failed" in notes[1]
 
 
-def test_ratio_table_per_round_and_median_and_a_missing_agent():
+def test_ratio_table_per_round_and_median_a_failed_round_and_a_missing_agent():
     rates = {
-        ("small", "before", "sac", "fp32"): [100.0, 200.0, 100.0],
-        ("small", "after", "sac", "compile"): [300.0, 500.0, 320.0],
+        ("small", "before", "sac", "fp32"): {1: 100.0, 2: 200.0, 3: 100.0},
+        ("small", "after", "sac", "compile"): {1: 300.0, 2: 500.0, 3: 320.0},
+        ("small", "before", "ebsac", "fp32"): {1: 100.0, 2: 200.0, 3: 100.0},
+        ("small", "after", "ebsac", "compile"): {1: 300.0, 3: 320.0},  # round 2 failed after
     }
-    lines = before_after.table(rates, ["small"], ["sac", "dredq"], "fp32", ["compile"])
+    lines = before_after.table(rates, ["small"], ["sac", "ebsac", "dredq"], "fp32", ["compile"])
     assert lines[0].startswith("| sizes | agent | before fp32 | after compile |")
     row = "| small | sac | 100 / 200 / 100 | 300 / 500 / 320 | 3.00 / 2.50 / 3.20 (3.00) |"
     assert lines[2] == row
-    assert "no result" in lines[3]
+    row = "| small | ebsac | 100 / 200 / 100 | 300 / 320 | 3.00 / 3.20 (3.10) |"  # rounds 1, 3
+    assert lines[3] == row
+    assert "no result" in lines[4]
 
 
 def test_trees_this_checkout_a_directory_and_a_bad_revision(tmp_path):
