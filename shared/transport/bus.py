@@ -1,4 +1,5 @@
-"""The Zenoh bus: the only module that imports zenoh (SPEC §4's measured facts applied here).
+"""The Zenoh bus (SPEC §4's measured facts applied here): with bus_session.py (how a session is
+configured) and bus_queries.py (queries received and sent), the only modules that import zenoh.
 
     bus = Bus("learner-forward", session_config("peer", connect=["tcp/127.0.0.1:7447"]))
     inbox = bus.subscribe(keys.transitions("forward"))      # callbacks only enqueue
@@ -12,80 +13,25 @@ negative and is taken as "no timeout"): a service's main loop then never sees it
 in CI: a learner killed at the deadline, its final file lost). Queue waits on a lock that handles
 signals correctly.
 
-Sessions come from `session_config` alone: peers on loopback (multicast scouting off, endpoints
-pinned, gossip meshes peers that connect to one pinned endpoint), or clients of a router across
-machines. Transitions and control use BLOCK congestion control (DROP loses up to 30 % of a burst);
-weights go out at low priority and are received latest-wins (a ring of 1).
+Sessions come from `session_config` alone (bus_session.py: peers on loopback, or clients of a
+router across machines; the traffic classes); weights are received latest-wins (a ring of 1).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import Any
 
 import zenoh
 
+from .bus_queries import SHORT_QUERY_S, Pending, Query
+from .bus_session import CLASSES, session_config
+
 log = logging.getLogger(__name__)
-
-Mode = Literal["peer", "client", "router"]
-_CLASSES = {  # what each kind of traffic needs (SPEC §4)
-    "data": dict(congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.DATA),
-    "control": dict(
-        congestion_control=zenoh.CongestionControl.BLOCK,
-        priority=zenoh.Priority.INTERACTIVE_HIGH,
-        express=True,
-    ),
-    "weights": dict(
-        congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.DATA_LOW
-    ),
-    "heartbeat": dict(
-        congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.BACKGROUND
-    ),
-}
-
-
-def session_config(
-    mode: Mode,
-    listen: list[str] | None = None,
-    connect: list[str] | None = None,
-    tls: dict[str, Any] | None = None,
-    access_control: dict[str, Any] | None = None,
-) -> zenoh.Config:
-    """The one way a session is configured: `mode`, pinned endpoints, no multicast scouting;
-    `tls`: `transport/link/tls` (shared/transport/tls.py, endpoints tls/HOST:PORT);
-    `access_control`: the router's ACL."""
-    if mode not in ("peer", "client", "router"):
-        raise ValueError(f"zenoh mode must be peer, client or router, got {mode!r}")
-    for endpoint in [*(listen or []), *(connect or [])]:
-        if "/" not in endpoint:
-            raise ValueError(f"endpoint must look like tcp/HOST:PORT, got {endpoint!r}")
-    if mode == "client" and not connect:
-        raise ValueError("a zenoh client needs --connect ENDPOINT (the router)")
-    config = zenoh.Config()
-    config.insert_json5("mode", json.dumps(mode))
-    config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("listen/endpoints", json.dumps(list(listen or [])))
-    config.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
-    # No shared memory between local peers: by default every message over 3 KB goes through a
-    # 16 MB pool of the sender's that each receiver maps, and a receiver keeps that mapping when
-    # the sender dies (measured: +20 MB in an actor per learner SIGKILL, for good); a container's
-    # /dev/shm (64 MB) would not hold the pools either. Loopback TCP carries weights fast enough.
-    config.insert_json5("transport/shared_memory/enabled", "false")
-    if mode != "client":  # keep trying the pinned endpoint while the other side starts
-        config.insert_json5("connect/timeout_ms", "-1")
-    if tls is not None:
-        plain = [e for e in [*(listen or []), *(connect or [])] if not e.startswith("tls/")]
-        if plain:
-            raise ValueError(f"with TLS every endpoint must be tls/HOST:PORT, not {plain[0]}")
-        config.insert_json5("transport/link/tls", json.dumps(tls))
-    if access_control is not None:
-        config.insert_json5("access_control", json.dumps(access_control))
-    return config
 
 
 class Publisher:
@@ -113,71 +59,6 @@ class Publisher:
         return True
 
 
-class Query:
-    """A received query, answered later from the main loop (callbacks only enqueue)."""
-
-    def __init__(self, query: Any):
-        self._query = query
-        self.key = str(query.key_expr)
-        self.payload = b"" if query.payload is None else query.payload.to_bytes()
-
-    def reply(self, payload: bytes) -> None:
-        try:
-            self._query.reply(self._query.key_expr, payload)
-        finally:
-            self._query.drop()  # finalises the query: the asker stops waiting for more
-
-
-SHORT_QUERY_S = 0.5  # a query with at most this timeout is waited for in Zenoh (see Pending)
-
-
-class Pending:
-    """A query in flight: `wait` gives the first good reply's bytes, or None.
-
-    A short query (realtime: an action within 2 control periods) is waited for inside Zenoh, on
-    its own reply channel: the GIL is released while waiting and Zenoh's receive thread hands
-    the reply over without taking it, so the asker wakes without a Python hand-off (another
-    thread of the asker holding the GIL cannot delay the reply). Its timeout bounds the wait,
-    so `stop` and `give_up` are not polled. A long one (lockstep) is waited for 50 ms at a time
-    (a callback enqueues), checking both."""
-
-    def __init__(self, name: str, key: str, channel: Any = None):
-        self.name, self.key = name, key
-        self._channel = channel
-        self.replies: Any = None if channel is not None else queue.Queue()  # (the callback's)
-        self._answer: bytes | None = None
-        self._finished = False
-
-    def done(self) -> None:
-        self.replies.put(None)  # the end of the replies: every queryable answered, or timeout
-
-    def wait(
-        self, stop: threading.Event | None = None, give_up: Callable[[], bool] | None = None
-    ) -> bytes | None:
-        """Wakes at once on a reply; checks `stop` and `give_up` (the answerer is gone) every
-        50 ms and returns None when either says so (a short query: at its timeout)."""
-        while not self._finished:
-            if self._channel is not None:
-                try:
-                    reply = self._channel.recv()  # blocks in Zenoh, GIL released
-                except zenoh.ZError:  # closed: every queryable answered, or the timeout
-                    reply = None
-            else:
-                try:
-                    reply = self.replies.get(timeout=0.05)
-                except queue.Empty:
-                    if (stop is not None and stop.is_set()) or (give_up is not None and give_up()):
-                        return None
-                    continue
-            if reply is None:
-                self._finished = True
-            elif reply.ok is not None:
-                self._answer, self._finished = reply.ok.payload.to_bytes(), True
-            else:
-                _log_reply_error(self.name, self.key, reply.err)
-        return self._answer
-
-
 class Bus:
     """One process's session: publishers, inboxes, queryables, requests, liveliness, heartbeat."""
 
@@ -193,7 +74,7 @@ class Bus:
         self._entities.append(self.session.liveliness().declare_token(key))
 
     def publisher(self, key: str, kind: str = "data") -> Publisher:
-        pub = self.session.declare_publisher(key, **_CLASSES[kind])
+        pub = self.session.declare_publisher(key, **CLASSES[kind])
         self._entities.append(pub)
         return Publisher(pub)
 
@@ -333,12 +214,6 @@ def _direct(callback: Callable[[Any], None]) -> Any:
     """Run a callback on Zenoh's own thread (no hand-off to a Python thread: ~0.1–0.25 ms less
     per query round trip, measured); ours only enqueue, so they never stall the session."""
     return zenoh.handlers.Callback(callback, indirect=False)
-
-
-def _log_reply_error(name: str, key: str, err: Any) -> None:
-    text = err.payload.to_bytes().decode(errors="replace") if err is not None else "?"
-    level = logging.DEBUG if "timeout" in text.lower() else logging.WARNING
-    log.log(level, "%s: error reply on %s: %s", name, key, text)
 
 
 def run_router(

@@ -8,8 +8,9 @@ imports count), `importlib.import_module` and `__import__` too. Nothing is impor
   and the packages of one layer not from each other;
 - nothing in shared/ or services/ imports the command line (shared/cli/), the top;
 - a service never imports another service (services share shared/, not each other);
-- only shared/transport/bus.py imports zenoh; only services/supervisor/web/ and the evaluation's
-  page (services/evaluator/web.py) import the web stack (fastapi, starlette, uvicorn);
+- only the bus (shared/transport/bus.py, bus_session.py, bus_queries.py) imports zenoh; only
+  services/supervisor/web/ and the evaluation's page (services/evaluator/web.py) import the
+  web stack (fastapi, starlette, uvicorn);
 - the pure core (env, rl, srrl) imports no session, socket, process or clock.
 """
 
@@ -20,7 +21,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("shared", "services", "benchmarks")
-ZENOH_ONLY = {"shared/transport/bus.py"}
+ZENOH_ONLY = {f"shared/transport/{m}.py" for m in ("bus", "bus_session", "bus_queries")}
 WEB = {"fastapi", "starlette", "uvicorn"}
 WEB_ONLY = ("services/supervisor/web/", "services/evaluator/web.py")  # the operator's pages
 LAYERS = {  # shared/<package> → its layer; services/ is 7, the command line 8
@@ -234,7 +235,7 @@ def test_nothing_imports_the_command_line():
 
 def test_only_the_bus_imports_zenoh():
     bad = violations(lambda path, mod: top(mod) == "zenoh" and path not in ZENOH_ONLY)
-    assert not bad, "zenoh imported outside shared/transport/bus.py:\n" + "\n".join(bad)
+    assert not bad, "zenoh imported outside the bus (shared/transport/bus*.py):\n" + "\n".join(bad)
 
 
 def test_only_the_supervisors_web_part_imports_the_web_stack():
