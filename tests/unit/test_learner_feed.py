@@ -1,4 +1,5 @@
-"""LearnerFeed (services/supervisor/learner_feed.py): lockstep acks and realtime publishing."""
+"""LearnerFeed (services/supervisor/learner_feed.py, feed_lockstep.py): lockstep acks, a restarted
+feed, EBSAC's examples. Realtime publishing: test_feed_realtime.py."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from feed_helpers import FWD, LEARNER, feeds, step
 from supervisor_fakes import (
     KEYS,
     NEVER,
@@ -14,47 +16,20 @@ from supervisor_fakes import (
     FakeLearners,
     FakePending,
     ack_bytes,
-    all_up,
-    beat,
     row,
     seqs,
     up,
 )
 
-from services.supervisor import learner_feed
-from services.supervisor.learner_feed import CATCH_UP, LearnerFeed
+from services.supervisor import feed_lockstep
 from services.supervisor.robot_link import Stopped
-from services.supervisor.wiring import Wiring
 from shared.storage.outbox import read_index
-from shared.transport.messages import Decoder, Examples, Transitions, decode
-
-FWD, LEARNER = KEYS.transitions("forward"), "learner-forward"
+from shared.transport.messages import Examples, Transitions, decode
 
 
 @pytest.fixture
 def make(tmp_path):
-    feeds = []
-
-    def build(lockstep, bus=None, peers=None, matching=True):
-        bus, peers = bus or FakeBus(), peers or all_up()
-        bus.matching[FWD] = matching  # a learner subscribed to the forward transitions
-        stop = threading.Event()
-        feed = LearnerFeed(Wiring(bus, KEYS, peers, Decoder(), stop, lockstep), tmp_path / "outbox")
-        feeds.append(feed)
-        return feed, bus, peers
-
-    yield build
-    for feed in feeds:
-        feed.close()
-
-
-def step(feed, n=1, publish_now=False):
-    """`n` executed forward steps (each trains), as the backend hands them to the feed."""
-    for _ in range(n):
-        i = feed.seq["forward"]
-        feed.add(row("forward", i), 0.0, 3, True)
-        feed.train("forward", i + 1)
-        feed.end_step(publish_now)
+    yield from feeds(tmp_path)
 
 
 # --- lockstep -----------------------------------------------------------------------------------
@@ -68,7 +43,7 @@ def test_lockstep_one_query_per_role_with_executed_and_bridging_rows(make, tmp_p
     feed.train("forward", 10)
     feed.end_step()
     assert [key for key, _, _ in bus.asked] == [FWD, KEYS.transitions("reset")]
-    assert bus.asked[0][2] == learner_feed.LOCKSTEP_TIMEOUT_S
+    assert bus.asked[0][2] == feed_lockstep.LOCKSTEP_TIMEOUT_S
     fwd, rst = (decode(raw, Transitions) for _, raw, _ in bus.asked)
     assert (fwd.seq, fwd.role, fwd.train, fwd.role_steps) == (1, "forward", True, 10)
     assert list(fwd.policy_version) == [4, -1] and list(fwd.cost) == [0.5, 0.0]
@@ -190,123 +165,6 @@ def test_lockstep_a_stop_while_waiting_for_an_ack_is_stopped(make):
     threading.Timer(0.05, feed.stop.set).start()
     with pytest.raises(Stopped):
         feed.settle()
-
-
-# --- realtime -----------------------------------------------------------------------------------
-def test_realtime_publishes_from_the_outbox_in_order(make):
-    feed, bus, _ = make(False)
-    pub = bus.pubs[FWD]
-    step(feed, 3)
-    assert pub.sent == [] and feed.unsent() == 3 and pub.kind == "data"
-    feed.publish_due()
-    feed.publish_due()  # nothing new: nothing twice
-    assert seqs(pub) == [1, 2, 3] and feed.unsent() == 0 and bus.asked == []
-    step(feed, publish_now=True)  # before the robot is started
-    assert seqs(pub) == [1, 2, 3, 4] and bus.pubs[KEYS.transitions("reset")].sent == []
-
-
-def test_realtime_nothing_goes_out_or_is_lost_without_a_learner(make):
-    feed, bus, _ = make(False, matching=False)
-    pub = bus.pubs[FWD]
-    for _ in range(3):
-        step(feed)
-        feed.publish_due()
-    assert pub.sent == [] and feed.unsent() == 3
-    assert [s for s, _ in feed.outbox["forward"].since(0)] == [1, 2, 3]
-    pub.matching = True
-    feed.publish_due()
-    assert seqs(pub) == [1, 2, 3]
-
-
-def test_realtime_catches_up_at_most_catch_up_messages_per_call(make):
-    feed, bus, _ = make(False, matching=False)
-    step(feed, CATCH_UP + 5)
-    bus.pubs[FWD].matching = True
-    feed.publish_due()
-    assert seqs(bus.pubs[FWD]) == list(range(1, CATCH_UP + 1))
-    feed.publish_due()
-    assert seqs(bus.pubs[FWD]) == list(range(1, CATCH_UP + 6)) and feed.unsent() == 0
-    assert feed.resent == 0  # a backlog sent for the first time is no resend
-
-
-def test_realtime_a_gap_in_a_heartbeat_rewinds_publishing_once_per_guard(make, monkeypatch):
-    feed, bus, peers = make(False)
-    step(feed, 4, publish_now=True)
-    beat(peers, LEARNER, last_seq=1, gap=1)
-    feed.publish_due()
-    assert seqs(bus.pubs[FWD]) == [1, 2, 3, 4, 2, 3, 4]
-    feed.publish_due()  # the same (old) heartbeat again: not rewound twice for one gap
-    assert len(seqs(bus.pubs[FWD])) == 7
-    monkeypatch.setattr(learner_feed, "REWIND_GUARD_S", 0)
-    feed.publish_due()
-    assert seqs(bus.pubs[FWD])[7:] == [2, 3, 4]
-    beat(peers, LEARNER, last_seq=4, gap=1)  # caught up: a stale gap flag changes nothing
-    feed.publish_due()
-    assert len(seqs(bus.pubs[FWD])) == 10
-
-
-def test_realtime_a_learner_behind_that_does_not_move_is_rewound(make, monkeypatch):
-    feed, bus, peers = make(False)
-    step(feed, 3, publish_now=True)
-    beat(peers, LEARNER, last_seq=1)  # restarted after seq 3 went out: it reports no gap
-    feed.publish_due()
-    feed.publish_due()
-    assert seqs(bus.pubs[FWD]) == [1, 2, 3]  # not yet STALL_S behind
-    monkeypatch.setattr(learner_feed, "STALL_S", 0)
-    monkeypatch.setattr(learner_feed, "REWIND_GUARD_S", 0)
-    feed.publish_due()
-    assert seqs(bus.pubs[FWD]) == [1, 2, 3, 2, 3]
-    beat(peers, LEARNER, last_seq=2)  # it moved: its clock starts again
-    feed.publish_due()
-    assert len(seqs(bus.pubs[FWD])) == 5
-    feed.publish_due()
-    assert seqs(bus.pubs[FWD])[5:] == [3]
-
-
-def test_realtime_the_heartbeat_checkpoint_seq_confirms_the_outbox(make, monkeypatch):
-    feed, bus, peers = make(False, matching=False)
-    box = feed.outbox["forward"]
-    step(feed, 3)
-    beat(peers, LEARNER, checkpoint_seq=9)
-    feed.publish_due()
-    assert box.confirmed == 0 and list(box.pending) == [1, 2, 3]  # never past what went out
-    bus.pubs[FWD].matching = True
-    feed.publish_due()
-    beat(peers, LEARNER, last_seq=3, checkpoint_seq=2)
-    feed.publish_due()
-    assert (box.confirmed, list(box.pending)) == (2, [3])
-    monkeypatch.setattr(learner_feed, "REWIND_GUARD_S", 0)
-    beat(peers, LEARNER, last_seq=0, gap=1)  # behind its own checkpoint: cannot be rewound
-    feed.publish_due()
-    assert seqs(bus.pubs[FWD]) == [1, 2, 3] and feed.next_out["forward"] == 4
-
-
-def test_drain_waits_for_the_learners_heartbeats(make):
-    feed, bus, peers = make(False)
-    step(feed, 2)
-    beat(peers, LEARNER, last_seq=1)
-    t0 = time.monotonic()
-    assert not feed.drain(0.3)
-    assert 0.25 < time.monotonic() - t0 < 1.5 and seqs(bus.pubs[FWD]) == [1, 2]
-    beat(peers, LEARNER, last_seq=2)
-    assert feed.drain(5.0)  # the reset learner was sent nothing: not waited for
-    feed.stop.set()
-    beat(peers, LEARNER, last_seq=1)
-    t0 = time.monotonic()
-    assert not feed.drain(5.0) and time.monotonic() - t0 < 0.1  # stopped: no wait
-    beat(peers, LEARNER, last_seq=2)
-    assert feed.drain(5.0, stopping=True)
-
-
-def test_only_messages_sent_before_count_as_resent(make, monkeypatch):
-    monkeypatch.setattr(learner_feed, "REWIND_GUARD_S", 0.0)
-    feed, bus, peers = make(False)
-    step(feed, 4)
-    feed.publish_due()
-    beat(peers, LEARNER, last_seq=1, gap=1)  # restarted: it lacks 2, 3 and 4
-    step(feed)
-    feed.publish_due()
-    assert seqs(bus.pubs[FWD]) == [1, 2, 3, 4, 2, 3, 4, 5] and feed.resent == 3
 
 
 def test_a_restarted_feed_numbers_on_from_the_outbox(make):
