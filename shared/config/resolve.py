@@ -1,10 +1,9 @@
 """Resolving a run: profiles, a `--config` file, `--set key=value` pairs and the SRRL presets →
-validated configurations, and the digest every process of a distributed run compares.
+validated configurations (the digest every process of a distributed run compares: run_spec.py).
 
     req = RunRequest(framework="srrl", profile="small", steps=20_000, out=Path("runs/x"),
                      settings=("q_min=0.05", "forward.utd=1"))
     srrl = resolve_srrl(req)              # SRRLRunConfig, forward and reset agent configs
-    spec = run_spec(req, "lockstep", "learner", role="forward")   # + the run's digest
 
 Plain arguments in (a `RunRequest`, filled by the command line or a service's flags); nothing
 here parses a command line. Errors are `ConfigError`s of one line that name the bad value and
@@ -14,7 +13,6 @@ what was expected; callers report them and exit with status 2.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,7 +23,7 @@ from pydantic import ValidationError
 from ..rl.config import TRAINER_KEYS, SACConfig, TrainConfig, agent_config
 from ..srrl.config import SRRLRunConfig
 from ..storage.run_folder import RunFolder
-from .files import read_config, read_srrl_config, srrl_config_dict
+from .files import read_config, read_srrl_config
 
 
 class ConfigError(ValueError):
@@ -49,9 +47,6 @@ SMALL_AGENT = {
 }
 RESET_AGENTS = ("ebsac", "lnt")
 _FLAGGED = ("framework", "env_id", "env_kwargs", "steps", "seed")  # set by flags, not --set
-# Left out of the digest: the length and the reporting cadence may differ between processes,
-# and so may the device (a learner on a GPU, its actor on the CPU).
-_NOT_DIGESTED = ("steps", "eval_every", "eval_episodes", "checkpoint_every", "log_every")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -284,41 +279,3 @@ def resolve_srrl(req: RunRequest) -> Resolved:
     }
     run = _validated(SRRLRunConfig, run_fields, "SRRL run")
     return Resolved(run, forward, reset, folder=req.out, resume=False)
-
-
-# --- the processes of a distributed run ----------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class RunSpec:
-    """A distributed run as one process sees it: the SRRL run, the agents' configs, the pacing,
-    the digest every process publishes (the supervisor refuses a mismatch) and its own name."""
-
-    run: SRRLRunConfig
-    forward: SACConfig
-    reset: SACConfig | None
-    pacing: str
-    digest: str
-    name: str = ""
-
-    def agent(self, role: str) -> SACConfig | None:
-        return self.forward if role == "forward" else self.reset
-
-
-def digest_of(run: SRRLRunConfig, forward: SACConfig, reset: SACConfig | None, pacing: str) -> str:
-    """16 hex digits over everything that must agree between the processes of a run."""
-    data = srrl_config_dict(run, forward, reset)
-    for key in _NOT_DIGESTED:
-        data["run"].pop(key, None)
-    for section in ("forward", "reset"):
-        if data[section] is not None:
-            data[section].pop("device", None)  # the learner may run on a GPU, the actor not
-    data["pacing"] = pacing
-    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def run_spec(req: RunRequest, pacing: str, name: str, role: str | None = None) -> RunSpec:
-    """The run a service process `name` (`learner-forward`, `sim-r0`, …) serves."""
-    resolved = resolve_srrl(dataclasses.replace(req, resume=None, steps=req.steps or 1))
-    if role == "reset" and resolved.reset is None:
-        raise ConfigError("--framework external has no reset agent: start no reset actor/learner")
-    digest = digest_of(resolved.run, resolved.agent, resolved.reset, pacing)
-    return RunSpec(resolved.run, resolved.agent, resolved.reset, pacing, digest, name)
