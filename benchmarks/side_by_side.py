@@ -17,7 +17,7 @@ The JAX code is the public reference implementation, github.com/tgottwald/srrl (
 `--jax-repo` (not copied into this repository) and run in its own interpreter (`--jax-python`,
 a venv with CPU jax/jaxlib, flax, optax, distrax, chex, gymnasium and omegaconf; the table's
 last line prints the versions). A file SNAPSHOT_COMMIT in the snapshot, if there, names its
-commit in the header. Each side is a persistent worker process (this file with `--worker ours`;
+commit in the header. Each side is a persistent worker process (`side_by_side_worker.py` for ours,
 `side_by_side_jax.py` for JAX)
 per agent and profile, so compilation happens once (ours compiled: ~30 s on a cold Inductor
 cache, seconds on a warm one); the driver then asks the workers in turn to time updates for
@@ -60,97 +60,11 @@ import os
 import statistics
 import subprocess
 import sys
-import time
-import traceback
 from pathlib import Path
 
-OBS_DIM, ACT_DIM, BATCH = 302, 2, 128
-REPO = Path(__file__).resolve().parents[1]
+from side_by_side_worker import PUBLIC_CFG, REPO
+
 XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-PUBLIC_CFG = {"sac": "sac.yaml", "ebsac": "example_based_sac.yaml", "dredq": "dredq.yaml"}
-
-
-# --- workers (one process per side and case; JSON lines on stdin / a private stdout) -------------
-def serve(handlers: dict) -> None:
-    """Answer JSON commands from stdin on the original stdout; everything else printed goes to
-    stderr (libraries' chatter must not corrupt the protocol)."""
-    proto = os.fdopen(os.dup(1), "w", buffering=1)
-    os.dup2(2, 1)
-    sys.stdout = sys.stderr
-    state: dict = {}
-    for line in sys.stdin:
-        cmd = json.loads(line)
-        if cmd["cmd"] == "quit":
-            break
-        try:
-            reply = handlers[cmd["cmd"]](state, cmd)
-        except Exception as err:
-            traceback.print_exc()
-            reply = {"error": f"{type(err).__name__}: {err}"[:300]}
-        proto.write(json.dumps(reply) + "\n")
-
-
-def timed(step, seconds: float, min_reps: int) -> dict:
-    """Run `step()` (one update, synchronised) until `seconds` have passed and at least
-    `min_reps` updates were made."""
-    reps, start = 0, time.perf_counter()
-    while reps < min_reps or time.perf_counter() - start < seconds:
-        step()
-        reps += 1
-    return {"reps": reps, "elapsed": time.perf_counter() - start}
-
-
-def pin(core: int | None) -> None:
-    if core is not None:
-        os.sched_setaffinity(0, {core})
-
-
-def tuned_malloc() -> bool:
-    """glibc: keep large blocks on the heap, untrimmed (what shared/rl/perf.py does for ours)."""
-    import ctypes
-
-    libc = ctypes.CDLL("libc.so.6")
-    return libc.mallopt(-4, 0) == 1 and libc.mallopt(-1, 2**31 - 1) == 1
-
-
-def ours_worker(args) -> None:
-    pin(args.pin)
-    sys.path.insert(0, str(REPO))
-    import torch
-
-    torch.set_num_threads(1)
-    from benchmarks.learner import random_batch
-    from shared.rl.agents import make_agent
-    from shared.rl.config import agent_config
-    from shared.rl.perf import tune_allocator
-
-    def setup(state, cmd):
-        start = time.perf_counter()
-        tune_allocator(True)  # as benchmarks/learner.py and the trainers do
-        cfg = agent_config(
-            cmd["agent"], cmd["profile"], device="cpu", compile=cmd["variant"] == "compile"
-        )
-        agent = make_agent(cfg, OBS_DIM, ACT_DIM, seed=0)
-        batch = random_batch(torch.device("cpu"))
-        kwargs = {"examples": batch.obs.clone()} if cmd["agent"] == "ebsac" else {}
-        for _ in range(3 if cfg.compile else 1):  # compile / warm caches
-            agent.update(batch, **kwargs)
-        state.update(step=lambda: agent.update(batch, **kwargs))
-        numels = {
-            net: sorted(p.numel() for p in agent.nets[net].parameters())
-            for net in ("actor", "critic")
-        }
-        return {
-            "setup_s": time.perf_counter() - start,
-            "config": cfg.model_dump(mode="json"),
-            "numels": numels,
-            "versions": f"torch {torch.__version__}, threads {torch.get_num_threads()}",
-        }
-
-    def run(state, cmd):
-        return timed(state["step"], cmd["seconds"], cmd["min_reps"])
-
-    serve({"setup": setup, "time": run})
 
 
 # --- driver --------------------------------------------------------------------------------------
@@ -160,7 +74,7 @@ class Worker:
         if side == "jax":
             cmd = [python, str(here / "side_by_side_jax.py"), "--jax-repo", str(args.jax_repo)]
         else:
-            cmd = [python, str(Path(__file__).resolve()), "--worker", side]
+            cmd = [python, str(here / "side_by_side_worker.py")]
         cmd += ["--pin", str(args.pin)] if args.pin is not None else []
         cmd += ["--jax-tuned-malloc"] if args.jax_tuned_malloc else []
         env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", XLA_FLAGS=XLA_FLAGS)
@@ -332,13 +246,7 @@ def main() -> None:
         default=Path("/tmp/jaxbench/side_by_side.log"),
         help="the workers' stderr",
     )
-    parser.add_argument("--worker", choices=("ours",), help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.worker:  # not this folder's modules (transport.py, services.py, …) as top-level names
-        here = Path(__file__).resolve().parent
-        sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != here]
-    if args.worker == "ours":
-        return ours_worker(args)
     if not args.no_jax:
         if args.jax_repo is None or not (args.jax_repo / "src" / "SAC.py").is_file():
             parser.error("--jax-repo must be a snapshot of tgottwald/srrl (with src/SAC.py)")

@@ -14,10 +14,10 @@ import time
 from pathlib import Path
 
 _spec = importlib.util.spec_from_file_location(
-    "side_by_side", Path(__file__).resolve().parent / "side_by_side.py"
+    "side_by_side_worker", Path(__file__).resolve().parent / "side_by_side_worker.py"
 )
 _driver = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_driver)  # stdlib only at import: safe in the JAX venv
+_spec.loader.exec_module(_driver)  # the protocol, stdlib only: safe in the JAX venv
 serve, timed, pin, tuned_malloc = _driver.serve, _driver.timed, _driver.pin, _driver.tuned_malloc
 OBS_DIM, ACT_DIM, BATCH, PUBLIC_CFG = (
     _driver.OBS_DIM,

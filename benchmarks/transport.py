@@ -1,9 +1,10 @@
 """Transport speed over real Zenoh peers on loopback, between two processes, with the real codec.
 
 Run: `python benchmarks/transport.py [--profile paper|small] [--transitions 20000] …`.
-The main process (the supervisor/learner side) listens; an echo process started with spawn (a
-fork of a process that opened a zenoh session hangs, SPEC §4) connects and serves one inbox from
-its main loop, the way every service does (callbacks only enqueue). Measured:
+The main process (the supervisor/learner side) listens; an echo process (transport_echo.py)
+started with spawn (a fork of a process that opened a zenoh session hangs, SPEC §4) connects and
+serves one inbox from its main loop, the way every service does (callbacks only enqueue).
+Measured:
 (a) Transitions/s one way: one-row `Transitions` (obs 302, act 2), encoded per message, BLOCK;
     the echo process decodes each and counts what arrived (goal ≥ 20 000/s);
 (b) one-way latency p50/p99: a ping-pong round trip of a small message, halved;
@@ -29,13 +30,12 @@ import uuid
 from typing import Any
 
 import numpy as np
+from transport_echo import echo, topics
 
 from shared.transport.bus import SHORT_QUERY_S, Bus, session_config
-from shared.transport.keys import Keys
 from shared.transport.messages import (
     ActReply,
     ActRequest,
-    Decoder,
     Transitions,
     Weights,
     decode,
@@ -45,61 +45,6 @@ from shared.transport.messages import (
 log = logging.getLogger("transport")
 OBS_DIM, ACT_DIM = 302, 2
 AGENTS = {"forward": "dredq", "reset": "ebsac"}
-
-
-def topics(prefix: str) -> dict[str, str]:
-    """The benchmark's keys: the system's own where one exists, bench/* for the echo plumbing."""
-    k = Keys("r0", prefix=prefix)
-    return {
-        "transitions": k.transitions("forward"),
-        "weights": k.weights("forward"),
-        "act": k.act("forward"),
-        "ping": f"{prefix}/bench/ping",
-        "pong": f"{prefix}/bench/pong",
-        "report": f"{prefix}/bench/report",
-        "stop": f"{prefix}/bench/stop",
-    }
-
-
-# --- the echo process ----------------------------------------------------------------------------
-def echo(endpoint: str, prefix: str, ready: Any, level: int) -> None:
-    """The other process: one inbox, one loop; reports back on `report` (msgpack-free: text)."""
-    logging.basicConfig(level=level, format="%(asctime)s echo %(levelname)s %(message)s")
-    keys = topics(prefix)
-    bus = Bus("bench-echo", session_config("peer", connect=[endpoint]))
-    try:
-        inbox: queue.Queue = queue.Queue()
-        for tag in ("transitions", "ping", "weights", "stop"):
-            bus.subscribe(keys[tag], inbox, tag=tag, control=tag in ("ping", "stop"))
-        bus.queryable(keys["act"], inbox, tag="act")
-        pong = bus.publisher(keys["pong"], "control")
-        report = bus.publisher(keys["report"], "control")
-        if not (pong.wait_matching(20.0) and report.wait_matching(20.0)):
-            raise RuntimeError("the main process never subscribed")
-        ready.set()
-        decoder, count, action = Decoder(), 0, np.array([0.1, -0.2], np.float32)
-        while True:
-            tag, _, item = inbox.get()
-            if tag == "transitions":
-                if item == b"end":
-                    report.put(f"{count} {time.time_ns()} {decoder.total}".encode())
-                    count = 0
-                elif decoder(item, Transitions, source="transitions") is not None:
-                    count += 1
-            elif tag == "ping":
-                pong.put(item)
-            elif tag == "weights":
-                msg = decoder(item, Weights, source="weights")
-                done_ns = time.time_ns()
-                report.put(f"{-1 if msg is None else msg.seq} {done_ns}".encode())
-            elif tag == "act":
-                req = decoder(item.payload, ActRequest, source="act")
-                seq = -1 if req is None else req.seq
-                item.reply(encode(ActReply(robot="r0", seq=seq, action=action, version=0)))
-            elif tag == "stop":
-                return
-    finally:
-        bus.close()
 
 
 # --- the measurements ----------------------------------------------------------------------------
