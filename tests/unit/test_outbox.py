@@ -8,7 +8,7 @@ import time
 
 import msgpack
 import pytest
-from test_wire import paper_transitions
+from wire_helpers import paper_transitions
 
 from services.supervisor.learner_feed import LearnerFeed
 from services.supervisor.wiring import Wiring

@@ -12,7 +12,7 @@ from typing import Any
 import msgpack
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_wire import CLASSES, body_of, sample
+from wire_helpers import CLASSES, body_of, sample
 
 from shared.transport.messages import REGISTRY, Decoder, encode
 
