@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The checks that need a GPU, in one command (~10 min on one H100), ending in one table:
 #   1. the CUDA tests (pytest -m cuda: the optimiser and the captured update on CUDA),
-#   2. the learners' updates/s on CUDA at the paper's sizes, eager and captured (goal: DREDQ
-#      >= 300 updates/s on one H100),
+#   2. the learners' updates/s on CUDA at the paper's sizes, eager, captured, and captured with
+#      the critics' big layers in bf16 (goal: DREDQ >= 300 updates/s on one H100),
 #   3. a 20 000-step lockstep `srrl up` (profile small) with both learners on CUDA, captured.
 # Run: bash benchmarks/gpu_check.sh [OUTDIR]. Python: $PY (default python3), which must hold a
 # CUDA build of torch; the repo is put on PYTHONPATH, so no `pip install` is needed. Packages it
@@ -38,11 +38,11 @@ row "CUDA tests (pytest -m cuda)" "${result:-no result} (rc $rc)" $((SECONDS - s
 # 2. updates/s at the paper's sizes
 start=$SECONDS
 timeout 300 "$PY" benchmarks/learner.py --device "$DEVICE" --profile "$PROFILE" --seconds 5 \
-    --agents dredq sac ebsac --variants fp32 compile >"$OUT/learner.log" 2>&1
+    --agents dredq sac ebsac --variants fp32 compile compile-bf16 >"$OUT/learner.log" 2>&1
 rc=$?
 while read -r agent variant rate _; do
     row "updates/s $agent $variant ($PROFILE)" "$rate" "-"
-done < <(grep -E '^(dredq|sac|ebsac) +(fp32|compile) +[0-9]' "$OUT/learner.log")
+done < <(grep -E '^(dredq|sac|ebsac) +(fp32|compile|compile-bf16) +[0-9]' "$OUT/learner.log")
 row "learner benchmark" "rc $rc (log: $OUT/learner.log)" $((SECONDS - start))
 
 # 3. 20 000 lockstep steps with the learners on CUDA

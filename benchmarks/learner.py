@@ -113,6 +113,7 @@ VARIANTS = {
     "fp32-mkl": {"matmul": "mkl"},  # MKL's matmuls (torch's default; before the oneDNN route)
     "compile-mkl": {"compile": True, "matmul": "mkl"},
     "bf16": {"amp": "bf16"},
+    "compile-bf16": {"compile": True, "amp": "bf16"},  # captured, the critics' big layers bf16
 }
 
 

@@ -65,8 +65,6 @@ class SACConfig(BaseModel):
             raise ValueError(
                 "compile: the captured update has optimizer adabelief and alpha_optimizer adam"
             )
-        if self.compile and self.amp != "off":
-            raise ValueError("compile: the captured update is fp32 (amp off)")
         return self
 
 

@@ -122,6 +122,25 @@ def test_captured_update_equals_eager(name, device):
             close(captured.update(b), eager.update(b), rtol=1e-4)
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("device", DEVICES)
+def test_captured_update_with_bf16_layers_is_bf16_and_close_to_fp32(device):
+    """`amp=bf16` inside the captured graph: the E-wide layers compute in bf16 (the parameters
+    move off the fp32 update's by far more than fp32 rounding), and the update stays within
+    bf16's rounding of it: the stats to 5e-3 absolute, the parameter sums to 2 % (measured:
+    ≤ 7.6e-3, where the eager bf16 update is off by as much)."""
+    fp32 = agent("dredq", device=device, compile=True)
+    bf16 = agent("dredq", device=device, compile=True, amp="bf16")
+    runs = zip(run(bf16, "dredq", 0, 3, device), run(fp32, "dredq", 0, 3, device), strict=True)
+    for got, want in runs:
+        close(got, want, rtol=0, atol=5e-3)
+    got, want = sums(bf16), sums(fp32)
+    close(got, want, rtol=2e-2, atol=1e-5)
+    moved = max(abs(got[k][0] - want[k][0]) / max(abs(want[k][0]), 1e-3) for k in want)
+    assert moved > 1e-4, f"bf16 layers gave the fp32 update (largest relative move {moved:.1e})"
+
+
 def test_configurations_the_captured_update_does_not_cover_are_refused():
     with pytest.raises(ValueError, match="adabelief"):
         agent_config("sac", "small", compile=True, optimizer="adam")

@@ -88,8 +88,8 @@ class Agent:
             return factory().to(self.device)
 
     def accelerate(self, *modules: torch.nn.Module) -> None:
-        """bf16 autocast inside the critics' big layers (distributional critics only), in place.
-        (`compile` captures the whole update instead: step.py.)"""
+        """bf16 autocast inside the critics' big layers (distributional critics only), in place:
+        in the eager update and inside the captured one (`compile`) alike."""
         for module in modules:
             if self.config.amp == "bf16" and hasattr(module, "amp_dtype"):
                 module.amp_dtype = torch.bfloat16
