@@ -5,7 +5,8 @@ Run (from the repository root, with our venv):
 
     .venv/bin/python benchmarks/side_by_side.py --jax-repo /tmp/jaxbench/srrl \\
         [--jax-python /tmp/jaxbench/venv/bin/python] [--agents sac ebsac dredq] \\
-        [--profiles paper small] [--ours eager compile] [--rounds 2] [--seconds 3] [--pin 0]
+        [--profiles paper small] [--ours eager compile compile-bf16] [--rounds 2] \\
+        [--seconds 3] [--pin 0]
 
 Set-up, once: the public code's snapshot (e.g. `git clone https://github.com/tgottwald/srrl
 /tmp/jaxbench/srrl`; measured at commit b019d30dad37) and its venv (`python3 -m venv
@@ -173,12 +174,12 @@ def _config_only(agent: str, profile: str) -> dict:
 def report(rows: list[dict]) -> None:
     print()
     print(
-        f"{'profile':7} {'agent':6} {'side':13} {'params':>9} {'match':>5} {'updates/s':>10} "
+        f"{'profile':7} {'agent':6} {'side':17} {'params':>9} {'match':>5} {'updates/s':>10} "
         f"{'ours/JAX':>9}  rounds (updates/s)"
     )
     for row in rows:
         if row.get("error") and not row["rates"]:
-            print(f"{row['profile']:7} {row['agent']:6} {row['side']:13} failed: {row['error']}")
+            print(f"{row['profile']:7} {row['agent']:6} {row['side']:17} failed: {row['error']}")
             continue
         med = statistics.median(row["rates"]) if row["rates"] else float("nan")
         row["median"] = med
@@ -198,7 +199,7 @@ def report(rows: list[dict]) -> None:
         params = f"{row['params'] / 1e6:.3f}M" if "params" in row else "?"
         rates = " ".join(f"{x:.2f}" for x in row["rates"])
         print(
-            f"{row['profile']:7} {row['agent']:6} {row['side']:13} {params:>9} {match:>5} "
+            f"{row['profile']:7} {row['agent']:6} {row['side']:17} {params:>9} {match:>5} "
             f"{med:>10.2f} {ratio:>9}  {rates}"
         )
     notes = sorted({d for row in rows for d in row.get("differ", [])})
@@ -225,8 +226,8 @@ def main() -> None:
         "--ours",
         nargs="*",
         default=["eager", "compile"],
-        choices=("eager", "compile"),
-        help="our variants (none: JAX only)",
+        choices=("eager", "compile", "compile-bf16"),
+        help="our variants (none: JAX only; compile-bf16: amp=bf16, the public code is fp32)",
     )
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--seconds", type=float, default=3.0, help="per side per round")

@@ -75,7 +75,11 @@ def ours_worker(core: int | None) -> None:
         start = time.perf_counter()
         tune_allocator(True)  # as benchmarks/learner.py and the trainers do
         cfg = agent_config(
-            cmd["agent"], cmd["profile"], device="cpu", compile=cmd["variant"] == "compile"
+            cmd["agent"],
+            cmd["profile"],
+            device="cpu",
+            compile=cmd["variant"].startswith("compile"),
+            amp="bf16" if cmd["variant"].endswith("bf16") else "off",
         )
         agent = make_agent(cfg, OBS_DIM, ACT_DIM, seed=0)
         batch = random_batch(torch.device("cpu"))
