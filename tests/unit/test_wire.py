@@ -1,9 +1,6 @@
 """Unit tests of the wire codec (shared/transport/messages.py): round trips and the Decoder.
 Every refusal and its reason: test_wire_refusals.py, test_wire_arrays.py; fuzz: test_wire_fuzz.py.
-
-The decoder's contract: bytes from the bus are untrusted (SPEC §4: any client can publish on any
-key), so `decode` either returns a valid message of an expected type or raises `WireError` with a
-short `reason` — never any other exception, which would escape `Decoder` and kill a service loop.
+The decoder's contract they all check: wire_helpers.py.
 """
 
 from __future__ import annotations

@@ -1,9 +1,5 @@
 """The wire codec's refusals of bad arrays (shared/transport/messages.py): shapes, the block of
 rows, dtypes, containers, non-finite values.
-
-The decoder's contract: bytes from the bus are untrusted (SPEC §4: any client can publish on any
-key), so `decode` either returns a valid message of an expected type or raises `WireError` with a
-short `reason` — never any other exception, which would escape `Decoder` and kill a service loop.
 """
 
 from __future__ import annotations

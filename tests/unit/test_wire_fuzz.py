@@ -1,9 +1,5 @@
 """Fuzzing the wire codec (shared/transport/messages.py): substituted fields, mutated bytes,
 mutated structures; every outcome a message or a WireError.
-
-The decoder's contract: bytes from the bus are untrusted (SPEC §4: any client can publish on any
-key), so `decode` either returns a valid message of an expected type or raises `WireError` with a
-short `reason` — never any other exception, which would escape `Decoder` and kill a service loop.
 """
 
 from __future__ import annotations

@@ -1,5 +1,10 @@
 """Valid wire messages built from each class's FIELDS, and the checks the wire codec's tests share
-(test_wire.py, test_wire_refusals.py, test_wire_arrays.py, test_wire_fuzz.py)."""
+(test_wire.py, test_wire_refusals.py, test_wire_arrays.py, test_wire_fuzz.py).
+
+The decoder's contract: bytes from the bus are untrusted (SPEC §4: any client can publish on any
+key), so `decode` either returns a valid message of an expected type or raises `WireError` with a
+short `reason` — never any other exception, which would escape `Decoder` and kill a service loop.
+"""
 
 from __future__ import annotations
 
