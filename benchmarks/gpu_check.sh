@@ -25,7 +25,7 @@ if [ "$DEVICE" = cuda ] && ! "$PY" -c "import torch, sys; sys.exit(not torch.cud
     exit 2
 fi
 rows=()
-row() { rows+=("$(printf '%-34s %-44s %6ss' "$1" "$2" "$3")"); }
+row() { rows+=("$(printf '%-38s %-44s %6ss' "$1" "$2" "$3")"); }
 
 # 1. the CUDA tests
 start=$SECONDS
@@ -58,5 +58,5 @@ row "srrl up lockstep $STEPS, $DEVICE learners" "rc $rc, last ${last:-none}, $((
 
 echo
 "$PY" -c "import torch; print('device:', torch.cuda.get_device_name() if '$DEVICE' == 'cuda' else 'cpu', '| torch', torch.__version__)"
-printf '%-34s %-44s %7s\n' "check" "result" "time"
+printf '%-38s %-44s %7s\n' "check" "result" "time"
 printf '%s\n' "${rows[@]}"
