@@ -1,5 +1,6 @@
 """Resolving a run: profiles, a `--config` file, `--set key=value` pairs and the SRRL presets →
-validated configurations (the digest every process of a distributed run compares: run_spec.py).
+validated configurations (a standalone run: standalone.py; the digest every process of a
+distributed run compares: run_spec.py).
 
     req = RunRequest(framework="srrl", profile="small", steps=20_000, out=Path("runs/x"),
                      settings=("q_min=0.05", "forward.utd=1"))
@@ -20,10 +21,10 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from ..rl.config import TRAINER_KEYS, SACConfig, TrainConfig, agent_config
+from ..rl.config import TRAINER_KEYS, SACConfig, agent_config
 from ..srrl.config import SRRLRunConfig
 from ..storage.run_folder import RunFolder
-from .files import read_config, read_srrl_config
+from .files import read_srrl_config
 
 
 class ConfigError(ValueError):
@@ -155,64 +156,6 @@ def _validated(model: type, fields: dict[str, Any], what: str) -> Any:
         raise ConfigError(f"invalid {what} settings: {err}") from None
 
 
-# --- one agent, classic resets (`srrl train --agent …`) ----------------------------------------
-def resolve_train(req: RunRequest) -> Resolved:
-    """A standalone run: profile < --config file < --set for the agent; the file's run section <
-    the flags. With `resume`: the folder's config.yaml, a new --steps and --set of the cadence or
-    the device."""
-    settings = parse_pairs(req.settings)
-    if req.resume is not None:
-        return _resume_train(req, settings)
-    run_fields, file_agent = {}, {}
-    if req.config is not None:
-        data = read_yaml(req.config)
-        if isinstance(data.get("agent"), dict) or isinstance(data.get("run"), dict):
-            run_fields, file_agent = dict(data.get("run") or {}), dict(data.get("agent") or {})
-        else:  # a flat mapping: the same keys as --set
-            file_agent = dict(data)
-    agent = req.agent or file_agent.pop("agent", None)
-    file_agent.pop("agent", None)
-    if agent is None or (req.env is None and "env_id" not in run_fields):
-        raise ConfigError("train needs --agent and --env (or a --config that names them)")
-    if req.out is None:
-        raise ConfigError("train needs --out DIR (or --resume DIR)")
-    file_sets, file_trainer = split_settings(agent, file_agent, f"--config {req.config}")
-    agent_sets, trainer_sets = split_settings(agent, settings, "--set")
-    agent_cfg = _agent(agent, req.profile, {**file_sets, **agent_sets})
-    given = {"env_id": req.env, "steps": req.steps, "seed": req.seed}
-    run_fields.update(file_trainer, **trainer_sets)
-    run_fields["env_kwargs"] = _env_kwargs(req, run_fields.get("env_kwargs"))
-    run_fields.update({k: v for k, v in given.items() if v is not None})
-    run = _validated(TrainConfig, run_fields, "run")
-    return Resolved(run, agent_cfg, folder=req.out, resume=False)
-
-
-def _resume_train(req: RunRequest, settings: dict[str, Any]) -> Resolved:
-    given = {
-        "--agent": req.agent,
-        "--env": req.env,
-        "--seed": req.seed,
-        "--out": req.out,
-        "--config": req.config,
-        "--env-kwargs": req.env_kwargs,
-        "--env-set": list(req.env_set) or None,
-    }
-    extra = [flag for flag, value in given.items() if value is not None]
-    if extra:
-        raise ConfigError(f"--resume takes only --steps and --set, not {extra}")
-    try:
-        run_fields, agent_cfg = read_config(RunFolder(req.resume).config)
-    except ValueError as err:
-        raise ConfigError(str(err)) from None
-    agent_sets, trainer_sets = split_settings(agent_cfg.agent, settings, "--set")
-    if set(agent_sets) - {"device"}:
-        raise ConfigError(f"--resume can --set only device and {', '.join(TRAINER_KEYS)}")
-    run_fields.update(trainer_sets, **({} if req.steps is None else {"steps": req.steps}))
-    agent_cfg = agent_cfg.model_copy(update=agent_sets)
-    run = _validated(TrainConfig, run_fields, "run")
-    return Resolved(run, agent_cfg, folder=req.resume, resume=True)
-
-
 # --- SRRL: a forward and a reset agent (`srrl train --framework srrl|external`, `srrl up`) ------
 def _route(settings: dict[str, Any], run_keys: list[str]) -> tuple[dict, dict, dict]:
     """--set keys → (run fields, forward.<field>, reset.<field>); anything else is an error."""
@@ -233,7 +176,8 @@ def _route(settings: dict[str, Any], run_keys: list[str]) -> tuple[dict, dict, d
 
 def resolve_srrl(req: RunRequest) -> Resolved:
     """An SRRL pairing (or SAC with external resets): the profile and its SRRL presets < --set;
-    with `resume`: the folder's config.yaml, a new --steps and --set of cadence or device."""
+    with `config`: a run's config.yaml < --set < the flags (`_srrl_from_file`); with `resume`:
+    the folder's config.yaml, a new --steps and --set of cadence or device."""
     run_keys = [k for k in SRRLRunConfig.model_fields if k not in _FLAGGED]
     run_sets, forward_sets, reset_sets = _route(parse_pairs(req.settings), run_keys)
     if req.resume is not None:
@@ -252,6 +196,8 @@ def resolve_srrl(req: RunRequest) -> Resolved:
         raise ConfigError("SRRL runs name their agents with --forward and --reset, not --agent")
     if req.framework not in ("srrl", "external"):
         raise ConfigError(f"framework must be srrl or external, got {req.framework!r}")
+    if req.config is not None:
+        return _srrl_from_file(req, run_sets, forward_sets, reset_sets)
     if req.steps is None:
         raise ConfigError("an SRRL run needs --steps N")
     small = req.profile == "small"
@@ -277,5 +223,42 @@ def resolve_srrl(req: RunRequest) -> Resolved:
         "seed": req.seed or 0,
         **run_sets,
     }
+    run = _validated(SRRLRunConfig, run_fields, "SRRL run")
+    return Resolved(run, forward, reset, folder=req.out, resume=False)
+
+
+def _srrl_from_file(req: RunRequest, run_sets: dict, forward_sets: dict, reset_sets: dict):
+    """`--config` an SRRL run's config.yaml (every field, e.g. to run an archived seed again):
+    the file < --set < the flags (--steps, --seed, --env, --env-kwargs, --env-set). A flag that
+    names something else than the file (framework, agents, a profile) is an error, not ignored."""
+    try:
+        run_fields, forward, reset = read_srrl_config(req.config)
+    except ValueError as err:
+        raise ConfigError(f"--config: {err}") from None
+    framework = run_fields.get("framework", "srrl")
+    if framework != req.framework:
+        raise ConfigError(
+            f"--config {req.config} is a --framework {framework} run, not {req.framework}"
+        )
+    named = (("--forward", req.forward, forward), ("--reset", req.reset, reset))
+    for flag, asked, agent in named:
+        if asked is not None and asked != getattr(agent, "agent", None):
+            raise ConfigError(
+                f"{flag} {asked}: --config {req.config} has {getattr(agent, 'agent', None)}"
+            )
+    if req.profile != "paper":
+        raise ConfigError("--config gives every agent field: --profile does not apply")
+    if reset is None and reset_sets:
+        raise ConfigError(f"--config {req.config} has no reset agent: drop the reset.* settings")
+
+    def merged(agent: SACConfig, sets: dict, role: str) -> SACConfig:
+        return _agent(agent.agent, "paper", {**agent.model_dump(exclude={"agent"}), **sets}, role)
+
+    forward = merged(forward, forward_sets, "forward")
+    reset = None if reset is None else merged(reset, reset_sets, "reset")
+    run_fields.update(run_sets)
+    given = {"env_id": req.env, "steps": req.steps, "seed": req.seed}
+    run_fields.update({k: v for k, v in given.items() if v is not None})
+    run_fields["env_kwargs"] = _env_kwargs(req, run_fields.get("env_kwargs"))
     run = _validated(SRRLRunConfig, run_fields, "SRRL run")
     return Resolved(run, forward, reset, folder=req.out, resume=False)
