@@ -3,6 +3,8 @@ service): L = `utd` updates per executed step once past the warm-up, each on a f
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 from .replay import ExampleBuffer, ReplayBuffer
@@ -23,13 +25,21 @@ def update_once(agent, buffer: ReplayBuffer, examples: ExampleBuffer | None) -> 
     return agent.update(buffer.sample(cfg.batch_size).to_torch(agent.device), **kwargs)
 
 
-def learn_step(agent, buffer: ReplayBuffer, role_steps: int, examples: ExampleBuffer | None) -> int:
+def learn_step(
+    agent,
+    buffer: ReplayBuffer,
+    role_steps: int,
+    examples: ExampleBuffer | None,
+    sink: Callable[[dict[str, float]], None] | None = None,
+) -> int:
     """One executed step's learning for its role (SPEC §3): L updates once past the warm-up and
-    with a full batch stored. Returns the updates done. The learner service uses the same two
-    parts (`ready_to_learn` grants L, `update_once` spends each), so that a shutdown can cut
-    the L short and its checkpoint keep the rest."""
+    with a full batch stored; each update's stats go to `sink`. Returns the updates done. The
+    learner service uses the same two parts (`ready_to_learn` grants L, `update_once` spends
+    each), so that a shutdown can cut the L short and its checkpoint keep the rest."""
     if not ready_to_learn(agent, buffer, role_steps):
         return 0
     for _ in range(agent.config.utd):
-        update_once(agent, buffer, examples)
+        stats = update_once(agent, buffer, examples)
+        if sink is not None:
+            sink(stats)
     return agent.config.utd

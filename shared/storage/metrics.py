@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +62,8 @@ class MetricsWriter:
             self.write("update", step, updates=updates, **stats)
         self._tb.add_scalar("perf/steps_per_s", sps, step)
         self._tb.add_scalar("perf/updates_per_s", ups, step)
-        losses = " ".join(f"{k}={v:.4g}" for k, v in stats.items())
+        # (an SRRL run's `<role>/<stat>` means go to the file and TensorBoard, not the log line)
+        losses = " ".join(f"{k}={v:.4g}" for k, v in stats.items() if "/" not in k)
         recent = ", ".join(f"{r:.1f}" for r in recent_returns)
         log.info(
             "step %d/%d  %.0f steps/s  %.1f updates/s  last returns [%s]  %s",
@@ -88,15 +90,24 @@ class StepLines:
         self.metrics, self.run, self.c = metrics, run, counters
         self.seen = counters.forward_episodes
 
-    def after_step(self, steps: int, updates: int, total: int | None = None) -> None:
+    def after_step(
+        self,
+        steps: int,
+        updates: int,
+        total: int | None = None,
+        agent_stats: Callable[[], dict[str, float]] | None = None,
+    ) -> None:
+        """`agent_stats`: the agents' mean update stats since the last `update` line (the
+        in-process trainer's; the supervisor has none: its learners are other processes)."""
         c = self.c
         while self.seen < c.forward_episodes:  # one line per finished forward episode
             ret = c.forward_returns[self.seen]
             self.metrics.write("episode", steps, role="forward", **{"return": ret})
             self.seen += 1
         if steps % self.run.log_every == 0:
-            recent, hard = c.forward_returns[-5:], {"hard_resets": float(c.hard_resets)}
-            self.metrics.progress(steps, total or self.run.steps, updates, recent, hard)
+            recent, stats = c.forward_returns[-5:], {"hard_resets": float(c.hard_resets)}
+            stats.update(agent_stats() if agent_stats is not None else {})
+            self.metrics.progress(steps, total or self.run.steps, updates, recent, stats)
             self.metrics.write("counters", steps, **c.snapshot())
 
 

@@ -61,6 +61,9 @@ class SRRLTrainer:
         self.examples: ExampleBuffer | None = None
         lnt = self.reset_cfg is not None and self.reset_cfg.agent == "lnt"
         self.loop = SRRLLoop(run, self.act_dim, forward_cfg.warmup_steps, lnt, self)
+        # Each role's update stats since the last `update` line of metrics.jsonl (take_stats).
+        self.stat_sums: dict[str, dict[str, float]] = {r.value: {} for r in self.agents}
+        self.stat_counts: dict[str, int] = {r.value: 0 for r in self.agents}
 
     @property
     def machine(self):
@@ -96,6 +99,7 @@ class SRRLTrainer:
             "examples": None if self.examples is None else self.examples.state_dict(),
             "loop": self.loop.state_dict(),
             "envs": {"train": self.env.state(), "eval": self.eval_env.state()},
+            "stats": {"sums": self.stat_sums, "counts": self.stat_counts},
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -109,6 +113,18 @@ class SRRLTrainer:
         self.loop.load_state_dict(state["loop"])
         self.env.restore(state["envs"]["train"])
         self.eval_env.restore(state["envs"]["eval"])
+        if "stats" in state:  # (checkpoints before 2026-12-24 have none: the sums start anew)
+            self.stat_sums = {r: dict(v) for r, v in state["stats"]["sums"].items()}
+            self.stat_counts = dict(state["stats"]["counts"])
+
+    def take_stats(self) -> dict[str, float]:
+        """Each role's mean update stats since the last call, as `<role>/<stat>`; then anew."""
+        out = {}
+        for role, sums in self.stat_sums.items():
+            n = self.stat_counts[role]
+            out.update({f"{role}/{k}": v / n for k, v in sums.items()} if n else {})
+            self.stat_sums[role], self.stat_counts[role] = {}, 0
+        return out
 
     # --- the Backend of the loop -----------------------------------------------------------------
     def reset_robot(self) -> tuple[np.ndarray, dict[str, Any]]:
@@ -129,7 +145,14 @@ class SRRLTrainer:
         self.buffers[Role(t.role)].add(t.obs, t.action, t.reward, t.next_obs, float(t.done), cost)
 
     def learn(self, role: Role, role_steps: int) -> None:
-        learn_step(self.agents[role], self.buffers[role], role_steps, self.examples)
+        sums, name = self.stat_sums[role.value], role.value
+
+        def add(stats: dict[str, float]) -> None:
+            for k, v in stats.items():
+                sums[k] = sums.get(k, 0.0) + v
+            self.stat_counts[name] += 1
+
+        learn_step(self.agents[role], self.buffers[role], role_steps, self.examples, add)
 
     def flush(self) -> None:
         pass

@@ -119,7 +119,7 @@ def train_srrl(
             tr.step()
             if tr.steps == before:
                 continue  # a hard reset or an abort: no executed step
-            lines.after_step(tr.steps, _updates(tr))
+            lines.after_step(tr.steps, _updates(tr), agent_stats=tr.take_stats)
             if tr.steps % run.eval_every == 0:
                 report("eval", tr.eval_env)
             if tr.steps % run.checkpoint_every == 0:

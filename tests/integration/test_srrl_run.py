@@ -1,6 +1,7 @@
 """Real in-process SRRL runs: DREDQ + EBSAC, the baselines, the run folder and --resume."""
 
 import json
+import math
 import subprocess
 import sys
 from collections import Counter
@@ -140,12 +141,16 @@ def test_resume_continues_exactly(tmp_path):
         "--set",
         "checkpoint_every=300",
         "--set",
-        "log_every=100",
+        "log_every=120",  # not a divisor of checkpoint_every: stats sums cross the checkpoint
     ]
     _cli(*common, "--steps", "600", "--out", str(tmp_path / "a"))
     _cli(*common, "--steps", "300", "--out", str(tmp_path / "b"))
     _cli("--resume", str(tmp_path / "b"), "--steps", "600")
     assert lines(tmp_path / "a") == lines(tmp_path / "b")
+    # the update lines carry each role's mean update stats (the 360 line: 241-360, across it)
+    updates = {e["step"]: e for e in lines(tmp_path / "a") if e["kind"] == "update"}
+    assert {"forward/critic_loss", "forward/alpha", "reset/q_example_mean"} <= set(updates[360])
+    assert all(math.isfinite(v) for k, v in updates[360].items() if "/" in k)
     a = checkpoint.load(tmp_path / "a/checkpoints/latest.pt", checkpoint.TRAINER)["trainer"]
     b = checkpoint.load(tmp_path / "b/checkpoints/latest.pt", checkpoint.TRAINER)["trainer"]
     for role in ("forward", "reset"):
