@@ -99,7 +99,10 @@ class SRRLTrainer:
             "examples": None if self.examples is None else self.examples.state_dict(),
             "loop": self.loop.state_dict(),
             "envs": {"train": self.env.state(), "eval": self.eval_env.state()},
-            "stats": {"sums": self.stat_sums, "counts": self.stat_counts},
+            "stats": {
+                "sums": {r: dict(v) for r, v in self.stat_sums.items()},
+                "counts": dict(self.stat_counts),
+            },
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
