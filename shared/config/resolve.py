@@ -181,6 +181,8 @@ def resolve_srrl(req: RunRequest) -> Resolved:
     run_keys = [k for k in SRRLRunConfig.model_fields if k not in _FLAGGED]
     run_sets, forward_sets, reset_sets = _route(parse_pairs(req.settings), run_keys)
     if req.resume is not None:
+        if req.config is not None:
+            raise ConfigError("--resume continues the folder's own config.yaml: drop --config")
         try:
             run_fields, forward, reset = read_srrl_config(RunFolder(req.resume).config)
         except (OSError, ValueError) as err:

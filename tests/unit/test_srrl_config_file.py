@@ -71,6 +71,11 @@ def test_a_flag_against_the_file_is_an_error(archived, argv, message):
         resolve(*argv, "--config", str(archived), "--out", "again")
 
 
+def test_resume_refuses_another_file(archived):
+    with pytest.raises(ConfigError, match="drop --config"):
+        resolve("--resume", str(archived.parent), "--config", str(archived))
+
+
 def test_a_file_that_is_not_an_srrl_run_is_named(tmp_path):
     flat = tmp_path / "flat.yaml"
     flat.write_text("batch_size: 64\n")
