@@ -129,8 +129,9 @@ def test_captured_update_with_bf16_layers_is_bf16_and_close_to_fp32(device):
     """`amp=bf16` inside the captured graph: the E-wide layers compute in bf16 (the parameters
     move off the fp32 update's by far more than fp32 rounding), and the update stays within
     bf16's rounding of it: the stats to 5e-3 absolute, the parameter sums to 2 % (measured:
-    ≤ 7.6e-3, where the eager bf16 update is off by as much)."""
-    fp32 = agent("dredq", device=device, compile=True)
+    ≤ 7.6e-3, where the eager bf16 update is off by as much). The fp32 update is the eager one
+    (the captured one equals it to ~1e-6, the test above; one compilation less)."""
+    fp32 = agent("dredq", device=device)
     bf16 = agent("dredq", device=device, compile=True, amp="bf16")
     runs = zip(run(bf16, "dredq", 0, 3, device), run(fp32, "dredq", 0, 3, device), strict=True)
     for got, want in runs:
