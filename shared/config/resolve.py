@@ -244,10 +244,9 @@ def _srrl_from_file(req: RunRequest, run_sets: dict, forward_sets: dict, reset_s
         )
     named = (("--forward", req.forward, forward), ("--reset", req.reset, reset))
     for flag, asked, agent in named:
-        if asked is not None and asked != getattr(agent, "agent", None):
-            raise ConfigError(
-                f"{flag} {asked}: --config {req.config} has {getattr(agent, 'agent', None)}"
-            )
+        has = getattr(agent, "agent", None)  # (no reset agent: None)
+        if asked is not None and asked != has:
+            raise ConfigError(f"{flag} {asked}: --config {req.config} has {has}")
     if req.profile != "paper":
         raise ConfigError("--config gives every agent field: --profile does not apply")
     if reset is None and reset_sets:

@@ -43,3 +43,15 @@ def learn_step(
         if sink is not None:
             sink(stats)
     return agent.config.utd
+
+
+def add_stats(sums: dict[str, float], stats: dict[str, float]) -> None:
+    """Add one update's stats into running sums, in place (the trainers' `update` lines report
+    their means: `mean_stats`)."""
+    for k, v in stats.items():
+        sums[k] = sums.get(k, 0.0) + v
+
+
+def mean_stats(sums: dict[str, float], count: int) -> dict[str, float]:
+    """The means of `count` updates' summed stats; none after no update."""
+    return {k: v / count for k, v in sums.items()} if count else {}

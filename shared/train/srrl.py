@@ -20,7 +20,7 @@ import numpy as np
 from ..rl.agents import make_agent
 from ..rl.config import SACConfig
 from ..rl.envs import Recorder, flat, make_env, space_dims, success_examples
-from ..rl.learning import learn_step
+from ..rl.learning import add_stats, learn_step, mean_stats
 from ..rl.replay import ExampleBuffer, ReplayBuffer
 from ..srrl.config import SRRLRunConfig
 from ..srrl.events import Role, Transition
@@ -124,8 +124,8 @@ class SRRLTrainer:
         """Each role's mean update stats since the last call, as `<role>/<stat>`; then anew."""
         out = {}
         for role, sums in self.stat_sums.items():
-            n = self.stat_counts[role]
-            out.update({f"{role}/{k}": v / n for k, v in sums.items()} if n else {})
+            means = mean_stats(sums, self.stat_counts[role])
+            out.update({f"{role}/{k}": v for k, v in means.items()})
             self.stat_sums[role], self.stat_counts[role] = {}, 0
         return out
 
@@ -148,12 +148,9 @@ class SRRLTrainer:
         self.buffers[Role(t.role)].add(t.obs, t.action, t.reward, t.next_obs, float(t.done), cost)
 
     def learn(self, role: Role, role_steps: int) -> None:
-        sums, name = self.stat_sums[role.value], role.value
-
         def add(stats: dict[str, float]) -> None:
-            for k, v in stats.items():
-                sums[k] = sums.get(k, 0.0) + v
-            self.stat_counts[name] += 1
+            add_stats(self.stat_sums[role.value], stats)
+            self.stat_counts[role.value] += 1
 
         learn_step(self.agents[role], self.buffers[role], role_steps, self.examples, add)
 

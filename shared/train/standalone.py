@@ -28,7 +28,7 @@ from ..config import files
 from ..rl.agents import make_agent
 from ..rl.config import SACConfig, TrainConfig
 from ..rl.envs import Recorder, flat, make_env, run_episodes, space_dims, success_examples
-from ..rl.learning import update_once
+from ..rl.learning import add_stats, mean_stats, update_once
 from ..rl.perf import tune_allocator
 from ..rl.replay import ExampleBuffer, ReplayBuffer
 from ..storage import checkpoint
@@ -156,9 +156,7 @@ class Trainer:
 
     def learn(self) -> None:
         """One gradient update on a fresh replay batch (EBSAC: plus as many examples of S*)."""
-        stats = update_once(self.agent, self.buffer, self.examples)
-        for k, v in stats.items():
-            self.p.stat_sums[k] = self.p.stat_sums.get(k, 0.0) + v
+        add_stats(self.p.stat_sums, update_once(self.agent, self.buffer, self.examples))
         self.p.stat_count += 1
 
     def evaluate(self, env: gym.Env) -> dict[str, Any]:
@@ -189,7 +187,7 @@ class Trainer:
     def take_stats(self) -> dict[str, float]:
         """Mean agent stats since the last call."""
         p = self.p
-        means = {k: v / p.stat_count for k, v in p.stat_sums.items()} if p.stat_count else {}
+        means = mean_stats(p.stat_sums, p.stat_count)
         p.stat_sums, p.stat_count = {}, 0
         return means
 
