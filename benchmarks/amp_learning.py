@@ -83,7 +83,7 @@ def main() -> None:
             procs.append(
                 subprocess.Popen(cmd, env=env, preexec_fn=lambda c=core: os.sched_setaffinity(0, c))
             )
-        if any(p.wait() for p in procs):
+        if any([p.wait() for p in procs]):  # (a list: wait for both, even if one failed)
             raise SystemExit(f"seed {seed}: a run failed (see its output above)")
         rows.append((seed, summary(args.out / f"off-{seed}"), summary(args.out / f"bf16-{seed}")))
     print(f"\n{args.agent} small, Pendulum-v1, {args.steps} steps; fp32 / bf16")
