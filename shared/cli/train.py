@@ -79,7 +79,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_config_show(args: argparse.Namespace) -> int:
     """Print the agent configuration as a table of field, value and meaning."""
-    from shared.config.resolve import parse_pairs, split_settings
+    from shared.config.settings import parse_pairs, split_settings
     from shared.rl.config import agent_config, describe
 
     try:

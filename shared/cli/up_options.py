@@ -52,7 +52,7 @@ def with_site(args: argparse.Namespace) -> None:
     """--robot-driver ros2 --site FILE: the site's env joins the run flags (every process, the
     learner host's too, resolves the same env), its robot id is the run's, and the pacing must
     be realtime (a real robot cannot wait for a learner)."""
-    from shared.config.resolve import parse_pairs
+    from shared.config.settings import parse_pairs
     from shared.config.site import load_site
 
     paths = args.site or []

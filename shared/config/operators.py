@@ -8,7 +8,7 @@ import hmac
 import os
 from pathlib import Path
 
-from .resolve import ConfigError
+from .settings import ConfigError
 
 TOKEN_ENV = "SRRL_OPERATOR_TOKEN"
 MIN_TOKEN_LEN = 16

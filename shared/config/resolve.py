@@ -1,6 +1,7 @@
-"""Resolving a run: profiles, a `--config` file, `--set key=value` pairs and the SRRL presets →
-validated configurations (a standalone run: standalone.py; the digest every process of a
-distributed run compares: run_spec.py).
+"""Resolving an SRRL run (`srrl train --framework srrl|external`, `srrl up`): the profile and
+its SRRL presets, a run's config.yaml, `--set key=value` pairs → validated configurations (what
+every resolution shares: settings.py; a standalone run: standalone.py; the digest every process
+of a distributed run compares: run_spec.py).
 
     req = RunRequest(framework="srrl", profile="small", steps=20_000, out=Path("runs/x"),
                      settings=("q_min=0.05", "forward.utd=1"))
@@ -13,23 +14,23 @@ what was expected; callers report them and exit with status 2.
 
 from __future__ import annotations
 
-import dataclasses
-import json
-from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
-
-from ..rl.config import TRAINER_KEYS, SACConfig, agent_config
 from ..srrl.config import SRRLRunConfig
 from ..storage.run_folder import RunFolder
 from .files import read_srrl_config
+from .settings import (
+    ConfigError,
+    Resolved,
+    RunRequest,
+    agent_from,
+    env_kwargs,
+    parse_pairs,
+    validated,
+    with_settings,
+)
 
-
-class ConfigError(ValueError):
-    """A bad setting or configuration file: reported in one line, exit status 2."""
-
+__all__ = ["ConfigError", "Resolved", "RunRequest", "parse_pairs", "resolve_srrl"]
 
 # `--profile small` in SRRL runs also shortens the warm-ups, the phases and the abort threshold,
 # so that a few hundred steps (the `srrl up` demo, the services' tests) show learning, soft and
@@ -48,112 +49,6 @@ SMALL_AGENT = {
 }
 RESET_AGENTS = ("ebsac", "lnt")
 _FLAGGED = ("framework", "env_id", "env_kwargs", "steps", "seed")  # set by flags, not --set
-
-
-@dataclasses.dataclass(frozen=True)
-class RunRequest:
-    """What a user asked for, as plain values (the flags of `srrl train` / `srrl up`)."""
-
-    framework: str = "standalone"  # standalone (one agent, classic resets) | srrl | external
-    agent: str | None = None  # standalone
-    forward: str | None = None  # srrl: dredq; external: sac
-    reset: str | None = None  # srrl: ebsac or lnt
-    profile: str = "paper"
-    env: str | None = None  # gymnasium id
-    env_kwargs: str | None = None  # a JSON object of gymnasium.make keyword arguments
-    env_set: Sequence[str] = ()  # `key=value`, one gymnasium.make keyword argument each
-    settings: Sequence[str] = ()  # `--set key=value`
-    config: Path | None = None  # a run's config.yaml, or `key: value` lines
-    steps: int | None = None
-    seed: int | None = None
-    out: Path | None = None
-    resume: Path | None = None
-
-
-@dataclasses.dataclass(frozen=True)
-class Resolved:
-    """A validated run: its configuration, the agents', its folder and whether it resumes."""
-
-    run: Any  # TrainConfig or SRRLRunConfig
-    agent: SACConfig  # standalone: the agent; SRRL: the forward agent
-    reset: SACConfig | None = None  # SRRL: the reset agent (None with external resets)
-    folder: Path | None = None
-    resume: bool = False
-
-
-# --- settings ------------------------------------------------------------------------------------
-def parse_pairs(pairs: Sequence[str], flag: str = "--set") -> dict[str, Any]:
-    """`key=value` strings → dict, each value parsed as YAML (`[64, 64]`, `2`, `cpu`, `true`)."""
-    import yaml
-
-    out: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, text = pair.partition("=")
-        if not sep or not key:
-            raise ConfigError(f"{flag} expects key=value, got {pair!r}")
-        try:
-            out[key.strip()] = yaml.safe_load(text)
-        except yaml.YAMLError as err:
-            raise ConfigError(f"{flag} {key}: cannot parse {text!r} as a value: {err}") from None
-    return out
-
-
-def read_yaml(path: Path, flag: str = "--config") -> dict[str, Any]:
-    import yaml
-
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as err:
-        raise ConfigError(f"{flag} {path}: {err}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{flag} {path}: expected a mapping of settings, got {type(data)}")
-    return data
-
-
-def split_settings(agent: str, settings: dict[str, Any], source: str) -> tuple[dict, dict]:
-    """Route settings to (agent-config fields, TrainConfig fields); unknown keys are an error."""
-    try:
-        agent_fields = [k for k in type(agent_config(agent)).model_fields if k != "agent"]
-    except ValueError as err:
-        raise ConfigError(str(err)) from None
-    unknown = sorted(set(settings) - set(agent_fields) - set(TRAINER_KEYS))
-    if unknown:
-        raise ConfigError(
-            f"{source}: unknown key(s) {unknown} for agent {agent!r}; valid keys: "
-            f"{', '.join(agent_fields)}; trainer: {', '.join(TRAINER_KEYS)}"
-        )
-    trainer = {k: v for k, v in settings.items() if k in TRAINER_KEYS}
-    return {k: v for k, v in settings.items() if k not in TRAINER_KEYS}, trainer
-
-
-def _env_kwargs(req: RunRequest, base: dict[str, Any] | None = None) -> dict[str, Any]:
-    kwargs = dict(base or {})
-    if req.env_kwargs is not None:
-        try:
-            given = json.loads(req.env_kwargs)
-        except (TypeError, ValueError) as err:  # JSONDecodeError is a ValueError
-            raise ConfigError(
-                f"--env-kwargs expects a JSON object, got {req.env_kwargs!r}: {err}"
-            ) from None
-        if not isinstance(given, dict):
-            raise ConfigError(f"--env-kwargs expects a JSON object, got {req.env_kwargs!r}")
-        kwargs.update(given)
-    kwargs.update(parse_pairs(req.env_set, "--env-set"))
-    return kwargs
-
-
-def _agent(name: str, profile: str, fields: dict[str, Any], role: str = "") -> SACConfig:
-    try:
-        return agent_config(name, profile, **fields)
-    except ValueError as err:
-        raise ConfigError(f"{role} agent: {err}" if role else str(err)) from None
-
-
-def _validated(model: type, fields: dict[str, Any], what: str) -> Any:
-    try:
-        return model(**fields)
-    except ValidationError as err:
-        raise ConfigError(f"invalid {what} settings: {err}") from None
 
 
 # --- SRRL: a forward and a reset agent (`srrl train --framework srrl|external`, `srrl up`) ------
@@ -189,10 +84,10 @@ def resolve_srrl(req: RunRequest) -> Resolved:
             raise ConfigError(str(err)) from None
         if set(forward_sets) - {"device"} or set(reset_sets) - {"device"}:
             raise ConfigError("--resume can --set only forward.device, reset.device and cadence")
-        forward = forward.model_copy(update=forward_sets)
-        reset = None if reset is None else reset.model_copy(update=reset_sets)
+        forward = with_settings(forward, forward_sets, "forward")
+        reset = None if reset is None else with_settings(reset, reset_sets, "reset")
         run_fields.update(run_sets, **({} if req.steps is None else {"steps": req.steps}))
-        run = _validated(SRRLRunConfig, run_fields, "SRRL run")
+        run = validated(SRRLRunConfig, run_fields, "SRRL run")
         return Resolved(run, forward, reset, folder=req.resume, resume=True)
     if req.agent is not None:
         raise ConfigError("SRRL runs name their agents with --forward and --reset, not --agent")
@@ -208,24 +103,24 @@ def resolve_srrl(req: RunRequest) -> Resolved:
         forward_sets = {**SMALL_AGENT["forward"], **forward_sets}
         reset_sets = {**SMALL_AGENT["reset"], **reset_sets}
     forward_name = req.forward or ("dredq" if req.framework == "srrl" else "sac")
-    forward = _agent(forward_name, req.profile, forward_sets, "forward")
+    forward = agent_from(forward_name, req.profile, forward_sets, "forward")
     reset = None
     if req.framework == "srrl":
         name = req.reset or "ebsac"
         if name not in RESET_AGENTS:
             raise ConfigError(f"reset agent must be one of {RESET_AGENTS}, got {name!r}")
-        reset = _agent(name, req.profile, reset_sets, "reset")
+        reset = agent_from(name, req.profile, reset_sets, "reset")
     elif req.reset is not None or (reset_sets and not small):
         raise ConfigError("--framework external has no reset agent: drop --reset")
     run_fields = {
         "framework": req.framework,
         "env_id": req.env or "srrl/ChargingBay-v0",
-        "env_kwargs": _env_kwargs(req),
+        "env_kwargs": env_kwargs(req),
         "steps": req.steps,
         "seed": req.seed or 0,
         **run_sets,
     }
-    run = _validated(SRRLRunConfig, run_fields, "SRRL run")
+    run = validated(SRRLRunConfig, run_fields, "SRRL run")
     return Resolved(run, forward, reset, folder=req.out, resume=False)
 
 
@@ -252,14 +147,11 @@ def _srrl_from_file(req: RunRequest, run_sets: dict, forward_sets: dict, reset_s
     if reset is None and reset_sets:
         raise ConfigError(f"--config {req.config} has no reset agent: drop the reset.* settings")
 
-    def merged(agent: SACConfig, sets: dict, role: str) -> SACConfig:
-        return _agent(agent.agent, "paper", {**agent.model_dump(exclude={"agent"}), **sets}, role)
-
-    forward = merged(forward, forward_sets, "forward")
-    reset = None if reset is None else merged(reset, reset_sets, "reset")
+    forward = with_settings(forward, forward_sets, "forward")
+    reset = None if reset is None else with_settings(reset, reset_sets, "reset")
     run_fields.update(run_sets)
     given = {"env_id": req.env, "steps": req.steps, "seed": req.seed}
     run_fields.update({k: v for k, v in given.items() if v is not None})
-    run_fields["env_kwargs"] = _env_kwargs(req, run_fields.get("env_kwargs"))
-    run = _validated(SRRLRunConfig, run_fields, "SRRL run")
+    run_fields["env_kwargs"] = env_kwargs(req, run_fields.get("env_kwargs"))
+    run = validated(SRRLRunConfig, run_fields, "SRRL run")
     return Resolved(run, forward, reset, folder=req.out, resume=False)

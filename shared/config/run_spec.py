@@ -14,7 +14,8 @@ import json
 from ..rl.config import SACConfig
 from ..srrl.config import SRRLRunConfig
 from .files import srrl_config_dict
-from .resolve import ConfigError, RunRequest, resolve_srrl
+from .resolve import resolve_srrl
+from .settings import ConfigError, RunRequest
 
 # Left out of the digest: the length and the reporting cadence may differ between processes,
 # and so may the device (a learner on a GPU, its actor on the CPU).

@@ -22,7 +22,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from .resolve import ConfigError, read_yaml
+from ..env.config import one_line
+from .settings import ConfigError, read_yaml
 
 Triple = tuple[float, float, float]
 AUTO = "auto"
@@ -112,12 +113,7 @@ def load_site(path: Path) -> Site:
     try:
         site = Site(**data)
     except ValidationError as err:
-        lines = [
-            f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
-            + (f" (got {e['input']!r})" if e["type"] != "missing" and "input" in e else "")
-            for e in err.errors()
-        ]
-        raise ConfigError(f"--site {path}: " + "; ".join(lines)) from None
+        raise ConfigError(f"--site {path}: {one_line(err)}") from None
     from ..env.config import make_config
 
     try:

@@ -1,6 +1,6 @@
 """Resolving a standalone run (one agent, classic resets: `srrl train --agent …`): the profile <
 a `--config` file < `--set` for the agent, the file's run section < the flags; or `--resume` a
-run folder. The request, the errors and the helpers are resolve.py's."""
+run folder. The request, the errors and the helpers are settings.py's."""
 
 from __future__ import annotations
 
@@ -9,16 +9,17 @@ from typing import Any
 from ..rl.config import TRAINER_KEYS, TrainConfig
 from ..storage.run_folder import RunFolder
 from .files import read_config
-from .resolve import (
+from .settings import (
     ConfigError,
     Resolved,
     RunRequest,
-    _agent,
-    _env_kwargs,
-    _validated,
+    agent_from,
+    env_kwargs,
     parse_pairs,
     read_yaml,
     split_settings,
+    validated,
+    with_settings,
 )
 
 
@@ -44,12 +45,12 @@ def resolve_train(req: RunRequest) -> Resolved:
         raise ConfigError("train needs --out DIR (or --resume DIR)")
     file_sets, file_trainer = split_settings(agent, file_agent, f"--config {req.config}")
     agent_sets, trainer_sets = split_settings(agent, settings, "--set")
-    agent_cfg = _agent(agent, req.profile, {**file_sets, **agent_sets})
+    agent_cfg = agent_from(agent, req.profile, {**file_sets, **agent_sets})
     given = {"env_id": req.env, "steps": req.steps, "seed": req.seed}
     run_fields.update(file_trainer, **trainer_sets)
-    run_fields["env_kwargs"] = _env_kwargs(req, run_fields.get("env_kwargs"))
+    run_fields["env_kwargs"] = env_kwargs(req, run_fields.get("env_kwargs"))
     run_fields.update({k: v for k, v in given.items() if v is not None})
-    run = _validated(TrainConfig, run_fields, "run")
+    run = validated(TrainConfig, run_fields, "run")
     return Resolved(run, agent_cfg, folder=req.out, resume=False)
 
 
@@ -74,6 +75,6 @@ def _resume_train(req: RunRequest, settings: dict[str, Any]) -> Resolved:
     if set(agent_sets) - {"device"}:
         raise ConfigError(f"--resume can --set only device and {', '.join(TRAINER_KEYS)}")
     run_fields.update(trainer_sets, **({} if req.steps is None else {"steps": req.steps}))
-    agent_cfg = agent_cfg.model_copy(update=agent_sets)
-    run = _validated(TrainConfig, run_fields, "run")
+    agent_cfg = with_settings(agent_cfg, agent_sets)
+    run = validated(TrainConfig, run_fields, "run")
     return Resolved(run, agent_cfg, folder=req.resume, resume=True)

@@ -5,7 +5,20 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+
+def one_line(err: ValidationError) -> str:
+    """A pydantic error on one line, each bad field with what it expected and what it got (every
+    configuration of the project reports its errors this way)."""
+    parts = []
+    for e in err.errors():
+        where = ".".join(str(p) for p in e["loc"]) or "settings"
+        msg = e["msg"].removeprefix("Value error, ")
+        got = f" (got {e['input']!r})" if e["type"] != "missing" and "input" in e else ""
+        parts.append(f"{where}: {msg}{got}")
+    return "; ".join(parts)
+
 
 # 4 · c_R · m · g of the public code's "simple engine/drag" model (c_R = 0.013, m = 800 kg).
 _ROLLING_FORCE = 4 * 0.013 * 800.0 * 9.81
@@ -142,5 +155,5 @@ def make_config(preset: str = "paper", **overrides) -> EnvConfig:
     base.update(overrides)
     try:
         return EnvConfig(**base)
-    except Exception as err:  # pydantic's ValidationError names each bad field
-        raise ValueError(f"invalid charging-bay configuration: {err}") from err
+    except ValidationError as err:
+        raise ValueError(f"invalid charging-bay configuration: {one_line(err)}") from None

@@ -3,9 +3,21 @@ a training run (`TrainConfig`: which env, how long, which seed, how often to rep
 
 from __future__ import annotations
 
+import re
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from ..env.config import one_line
+
+_DEVICE = re.compile(r"auto|cpu|mps|(cuda|xpu)(:\d+)?")
 
 
 class SACConfig(BaseModel):
@@ -43,7 +55,10 @@ class SACConfig(BaseModel):
     )
     log_std_min: float = Field(-5.0, description="actor log-std clip, low")
     log_std_max: float = Field(2.0, description="actor log-std clip, high")
-    device: str = Field("auto", description="auto (CUDA if present), cpu, cuda, cuda:1, …")
+    device: str = Field(
+        "auto",
+        description="auto (CUDA if present), cpu, cuda, cuda:1, mps, xpu (checked where it runs)",
+    )
     compile: bool = Field(
         False,
         description="capture the whole update as one torch.compile graph (~2x on a CPU; the "
@@ -52,6 +67,14 @@ class SACConfig(BaseModel):
     amp: Literal["off", "bf16"] = Field(
         "off", description="bf16 autocast inside the distributional critics' big layers"
     )
+
+    @field_validator("device")
+    @classmethod
+    def _device(cls, name: str) -> str:
+        # The spelling only: whether the device exists is known where the agent runs (base.py).
+        if not _DEVICE.fullmatch(name):
+            raise ValueError(f"device {name!r}: expected auto, cpu, cuda, cuda:N, mps or xpu[:N]")
+        return name
 
     @model_validator(mode="after")
     def _check(self) -> SACConfig:
@@ -173,8 +196,8 @@ def agent_config(agent: str, profile: str = "paper", **overrides: Any) -> SACCon
     values["agent"] = agent
     try:
         return cls(**values)
-    except Exception as err:  # pydantic names each bad field and what it expected
-        raise ValueError(f"invalid {agent} configuration: {err}") from err
+    except ValidationError as err:
+        raise ValueError(f"invalid {agent} configuration: {one_line(err)}") from None
 
 
 def describe(config: SACConfig) -> list[tuple[str, Any, str]]:

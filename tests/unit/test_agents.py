@@ -220,5 +220,6 @@ def test_bad_configuration():
         agent_config("redq", target_subset=11)
     with pytest.raises(ValueError, match="n_critic"):
         agent_config("sac", n_critic=3)
-    with pytest.raises(ValueError, match="device"):
-        make_agent(agent_config("sac", device="tpu"), OBS, ACT)
+    with pytest.raises(ValueError, match="device 'tpu': expected auto, cpu, cuda"):
+        agent_config("sac", device="tpu")  # the spelling, where the config is made
+    assert agent_config("sac", device="cuda:1").device == "cuda:1"  # may exist where it runs

@@ -76,6 +76,15 @@ def test_resume_refuses_another_file(archived):
         resolve("--resume", str(archived.parent), "--config", str(archived))
 
 
+def test_resume_validates_the_device_it_sets(archived):
+    folder = str(archived.parent)
+    r = resolve("--resume", folder, "--set", "forward.device=cpu", "--set", "reset.device=cpu")
+    assert r.resume and (r.agent.device, r.reset.device) == ("cpu", "cpu")
+    assert r.agent.model_dump(mode="json") == {**cli_file(archived)["forward"], "device": "cpu"}
+    with pytest.raises(ConfigError, match=r"reset agent: .* device 'gpu'"):
+        resolve("--resume", folder, "--set", "reset.device=gpu")
+
+
 def test_a_file_that_is_not_an_srrl_run_is_named(tmp_path):
     flat = tmp_path / "flat.yaml"
     flat.write_text("batch_size: 64\n")

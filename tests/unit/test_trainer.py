@@ -256,6 +256,8 @@ def test_cli_resume_may_extend_steps_and_change_cadence_or_device(pendulum_run):
     assert agent.device == "cpu" and agent.model_copy(update={"device": "auto"}) == AGENT
     with pytest.raises(ConfigError, match="only device"):
         resolve("--resume", str(out), "--set", "utd=2")
+    with pytest.raises(ConfigError, match="device 'gpu'"):  # validated again, not copied in
+        resolve("--resume", str(out), "--set", "device=gpu")
 
 
 def test_stop_at_return_ends_the_run_at_the_first_eval_that_reaches_it(tmp_path):

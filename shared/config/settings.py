@@ -1,0 +1,132 @@
+"""What every resolution shares: the request (`RunRequest`), the result (`Resolved`), the one
+error type (`ConfigError`), and the helpers that turn `key=value` pairs, a YAML file, an
+`--env-kwargs` object and an agent's fields into validated values. resolve.py (SRRL runs) and
+standalone.py (one agent) build on it; nothing here knows either kind of run."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from ..env.config import one_line
+from ..rl.config import TRAINER_KEYS, SACConfig, agent_config
+
+
+class ConfigError(ValueError):
+    """A bad setting or configuration file: reported in one line, exit status 2."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RunRequest:
+    """What a user asked for, as plain values (the flags of `srrl train` / `srrl up`)."""
+
+    framework: str = "standalone"  # standalone (one agent, classic resets) | srrl | external
+    agent: str | None = None  # standalone
+    forward: str | None = None  # srrl: dredq; external: sac
+    reset: str | None = None  # srrl: ebsac or lnt
+    profile: str = "paper"
+    env: str | None = None  # gymnasium id
+    env_kwargs: str | None = None  # a JSON object of gymnasium.make keyword arguments
+    env_set: Sequence[str] = ()  # `key=value`, one gymnasium.make keyword argument each
+    settings: Sequence[str] = ()  # `--set key=value`
+    config: Path | None = None  # a run's config.yaml, or `key: value` lines
+    steps: int | None = None
+    seed: int | None = None
+    out: Path | None = None
+    resume: Path | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Resolved:
+    """A validated run: its configuration, the agents', its folder and whether it resumes."""
+
+    run: Any  # TrainConfig or SRRLRunConfig
+    agent: SACConfig  # standalone: the agent; SRRL: the forward agent
+    reset: SACConfig | None = None  # SRRL: the reset agent (None with external resets)
+    folder: Path | None = None
+    resume: bool = False
+
+
+# --- settings ------------------------------------------------------------------------------------
+def parse_pairs(pairs: Sequence[str], flag: str = "--set") -> dict[str, Any]:
+    """`key=value` strings → dict, each value parsed as YAML (`[64, 64]`, `2`, `cpu`, `true`)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"{flag} expects key=value, got {pair!r}")
+        try:
+            out[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{flag} {key}: cannot parse {text!r} as a value: {err}") from None
+    return out
+
+
+def read_yaml(path: Path, flag: str = "--config") -> dict[str, Any]:
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise ConfigError(f"{flag} {path}: {err}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{flag} {path}: expected a mapping of settings, got {type(data)}")
+    return data
+
+
+def split_settings(agent: str, settings: dict[str, Any], source: str) -> tuple[dict, dict]:
+    """Route settings to (agent-config fields, TrainConfig fields); unknown keys are an error."""
+    try:
+        agent_fields = [k for k in type(agent_config(agent)).model_fields if k != "agent"]
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    unknown = sorted(set(settings) - set(agent_fields) - set(TRAINER_KEYS))
+    if unknown:
+        raise ConfigError(
+            f"{source}: unknown key(s) {unknown} for agent {agent!r}; valid keys: "
+            f"{', '.join(agent_fields)}; trainer: {', '.join(TRAINER_KEYS)}"
+        )
+    trainer = {k: v for k, v in settings.items() if k in TRAINER_KEYS}
+    return {k: v for k, v in settings.items() if k not in TRAINER_KEYS}, trainer
+
+
+def env_kwargs(req: RunRequest, base: dict[str, Any] | None = None) -> dict[str, Any]:
+    kwargs = dict(base or {})
+    if req.env_kwargs is not None:
+        try:
+            given = json.loads(req.env_kwargs)
+        except (TypeError, ValueError) as err:  # JSONDecodeError is a ValueError
+            raise ConfigError(
+                f"--env-kwargs expects a JSON object, got {req.env_kwargs!r}: {err}"
+            ) from None
+        if not isinstance(given, dict):
+            raise ConfigError(f"--env-kwargs expects a JSON object, got {req.env_kwargs!r}")
+        kwargs.update(given)
+    kwargs.update(parse_pairs(req.env_set, "--env-set"))
+    return kwargs
+
+
+def agent_from(name: str, profile: str, fields: dict[str, Any], role: str = "") -> SACConfig:
+    try:
+        return agent_config(name, profile, **fields)
+    except ValueError as err:
+        raise ConfigError(f"{role} agent: {err}" if role else str(err)) from None
+
+
+def validated(model: type, fields: dict[str, Any], what: str) -> Any:
+    try:
+        return model(**fields)
+    except ValidationError as err:
+        raise ConfigError(f"invalid {what} settings: {one_line(err)}") from None
+
+
+def with_settings(agent: SACConfig, sets: dict[str, Any], role: str = "") -> SACConfig:
+    """`agent` with `sets` applied, validated again as a whole (never a bare `model_copy`)."""
+    return agent_from(agent.agent, "paper", {**agent.model_dump(exclude={"agent"}), **sets}, role)
