@@ -11,75 +11,16 @@ import json
 import os
 import shutil
 import signal
-import sys
 import time
 from pathlib import Path
 
 import httpx
-import numpy as np
 import pytest
 
-from shared.config.site import load_site
-from shared.env.charging_bay import ChargingBayEnv
-from shared.env.config import make_config
-
 from .helpers import SRRL, free_port, get_json, kill_group, start, stop, wait_for
+from .ros2_robot import TOKEN, FakeRobot, only_zeros
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-TOKEN = "ros2-operator-token-0123456789"
-SITE = """\
-robot: r0
-ros2:
-  connect: tcp/127.0.0.1:{port}
-  backend: rmw_zenoh
-  scan: /scan
-  pose: /odom
-  cmd_vel: /cmd_vel
-bay:
-  frame_origin: [5.0, -2.0, 0.3]   # the corridor is not where odometry starts
-  bay_x: -10.0
-platform:
-  max_speed: 2.0
-  max_yaw_rate: 2.0
-"""
-
-
-class FakeRobot:
-    def __init__(self, tmp: Path, control: dict | None = None, backend: str = "backend: rmw_zenoh"):
-        tmp.mkdir(parents=True, exist_ok=True)
-        self.port = free_port()
-        self.site = tmp / "site.yaml"
-        self.site.write_text(SITE.format(port=self.port).replace("backend: rmw_zenoh", backend))
-        self.control, self.stats_file, self.n = tmp / "control.json", tmp / "fake.json", 0
-        if control:
-            self.set(**control)
-        cmd = [sys.executable, "-m", "tests.fake_ros2", "--listen", f"tcp/127.0.0.1:{self.port}"]
-        cmd += ["--site", str(self.site), "--control", str(self.control)]
-        self.proc = start([*cmd, "--stats", str(self.stats_file)], tmp / "fake.log")
-        wait_for(self.stats, 30, "the fake robot")
-        s = load_site(self.site)
-        self.env = ChargingBayEnv(config=make_config("paper", **s.env_settings()))
-        self.rng = np.random.default_rng(0)
-
-    def stats(self) -> dict:
-        try:
-            return json.loads(self.stats_file.read_text())
-        except (OSError, ValueError):
-            return {}
-
-    def set(self, **control) -> float:
-        """A fault or a teleport; returns when the fake applied it (its clock: time.time())."""
-        self.n += 1
-        self.control.write_text(json.dumps({**control, "n": self.n}))
-        if not hasattr(self, "proc"):
-            return time.time()
-        return wait_for(
-            lambda: self.stats().get("control_at") if self.stats().get("control_n") == self.n
-            else None, 10, "the fake to apply the control file", 0.05
-        )  # fmt: skip
-
-    def commands_after(self, t: float) -> list:
-        return [c for c in self.stats().get("commands", []) if c[0] > t]
 
 
 def up(tmp: Path, site: Path, port: int, steps: int) -> object:
@@ -241,68 +182,3 @@ def page_shows_the_driver(port: int) -> None:
         expect(page.locator("#driver")).to_contain_text("Hz")
         expect(page.locator("#driver")).to_contain_text("staleness stops")
         browser.close()
-
-
-def only_zeros(commands: list) -> bool:
-    return bool(commands) and all(c[1] == 0.0 and c[2] == 0.0 for c in commands)
-
-
-@pytest.mark.timeout(120)
-def test_ros2_check_on_the_first_day(tmp_path):
-    import subprocess
-
-    def check(site: Path, *extra: str) -> subprocess.CompletedProcess:
-        return subprocess.run([SRRL, "ros2", "check", "--site", str(site), *extra],
-                              capture_output=True, text=True, timeout=60)  # fmt: skip
-
-    fake = FakeRobot(tmp_path)
-    try:
-        res = check(fake.site, "--json")
-        assert res.returncode == 0, res.stdout + res.stderr
-        report = json.loads(res.stdout)
-        assert report["topics"]["/scan"]["type"] == "sensor_msgs/msg/LaserScan"
-        assert report["topics"]["/scan"]["hz"] > 10 and report["problems"] == []
-        assert report["topics"]["/cmd_vel"]["subscriptions"] == 1
-        o = report["observation"]
-        assert o["rays"] == fake.env.lidar.n_rays and o["pose_corridor"] == pytest.approx(
-            [-2.0, 0.0, 0.0], abs=1e-3)  # the fake's start, through the site's frame  # fmt: skip
-        wrong = tmp_path / "wrong.yaml"
-        wrong.write_text(fake.site.read_text().replace("cmd_vel: /cmd_vel", "cmd_vel: /cmd_vel2"))
-        res = check(wrong)
-        assert res.returncode == 1 and "/cmd_vel2" in res.stdout, res.stdout
-        fake.set(scan="off")
-        res = check(fake.site)
-        assert res.returncode == 1 and "PROBLEM: scan" in res.stdout and "/scan" in res.stdout
-        assert fake.stats()["received"] == 0  # the check never sent a command
-    finally:
-        stop(fake.proc)
-    res = check(fake.site)  # nobody listens there any more
-    assert res.returncode == 1 and "cannot reach" in res.stdout, res.stdout
-
-
-@pytest.mark.timeout(180)
-def test_a_dds_robot_behind_zenoh_bridge_ros2dds(tmp_path):
-    """The bridge's convention: keys are the topics under its namespace, raw CDR, no attachment,
-    no graph to read (the site names the types: the defaults Odometry and Twist)."""
-    import subprocess
-
-    fake = FakeRobot(tmp_path, backend='backend: ros2dds\n  namespace: "bot1"')
-    try:
-        res = subprocess.run([SRRL, "ros2", "check", "--site", str(fake.site)],
-                             capture_output=True, text=True, timeout=60)  # fmt: skip
-        assert res.returncode == 0 and "/scan" in res.stdout, res.stdout + res.stderr
-        assert "warning: cmd_vel" in res.stdout  # its subscription is not visible through it
-        # The driver alone (no supervisor: it never starts), its commands on the bridge's key.
-        pairs = [x for p in load_site(fake.site).env_pairs() for x in ("--env-set", p)]
-        cmd = [SRRL + "-ros2", "--site", str(fake.site), "--pacing", "realtime", *pairs,
-               "--listen", "tcp/127.0.0.1:0"]  # fmt: skip
-        driver = start(cmd, tmp_path / "driver.log")
-        try:
-            wait_for(lambda: fake.stats().get("received", 0) > 20, 60, "commands via the bridge")
-            assert stop(driver) == 0
-        finally:
-            kill_group(driver)
-        f = fake.stats()
-        assert only_zeros(f["commands"]) and {c[3] for c in f["commands"]} == {"bridge"}, f
-    finally:
-        stop(fake.proc)

@@ -1,0 +1,72 @@
+"""`srrl ros2 check` against the fake ROS 2 robot on the first day (a wrong topic, a silent scan,
+nobody there), and a DDS robot behind zenoh-bridge-ros2dds; training one is test_ros2.py's."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from shared.config.site import load_site
+
+from .helpers import SRRL, kill_group, start, stop, wait_for
+from .ros2_robot import FakeRobot, only_zeros
+
+
+@pytest.mark.timeout(120)
+def test_ros2_check_on_the_first_day(tmp_path):
+    def check(site: Path, *extra: str) -> subprocess.CompletedProcess:
+        return subprocess.run([SRRL, "ros2", "check", "--site", str(site), *extra],
+                              capture_output=True, text=True, timeout=60)  # fmt: skip
+
+    fake = FakeRobot(tmp_path)
+    try:
+        res = check(fake.site, "--json")
+        assert res.returncode == 0, res.stdout + res.stderr
+        report = json.loads(res.stdout)
+        assert report["topics"]["/scan"]["type"] == "sensor_msgs/msg/LaserScan"
+        assert report["topics"]["/scan"]["hz"] > 10 and report["problems"] == []
+        assert report["topics"]["/cmd_vel"]["subscriptions"] == 1
+        o = report["observation"]
+        assert o["rays"] == fake.env.lidar.n_rays and o["pose_corridor"] == pytest.approx(
+            [-2.0, 0.0, 0.0], abs=1e-3)  # the fake's start, through the site's frame  # fmt: skip
+        wrong = tmp_path / "wrong.yaml"
+        wrong.write_text(fake.site.read_text().replace("cmd_vel: /cmd_vel", "cmd_vel: /cmd_vel2"))
+        res = check(wrong)
+        assert res.returncode == 1 and "/cmd_vel2" in res.stdout, res.stdout
+        fake.set(scan="off")
+        res = check(fake.site)
+        assert res.returncode == 1 and "PROBLEM: scan" in res.stdout and "/scan" in res.stdout
+        assert fake.stats()["received"] == 0  # the check never sent a command
+    finally:
+        stop(fake.proc)
+    res = check(fake.site)  # nobody listens there any more
+    assert res.returncode == 1 and "cannot reach" in res.stdout, res.stdout
+
+
+@pytest.mark.timeout(180)
+def test_a_dds_robot_behind_zenoh_bridge_ros2dds(tmp_path):
+    """The bridge's convention: keys are the topics under its namespace, raw CDR, no attachment,
+    no graph to read (the site names the types: the defaults Odometry and Twist)."""
+    fake = FakeRobot(tmp_path, backend='backend: ros2dds\n  namespace: "bot1"')
+    try:
+        res = subprocess.run([SRRL, "ros2", "check", "--site", str(fake.site)],
+                             capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert res.returncode == 0 and "/scan" in res.stdout, res.stdout + res.stderr
+        assert "warning: cmd_vel" in res.stdout  # its subscription is not visible through it
+        # The driver alone (no supervisor: it never starts), its commands on the bridge's key.
+        pairs = [x for p in load_site(fake.site).env_pairs() for x in ("--env-set", p)]
+        cmd = [SRRL + "-ros2", "--site", str(fake.site), "--pacing", "realtime", *pairs,
+               "--listen", "tcp/127.0.0.1:0"]  # fmt: skip
+        driver = start(cmd, tmp_path / "driver.log")
+        try:
+            wait_for(lambda: fake.stats().get("received", 0) > 20, 60, "commands via the bridge")
+            assert stop(driver) == 0
+        finally:
+            kill_group(driver)
+        f = fake.stats()
+        assert only_zeros(f["commands"]) and {c[3] for c in f["commands"]} == {"bridge"}, f
+    finally:
+        stop(fake.proc)
