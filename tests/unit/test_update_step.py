@@ -120,6 +120,15 @@ def test_captured_update_equals_eager(name, device):
     if name == "sac":  # a batch of another size is compiled anew, not run on the old graph
         for b in (to(batch(7, b=9), device), to(batch(8), device)):
             close(captured.update(b), eager.update(b), rtol=1e-4)
+        # a global setting the graph depends on changed between updates (here the CUDA matmuls'
+        # precision flag, which Dynamo checks; inert on a CPU): compiled anew, not an error
+        before = torch.backends.cuda.matmul.fp32_precision
+        torch.backends.cuda.matmul.fp32_precision = "tf32" if before != "tf32" else "ieee"
+        try:
+            close(captured.update(to(batch(9), device)), eager.update(to(batch(9), device)), 1e-4)
+        finally:
+            torch.backends.cuda.matmul.fp32_precision = before
+        close(captured.update(to(batch(10), device)), eager.update(to(batch(10), device)), 1e-4)
 
 
 @pytest.mark.slow

@@ -190,8 +190,9 @@ class Update:
         call (~0.3 ms, ~10 % of a `small` SAC update on a CPU); only the batch and the draws can
         change between updates, so while their shapes, dtypes and devices (and grad mode and
         autocast) are those of the first call, the one compiled graph runs without its guards;
-        anything else goes through them (and compiles anew if it must). The agent's config —
-        constants of the graph — is frozen."""
+        anything else goes through them (and compiles anew if it must), and so does a call
+        after a global setting changed, which Dynamo still checks without the guards. The
+        agent's config — constants of the graph — is frozen."""
         tensors = [*batch, *draws.values()]
         signature = (
             torch.is_grad_enabled(),
@@ -203,7 +204,15 @@ class Update:
             if self.signature is None:
                 self.signature = signature
             return self.captured(self.aliases, state, batch, draws)
-        with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
+        try:
+            with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
+                return self.captured(self.aliases, state, batch, draws)
+        except RuntimeError as err:
+            # A global setting the graph was compiled under changed (e.g. a matmul precision
+            # flag): Dynamo refuses to recompile under that stance, before the graph runs, so
+            # nothing has moved; through the guards it compiles for the new setting.
+            if "skip_guard_eval_unsafe" not in str(err):
+                raise
             return self.captured(self.aliases, state, batch, draws)
 
     def state(self) -> dict[str, Any]:
