@@ -2,7 +2,8 @@
 # The checks that need a GPU, in one command (~10 min on one H100), ending in one table:
 #   1. the CUDA tests (pytest -m cuda: the optimiser and the captured update on CUDA),
 #   2. the learners' updates/s on CUDA at the paper's sizes, eager, captured, and captured with
-#      the critics' big layers in bf16 (goal: DREDQ >= 300 updates/s on one H100),
+#      the critics' big layers in bf16; DREDQ captured with its matmuls in TF32 too (goal: DREDQ
+#      >= 300 updates/s on one H100),
 #   3. a 20 000-step lockstep `srrl up` (profile small) with both learners on CUDA, captured.
 # Run: bash benchmarks/gpu_check.sh [OUTDIR]. Python: $PY (default python3), which must hold a
 # CUDA build of torch; the repo is put on PYTHONPATH, so no `pip install` is needed. Packages it
@@ -40,9 +41,12 @@ start=$SECONDS
 timeout 300 "$PY" benchmarks/learner.py --device "$DEVICE" --profile "$PROFILE" --seconds 5 \
     --agents dredq sac ebsac --variants fp32 compile compile-bf16 >"$OUT/learner.log" 2>&1
 rc=$?
+# DREDQ with every fp32 matmul in TF32 (the public JAX code's default on an H100), CUDA only
+[ "$DEVICE" = cuda ] && timeout 120 "$PY" benchmarks/learner.py --device cuda --profile "$PROFILE" \
+    --seconds 5 --agents dredq --variants compile-tf32 >>"$OUT/learner.log" 2>&1
 while read -r agent variant rate _; do
     row "updates/s $agent $variant ($PROFILE)" "$rate" "-"
-done < <(grep -E '^(dredq|sac|ebsac) +(fp32|compile|compile-bf16) +[0-9]' "$OUT/learner.log")
+done < <(grep -E '^(dredq|sac|ebsac) +[a-z0-9-]+ +([0-9]|failed)' "$OUT/learner.log")
 row "learner benchmark" "rc $rc (log: $OUT/learner.log)" $((SECONDS - start))
 
 # 3. 20 000 lockstep steps with the learners on CUDA

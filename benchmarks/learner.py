@@ -18,7 +18,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from shared.rl.agents import make_agent
 from shared.rl.config import agent_config
-from shared.rl.perf import mkl_matmuls, route_matmuls, tune_allocator
+from shared.rl.perf import cuda_matmul_precision, mkl_matmuls, route_matmuls, tune_allocator
 from shared.rl.replay import TorchBatch
 
 OBS_DIM, ACT_DIM, BATCH = 302, 2, 128
@@ -114,6 +114,8 @@ VARIANTS = {
     "compile-mkl": {"compile": True, "matmul": "mkl"},
     "bf16": {"amp": "bf16"},
     "compile-bf16": {"compile": True, "amp": "bf16"},  # captured, the critics' big layers bf16
+    "tf32": {"amp": "tf32"},  # CUDA only: every fp32 matmul of the update in TF32
+    "compile-tf32": {"compile": True, "amp": "tf32"},  # (the public JAX code's GPU default)
 }
 
 
@@ -159,6 +161,13 @@ def main() -> None:
             print(f"bf16 is emulated here ({r16:.1f} GFLOP/s against fp32's {r32:.0f} in a 512² "
                   f"matmul): skipping {', '.join(bf16)} (--force-bf16 runs them)")  # fmt: skip
             variants = [v for v in variants if v not in bf16]
+    tf32 = [v for v in variants if VARIANTS[v].get("amp") == "tf32"]
+    if tf32 and device.type != "cuda":
+        print(f"tf32 is a CUDA tensor-core mode: skipping {', '.join(tf32)} on {device.type}")
+        variants = [v for v in variants if v not in tf32]
+    elif tf32:
+        with cuda_matmul_precision("tf32"):
+            peak += f", tf32 {matmul_peak(device, torch.float32):,.0f} GFLOP/s"
     print(peak)
     print(
         f"{'agent':7} {'variant':19} {'updates/s':>10} {'GFLOP/update':>13} {'GFLOP/s':>9} "

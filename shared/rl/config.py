@@ -64,8 +64,11 @@ class SACConfig(BaseModel):
         description="capture the whole update as one torch.compile graph (~2x on a CPU; the "
         "first update compiles, tens of seconds)",
     )
-    amp: Literal["off", "bf16"] = Field(
-        "off", description="bf16 autocast inside the distributional critics' big layers"
+    amp: Literal["off", "bf16", "tf32"] = Field(
+        "off",
+        description="bf16: autocast inside the distributional critics' big layers; tf32: on CUDA "
+        "the update's fp32 matmuls on tensor cores in TF32, the public JAX code's default on "
+        "A100/H100 (elsewhere fp32: an actor or an evaluation on a CPU host)",
     )
 
     @field_validator("device")

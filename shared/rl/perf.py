@@ -161,3 +161,20 @@ def mkl_matmuls() -> Iterator[None]:
         yield
     finally:
         torch.backends.mkldnn.matmul.fp32_precision = before
+
+
+@contextmanager
+def cuda_matmul_precision(precision: str | None) -> Iterator[None]:
+    """The fp32 CUDA matmuls inside the block in `precision` ("tf32": tensor cores, inputs
+    rounded to TF32's 10-bit mantissa, fp32 range and accumulation; "ieee": fp32), then as they
+    were; None leaves them alone. An agent with `amp=tf32` runs its updates in such a block, so
+    a second agent of the process (the SRRL trainer's other role) keeps its own."""
+    if precision is None:
+        yield
+        return
+    before = torch.backends.cuda.matmul.fp32_precision
+    torch.backends.cuda.matmul.fp32_precision = precision
+    try:
+        yield
+    finally:
+        torch.backends.cuda.matmul.fp32_precision = before

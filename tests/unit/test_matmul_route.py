@@ -119,3 +119,15 @@ def test_mkl_matmuls_puts_the_route_back():
     with perf.mkl_matmuls():
         assert torch.backends.mkldnn.matmul.fp32_precision == "none"
     assert torch.backends.mkldnn.matmul.fp32_precision == before
+
+
+def test_cuda_matmul_precision_sets_the_flag_inside_only():
+    before = torch.backends.cuda.matmul.fp32_precision
+    with perf.cuda_matmul_precision("tf32"):
+        assert torch.backends.cuda.matmul.fp32_precision == "tf32"
+    assert torch.backends.cuda.matmul.fp32_precision == before
+    with pytest.raises(KeyError), perf.cuda_matmul_precision("tf32"):
+        raise KeyError("an update that fails")
+    assert torch.backends.cuda.matmul.fp32_precision == before
+    with perf.cuda_matmul_precision(None):  # amp off or bf16: the process's setting, untouched
+        assert torch.backends.cuda.matmul.fp32_precision == before

@@ -151,6 +151,40 @@ def test_captured_update_with_bf16_layers_is_bf16_and_close_to_fp32(device):
     assert moved > 1e-4, f"bf16 layers gave the fp32 update (largest relative move {moved:.1e})"
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@CUDA
+@pytest.mark.cuda
+def test_tf32_runs_the_update_in_tf32_and_close_to_fp32():
+    """`amp=tf32` (CUDA): the update's matmuls in TF32 — the flag is on inside the update only —
+    and the captured TF32 update within TF32's rounding of the fp32 one (TF32 keeps 10 mantissa
+    bits: ~5e-4 relative per product, bf16's 7 bits ~4e-3; bounds as the bf16 test's)."""
+    before = torch.backends.cuda.matmul.fp32_precision
+    seen = []
+    eager = agent("dredq", device="cuda", amp="tf32")
+    eager.critic.register_forward_pre_hook(
+        lambda *_: seen.append(torch.backends.cuda.matmul.fp32_precision)
+    )
+    run(eager, "dredq", 0, 1, "cuda")
+    assert seen and set(seen) == {"tf32"} and torch.backends.cuda.matmul.fp32_precision == before
+    fp32 = agent("dredq", device="cuda")
+    tf32 = agent("dredq", device="cuda", compile=True, amp="tf32")
+    runs = zip(run(tf32, "dredq", 0, 3, "cuda"), run(fp32, "dredq", 0, 3, "cuda"), strict=True)
+    for got, want in runs:
+        close(got, want, rtol=0, atol=5e-3)
+    close(sums(tf32), sums(fp32), rtol=2e-2, atol=1e-5)
+    assert torch.backends.cuda.matmul.fp32_precision == before
+
+
+def test_tf32_off_cuda_is_fp32_and_says_so(caplog):
+    """An agent that only acts on a CPU host (an actor, an evaluation) may carry the run's
+    `amp=tf32`; one that updates there runs fp32, bit for bit, and logs that once."""
+    want = run(agent("sac"), "sac", 0, 2)
+    with caplog.at_level("WARNING", logger="shared.rl.agents.step"):
+        assert run(agent("sac", amp="tf32"), "sac", 0, 2) == want
+    assert caplog.text.count("amp=tf32 is a CUDA mode: on cpu the updates run in fp32") == 1
+
+
 def test_configurations_the_captured_update_does_not_cover_are_refused():
     with pytest.raises(ValueError, match="adabelief"):
         agent_config("sac", "small", compile=True, optimizer="adam")

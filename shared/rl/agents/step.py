@@ -30,6 +30,7 @@ first update pays the compilation (tens of seconds on a CPU; its host code is C+
 
 from __future__ import annotations
 
+import logging
 from functools import partial
 from typing import Any
 
@@ -38,6 +39,9 @@ from torch.func import functional_call, grad_and_value
 
 from ..networks import squash
 from ..optim import AdaBelief, adabelief_, adam_, adam_prepare, polyak_
+from ..perf import cuda_matmul_precision
+
+log = logging.getLogger(__name__)
 
 
 def pick(params: dict[str, torch.Tensor], members: torch.Tensor | None) -> dict[str, torch.Tensor]:
@@ -115,6 +119,11 @@ class Update:
         self.groups = tuple(agent.critic_groups)
         self.captured = None
         self.signature: tuple | None = None  # the batch and draws of the first captured call
+        # amp=tf32: the update's fp32 matmuls in TF32 on CUDA; elsewhere fp32, said once here
+        # (an Update is built at the first update: an agent that only acts says nothing)
+        self.tf32 = agent.config.amp == "tf32" and agent.device.type == "cuda"
+        if agent.config.amp == "tf32" and not self.tf32:
+            log.warning("amp=tf32 is a CUDA mode: on %s the updates run in fp32", agent.device)
         if agent.config.compile:  # (the config allows it only with AdaBelief and Adam for α)
             # On a CPU the graph's host code is C++ too (`cpp_wrapper`): Inductor then builds
             # one shared library per graph instead of one per kernel, which cuts the first
@@ -140,10 +149,11 @@ class Update:
     def __call__(self, batch, **kwargs: Any) -> dict[str, float]:
         agent = self.agent
         draws = agent.draw(batch, **kwargs)
-        if self.captured is None:
-            stats = self.eager(batch, draws)
-        else:
-            stats = self.run_captured(batch, draws)
+        with cuda_matmul_precision("tf32" if self.tf32 else None):
+            if self.captured is None:
+                stats = self.eager(batch, draws)
+            else:
+                stats = self.run_captured(batch, draws)
         agent.updates += 1
         return agent.stats(**stats)
 
