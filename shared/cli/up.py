@@ -30,7 +30,7 @@ from shared.transport.keys import service_name
 
 from .children import Children
 from .network import add_network
-from .up_options import add_arguments, checked
+from .up_options import add_arguments, checked, robots_of
 
 log = logging.getLogger("srrl.up")
 
@@ -147,17 +147,6 @@ def robot_side(args: argparse.Namespace, out: Path, robots: list[tuple[str, Path
         page += ["--http-port", str(args.http_port), *pages, "--log-level", args.log_level]
         children.append(("operator", page))
     return children
-
-
-def robots_of(args: argparse.Namespace) -> list[tuple[str, Path | None]]:
-    """(id, site file) of every robot: one per site file (`--robot-driver ros2`), else
-    `--robots N` simulated ones (r0 … rN-1), else the one `--robot`."""
-    sites = getattr(args, "sites", None) or []
-    if sites:
-        return [(robot, path) for robot, path in sites]
-    if args.robots > 1:
-        return [(f"r{i}", None) for i in range(args.robots)]
-    return [(args.robot, args.site[0] if args.site else None)]
 
 
 def progress_line(status: dict[str, Any]) -> str:

@@ -35,17 +35,75 @@ def checked(args: argparse.Namespace) -> Path:
         raise ValueError("give --listen (start a router here) or --connect (use one), not both")
     if args.tls is not None and not Path(args.tls).is_dir():
         raise ValueError(f"--tls {args.tls}: no such folder (make one with `srrl certs DIR`)")
-    run_spec(run_request(args, args.max_steps), args.pacing, "up")  # the same as every child's
+    if args.max_steps < 1:
+        raise ValueError(f"--max-steps {args.max_steps}: give 1 or more")
+    spec = run_spec(run_request(args, args.max_steps), args.pacing, "up")  # as every child's
     if args.side != "learner":
         operator_tokens(args.token_file, args.auto_ack)
     if args.http_port == 0:
         args.http_port = free_port()
     elif args.side != "learner" and not port_free(args.http_host, args.http_port):
         raise ValueError(f"port {args.http_port} is in use: pass --http-port N (0: any free port)")
+    if args.resume and args.out is None:
+        raise ValueError("--resume goes on with the run in --out DIR: give --out")
     out = args.out or Path("runs") / time.strftime(f"up-{args.side}-%Y%m%d-%H%M%S")
-    if RunFolder(out).metrics.exists():
-        raise ValueError(f"{out} already holds a run: pick another --out")
+    folder = RunFolder(out)
+    # (metrics, not checkpoints: on one host the learner side's checkpoints may come first)
+    held = any(f.metrics.exists() for f in [folder, *map(folder.robot, folder.robots())])
+    if args.resume and not held:
+        raise ValueError(f"--resume: {out} holds no run to go on with")
+    if args.resume and args.side != "learner":
+        resumable(folder, spec.digest, args)
+    elif held and not args.resume:
+        raise ValueError(
+            f"{out} already holds a run: pick another --out, or go on with it: the same "
+            "command with --resume (a larger --max-steps extends it)"
+        )
     return out
+
+
+def resumable(folder: RunFolder, digest: str, args: argparse.Namespace) -> None:
+    """`srrl up --resume`: each robot's supervisor checkpoint is there, of this configuration
+    (the same flags), and short of --max-steps (each process finds its own checkpoint)."""
+    from shared.config.files import read_srrl_config
+    from shared.config.run_spec import digest_of
+    from shared.srrl.config import SRRLRunConfig
+
+    robots = [r for r, _ in robots_of(args)]
+    folders = [folder.robot(r) for r in robots] if len(robots) > 1 else [folder]
+    for robot, f in zip(robots, folders, strict=True):
+        if not f.supervisor_checkpoint(robot).exists():
+            raise ValueError(
+                f"--resume: no supervisor checkpoint of robot {robot} in {f.root} (a run of "
+                f"another --robot/--robots, or one stopped before its first step)"
+            )
+    try:
+        run, forward, reset = read_srrl_config(folders[0].config)
+        run = SRRLRunConfig(**run)
+    except (OSError, ValueError) as err:  # (pydantic's ValidationError is a ValueError)
+        raise ValueError(f"--resume: {folders[0].config}: {err}") from None
+    if digest_of(run, forward, reset, args.pacing) != digest:
+        raise ValueError(
+            f"--resume: {folder.root} was started with other run flags (its config.yaml): pass "
+            "the same --profile, --framework, --forward/--reset, --seed, --set, --env-set and "
+            "--pacing as then"
+        )
+    if all(f.ran_to(args.max_steps) for f in folders):
+        raise ValueError(
+            f"--resume: {folder.root} already ran {args.max_steps} steps: pass a larger "
+            "--max-steps to go on"
+        )
+
+
+def robots_of(args: argparse.Namespace) -> list[tuple[str, Path | None]]:
+    """(id, site file) of every robot: one per site file (`--robot-driver ros2`), else
+    `--robots N` simulated ones (r0 … rN-1), else the one `--robot`."""
+    sites = getattr(args, "sites", None) or []
+    if sites:
+        return [(robot, path) for robot, path in sites]
+    if args.robots > 1:
+        return [(f"r{i}", None) for i in range(args.robots)]
+    return [(args.robot, args.site[0] if args.site else None)]
 
 
 def with_site(args: argparse.Namespace) -> None:
@@ -94,6 +152,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_run_args(p)
     p.add_argument("--max-steps", type=int, default=1_500_000, help="executed steps (1.5e6)")
     p.add_argument("--out", type=Path, default=None, help="run folder (runs/up-…)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on with the stopped run in --out (the same flags; a larger --max-steps "
+        "extends it): every process starts from its checkpoint there",
+    )
     p.add_argument("--robot", default="r0", help="robot id (r0)")
     p.add_argument("--prefix", default="srrl", help="Zenoh key prefix (srrl)")
     p.add_argument("--http-host", default="127.0.0.1", help="status API host (127.0.0.1)")
