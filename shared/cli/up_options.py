@@ -12,6 +12,16 @@ from shared.runtime.flags import add_run_args, run_request
 from shared.runtime.net import free_port, port_free
 from shared.storage.run_folder import RunFolder
 
+_EVAL = (
+    "srrl up does not evaluate during the run: evaluate it afterwards (srrl eval --run OUT), "
+    "or train in one process (srrl train --framework srrl), which does"
+)
+NOT_IN_UP = {  # run fields only the in-process trainer reads: refused, never silently ignored
+    "eval_every": _EVAL,
+    "eval_episodes": _EVAL,
+    "stop_at_return": _EVAL,
+    "checkpoint_every": "srrl up's processes checkpoint by time: --checkpoint-every S",
+}
 MAX_ROBOTS = 32  # a learner's heartbeat holds 7 numbers per robot (≤ 256 in all)
 
 
@@ -35,6 +45,10 @@ def checked(args: argparse.Namespace) -> Path:
         raise ValueError("give --listen (start a router here) or --connect (use one), not both")
     if args.tls is not None and not Path(args.tls).is_dir():
         raise ValueError(f"--tls {args.tls}: no such folder (make one with `srrl certs DIR`)")
+    from shared.config.settings import parse_pairs
+
+    for key in sorted(set(parse_pairs(args.set)) & set(NOT_IN_UP)):
+        raise ValueError(f"--set {key}: {NOT_IN_UP[key]}")
     if args.max_steps < 1:
         raise ValueError(f"--max-steps {args.max_steps}: give 1 or more")
     spec = run_spec(run_request(args, args.max_steps), args.pacing, "up")  # as every child's

@@ -100,7 +100,7 @@ def train_srrl(
         checkpoint.save_trainer(out_dir, tr.steps, state)
         write_trajectories(out_dir, tr.trajectories)
 
-    def report(kind: str, env) -> None:
+    def report(kind: str, env) -> dict:
         values = evaluate(tr, env)
         metrics.write(kind, tr.steps, **values)
         log.info(
@@ -110,6 +110,7 @@ def train_srrl(
             values["hard_resets"],
             values["soft_reset_share_last100"],
         )
+        return values
 
     c = tr.machine.counters
     lines = StepLines(metrics, run, c)
@@ -120,10 +121,15 @@ def train_srrl(
             if tr.steps == before:
                 continue  # a hard reset or an abort: no executed step
             lines.after_step(tr.steps, _updates(tr), agent_stats=tr.take_stats)
+            reached, bar = False, run.stop_at_return
             if tr.steps % run.eval_every == 0:
-                report("eval", tr.eval_env)
+                values = report("eval", tr.eval_env)
+                reached = bar is not None and values["forward_return_mean"] >= bar
             if tr.steps % run.checkpoint_every == 0:
                 write_checkpoint()
+            if reached:  # (as the standalone trainer: the forward agent's eval return)
+                log.info("forward eval return reached the bar %.2f at %d: stopping", bar, tr.steps)
+                break
         if tr.steps % run.checkpoint_every != 0:
             write_checkpoint()
         if tr.steps % run.eval_every != 0:

@@ -100,6 +100,13 @@ def test_run_folder_eval_lines_plot_and_baselines(tmp_path):
     lnt_reset = agent_config("lnt", "small", warmup_steps=50, device="cpu")
     lnt = train_srrl(short_run(400), forward, lnt_reset, tmp_path / "lnt")
     assert lnt["reset_steps"] > 0
+    # stop_at_return: the first eval whose forward return reaches the bar ends the run there,
+    # checkpointed (as the standalone trainer; until 2026-12-24 SRRL runs ignored it)
+    stop = tmp_path / "stop"
+    summary = train_srrl(short_run(1500, stop_at_return=-1e9), forward, reset, stop)
+    evals = [m["step"] for m in lines(stop) if m["kind"] == "eval"]
+    assert summary["step"] == 500 and evals == [500]
+    assert checkpoint.load(stop / "checkpoints/latest.pt", checkpoint.TRAINER)["step"] == 500
 
 
 def _cli(*args):
