@@ -9,7 +9,9 @@ import signal
 import threading
 from pathlib import Path
 
-log = logging.getLogger("srrl.up")
+from shared.runtime.net import endpoint_arg
+
+log = logging.getLogger("srrl.network")
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -31,6 +33,13 @@ def cmd_router(args: argparse.Namespace) -> int:
 def cmd_certs(args: argparse.Namespace) -> int:
     from shared.transport.tls import make_certs
 
+    if (args.folder / "ca.pem").exists() and not args.force:
+        log.error(
+            "%s already holds a CA (ca.pem): a new one would lock out every host that has the "
+            "old folder; pass --force to replace it",
+            args.folder,
+        )
+        return 2
     folder = make_certs(args.folder, args.host)
     log.info("certificates in %s: ca.pem, and <kind>.pem/.key for each process kind", folder)
     log.info("copy the folder to every host, without ca.key; pass --tls %s", folder)
@@ -43,6 +52,7 @@ def add_network(sub: argparse._SubParsersAction) -> None:
         "--listen",
         action="append",
         default=[],
+        type=endpoint_arg,
         metavar="ENDPOINT",
         help="endpoint(s) to listen on (tcp/0.0.0.0:7447; tls/0.0.0.0:7447 with --tls)",
     )
@@ -58,5 +68,8 @@ def add_network(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         help="a name or IP the router is reached by (repeatable; localhost is always in)",
+    )
+    c.add_argument(
+        "--force", action="store_true", help="replace the CA and certificates already in DIR"
     )
     c.set_defaults(func=cmd_certs)

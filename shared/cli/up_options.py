@@ -8,8 +8,8 @@ import argparse
 import time
 from pathlib import Path
 
-from shared.runtime.flags import add_run_args, run_request
-from shared.runtime.net import free_port, port_free
+from shared.runtime.flags import add_run_args, name_arg, run_request
+from shared.runtime.net import endpoint_arg, free_port, port_arg, port_free
 from shared.storage.run_folder import RunFolder
 
 _EVAL = (
@@ -31,6 +31,7 @@ def checked(args: argparse.Namespace) -> Path:
     folder. Returns the run folder."""
     from shared.config import run_spec
     from shared.config.operators import operator_tokens
+    from shared.runtime.service import env_dims
 
     if not 1 <= args.robots <= MAX_ROBOTS:
         raise ValueError(f"--robots {args.robots}: give 1 to {MAX_ROBOTS}")
@@ -52,6 +53,7 @@ def checked(args: argparse.Namespace) -> Path:
     if args.max_steps < 1:
         raise ValueError(f"--max-steps {args.max_steps}: give 1 or more")
     spec = run_spec(run_request(args, args.max_steps), args.pacing, "up")  # as every child's
+    env_dims(spec.run)  # the env as the sim and every child make it: bad env flags end here
     if args.side != "learner":
         operator_tokens(args.token_file, args.auto_ack)
     if args.http_port == 0:
@@ -172,10 +174,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="go on with the stopped run in --out (the same flags; a larger --max-steps "
         "extends it): every process starts from its checkpoint there",
     )
-    p.add_argument("--robot", default="r0", help="robot id (r0)")
-    p.add_argument("--prefix", default="srrl", help="Zenoh key prefix (srrl)")
+    p.add_argument("--robot", type=name_arg("robot id"), default="r0", help="robot id (r0)")
+    p.add_argument("--prefix", type=name_arg("prefix"), default="srrl", help="key prefix (srrl)")
     p.add_argument("--http-host", default="127.0.0.1", help="status API host (127.0.0.1)")
-    p.add_argument("--http-port", type=int, default=8080, help="status API port (8080; 0: any)")
+    p.add_argument(
+        "--http-port", type=port_arg, default=8080, help="status API port (8080; 0: any)"
+    )
     p.add_argument("--auto-ack", action="store_true", help="simulation: ack hard resets at once")
     p.add_argument(
         "--robot-driver",
@@ -215,12 +219,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--listen",
         default=None,
+        type=endpoint_arg,
         metavar="ENDPOINT",
         help="start a router here on ENDPOINT (e.g. tcp/0.0.0.0:7447)",
     )
     p.add_argument(
         "--connect",
         default=None,
+        type=endpoint_arg,
         metavar="ENDPOINT",
         help="the router to connect to (e.g. tcp/gpu-host:7447)",
     )

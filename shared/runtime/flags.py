@@ -9,11 +9,14 @@ from pathlib import Path
 from ..config import RunRequest, RunSpec, run_spec
 from ..srrl import ROLES
 from ..transport.keys import check_name, service_name
+from .net import endpoint_arg
 
 PACINGS = ("lockstep", "realtime")
 
 
-def _name(kind: str):
+def name_arg(kind: str):
+    """argparse type of a robot id or key prefix (transport/keys.py's rule)."""
+
     def parse(text: str) -> str:
         try:
             return check_name(kind, text)
@@ -25,8 +28,8 @@ def _name(kind: str):
 
 def add_bus_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("bus (Zenoh)")
-    g.add_argument("--robot", type=_name("robot id"), default="r0", help="robot id (r0)")
-    g.add_argument("--prefix", type=_name("prefix"), default="srrl", help="key prefix (srrl)")
+    g.add_argument("--robot", type=name_arg("robot id"), default="r0", help="robot id (r0)")
+    g.add_argument("--prefix", type=name_arg("prefix"), default="srrl", help="key prefix (srrl)")
     g.add_argument(
         "--mode",
         choices=("peer", "client"),
@@ -37,6 +40,7 @@ def add_bus_args(p: argparse.ArgumentParser) -> None:
         "--listen",
         action="append",
         default=[],
+        type=endpoint_arg,
         metavar="ENDPOINT",
         help="endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)",
     )
@@ -44,6 +48,7 @@ def add_bus_args(p: argparse.ArgumentParser) -> None:
         "--connect",
         action="append",
         default=[],
+        type=endpoint_arg,
         metavar="ENDPOINT",
         help="endpoint to connect to: a peer or the router (repeatable)",
     )

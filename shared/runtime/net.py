@@ -1,9 +1,12 @@
 """Small network helpers of the processes on one host, the tests and the benchmarks: a free
-loopback port, whether a port can be bound, and one JSON GET (`GET /api/status`)."""
+loopback port, whether a port can be bound, one JSON GET (`GET /api/status`), and the argparse
+types of the endpoint and port flags (a bad one is a usage error, not a process that dies)."""
 
 from __future__ import annotations
 
+import argparse
 import json
+import re
 import socket
 import urllib.request
 from typing import Any
@@ -17,12 +20,43 @@ def free_port() -> int:
 
 
 def port_free(host: str, port: int) -> bool:
+    """Can `port` be bound on `host`? A host that is no address of this machine is an error
+    (ValueError naming it), not a port in use."""
     with socket.socket() as s:
         try:
             s.bind((host, port))
             return True
-        except OSError:
+        except socket.gaierror as err:
+            raise ValueError(f"--http-host {host}: not a host name or address ({err})") from None
+        except OSError as err:
+            if err.errno == 99:  # EADDRNOTAVAIL: the address is not one of this machine's
+                raise ValueError(f"--http-host {host}: not an address of this machine") from None
             return False
+
+
+_ENDPOINT = re.compile(r"(tcp|tls|udp|quic)/(\[[0-9a-fA-F:.]+\]|[^/:\s]+):(\d+)")
+
+
+def endpoint_arg(text: str) -> str:
+    """argparse type of --listen/--connect: PROTO/HOST:PORT (tcp, tls, udp or quic; a port of
+    0 to 65535)."""
+    match = _ENDPOINT.fullmatch(text)
+    if match is None or int(match.group(3)) > 65535:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: an endpoint is PROTO/HOST:PORT, e.g. tcp/0.0.0.0:7447 or tls/gpu.lab:7447"
+        )
+    return text
+
+
+def port_arg(text: str) -> int:
+    """argparse type of a TCP port flag: 0 (any free one) to 65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: a port is 0 (any free one) to 65535")
+    return port
 
 
 def fetch_json(url: str, timeout: float = 1.0) -> Any | None:

@@ -65,7 +65,14 @@ def env_dims(run: Any) -> EnvDims:
 def make_run_env(run: Any):
     """The run's env as the services step it: the SRRL machine counts phases, the env must not
     truncate on its own."""
-    return make_env(run.env_id, {**run.env_kwargs, "step_limit": None})
+    kwargs = {**run.env_kwargs, "step_limit": None}
+    try:
+        return make_env(run.env_id, kwargs)
+    except TypeError as err:  # an env that takes other keyword arguments: a config error
+        raise ValueError(
+            f"env {run.env_id!r} does not take {sorted(kwargs)} ({err}); the services step an "
+            "env that takes the charging bay's step_limit (SRRL counts the phases itself)"
+        ) from None
 
 
 @dataclasses.dataclass

@@ -1,0 +1,57 @@
+"""The endpoint, port and name flags are usage errors at the command line (argparse, exit 2),
+not processes that die and are restarted; `srrl certs` never replaces a CA unasked."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+
+import pytest
+
+from shared import cli
+from shared.runtime.flags import name_arg
+from shared.runtime.net import endpoint_arg, port_arg, port_free
+
+
+@pytest.mark.parametrize(
+    "text", ["tcp/0.0.0.0:7447", "tls/gpu.lab:7447", "tcp/127.0.0.1:0", "tcp/[::]:7447"]
+)
+def test_endpoints_of_every_form_pass(text):
+    assert endpoint_arg(text) == text
+
+
+@pytest.mark.parametrize("text", ["bogus", "tcp/host", "tcp/x:70000", "http://x:80", "tcp/:1"])
+def test_bad_endpoints_are_usage_errors(text):
+    with pytest.raises(argparse.ArgumentTypeError, match="PROTO/HOST:PORT"):
+        endpoint_arg(text)
+
+
+def test_ports_and_names():
+    assert port_arg("0") == 0 and port_arg("65535") == 65535
+    for text in ("99999", "-1", "http"):
+        with pytest.raises(argparse.ArgumentTypeError, match=r"0 .* to 65535"):
+            port_arg(text)
+    with pytest.raises(argparse.ArgumentTypeError, match="robot id must be 1–64"):
+        name_arg("robot id")("bad id/x")
+    with pytest.raises(SystemExit) as exit_:
+        cli.build_parser().parse_args(["up", "--listen", "bogus"])
+    assert exit_.value.code == 2
+
+
+def test_a_bad_http_host_is_named_not_taken_for_a_port_in_use():
+    assert port_free("127.0.0.1", 0)
+    with pytest.raises(ValueError, match=r"--http-host 999\.1\.1\.1: not a host"):
+        port_free("999.1.1.1", 18091)
+    with pytest.raises(ValueError, match="not an address of this machine"):
+        port_free("192.0.2.1", 18091)  # TEST-NET-1: routable nowhere, never this machine's
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="srrl certs needs openssl")
+def test_certs_refuse_to_replace_a_ca_unless_forced(tmp_path, caplog):
+    folder = tmp_path / "certs"
+    assert cli.main(["certs", str(folder)]) == 0
+    ca = (folder / "ca.pem").read_bytes()
+    assert cli.main(["certs", str(folder)]) == 2
+    assert "already holds a CA" in caplog.text and (folder / "ca.pem").read_bytes() == ca
+    assert cli.main(["certs", str(folder), "--force"]) == 0
+    assert (folder / "ca.pem").read_bytes() != ca
