@@ -15,6 +15,8 @@ log = logging.getLogger("srrl.up")
 STOP_WAIT_S = 8.0
 HEALTHY_S = 60.0  # a child up this long before it dies starts a new series of restarts
 REFUSED = 2  # the exit status of a usage or configuration error: a restart won't help
+EARLY_S = 10.0  # a child that fails this soon after its start,
+SAME_EARLY = 3  # this many times in a row with the same last error, will fail again: given up
 
 
 class Children:
@@ -27,6 +29,7 @@ class Children:
         self.started_at: dict[str, float] = {}
         self.log_from: dict[str, int] = {}  # where this incarnation's output begins in its log
         self.retired: set[str] = set()  # finished for good (a fleet's robot done): not restarted
+        self.early: dict[str, tuple[int, str]] = {}  # per child: (early failures in a row, why)
 
     def start(self, name: str, command: list[str]) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -71,6 +74,14 @@ class Children:
                 log.error("%s exited with %d, %d restarts already: giving up", name, rc, n)
                 self.say_why(name)
                 return False
+            if self.fails_alike(name, rc, now):
+                log.error(
+                    "%s failed %d times in a row within %.0f s of its start, the same way each "
+                    "time (exit %d): not restarted",
+                    *(name, SAME_EARLY, EARLY_S, rc),
+                )
+                self.say_why(name)
+                return False
             wait = min(30.0, 2.0**n)
             log.warning(
                 "%s exited with %d (see %s): restart #%d in %.0f s", name, rc, log_file, n + 1, wait
@@ -83,6 +94,17 @@ class Children:
                 self.restarts[name] = self.restarts.get(name, 0) + 1
                 self.start(name, self.commands[name])
         return True
+
+    def fails_alike(self, name: str, rc: int, now: float) -> bool:
+        """Has `name` now failed early (an error exit within EARLY_S of its start, not a signal)
+        SAME_EARLY times in a row with the same last error line? (A crash at start that a
+        restart repeats: a bad setting the parent could not check.)"""
+        early = rc > 0 and now - self.started_at.get(name, now) < EARLY_S
+        why = (last_errors(self.log_dir / f"{name}.log", self.log_from.get(name, 0)) or [""])[-1]
+        count, before = self.early.get(name, (0, ""))
+        count = (count + 1 if why == before else 1) if early else 0
+        self.early[name] = (count, why)
+        return count >= SAME_EARLY
 
     def stop(self) -> None:
         """SIGTERM the supervisor first (it holds the robot), then the rest; at the deadline,
