@@ -15,6 +15,11 @@ from shared.rl.config import AGENTS, PROFILES, TRAINER_KEYS
 
 log = logging.getLogger("srrl")
 
+# The SRRL trainer makes its env with step_limit=None: its state machine ends the episodes.
+SRRL_ENV = {
+    "step_limit": "SRRL runs pass step_limit=None (their state machine ends the episodes): "
+    "use srrl/ChargingBay-v0 or an env that takes step_limit"
+}
 REPEATED: dict[str, Any] = dict(action="append", default=[], metavar="KEY=VALUE")
 
 
@@ -35,6 +40,7 @@ def request_of(args: argparse.Namespace):
 
     return dataclasses.replace(
         run_request(args, args.steps),
+        framework=args.framework or "standalone",
         agent=args.agent,
         env_kwargs=args.env_kwargs,
         config=args.config,
@@ -48,9 +54,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     external), or continue the run in --resume DIR."""
     from shared.config import ConfigError, resolve_srrl, resolve_train
     from shared.config.files import is_srrl_run
+    from shared.config.settings import check_resume_flags
 
-    srrl = args.framework != "standalone" or (args.resume is not None and is_srrl_run(args.resume))
+    if args.resume is not None:
+        srrl = is_srrl_run(args.resume)
+    else:
+        srrl = args.framework not in (None, "standalone")
     try:
+        if args.resume is not None:
+            check_resume_flags(request_of(args), framework_given=args.framework is not None)
         if not srrl and (args.forward is not None or args.reset is not None):
             raise ConfigError("--forward/--reset need --framework srrl or external")
         if srrl and args.resume is None and args.out is None:
@@ -62,7 +74,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     try:
         if srrl:
             from shared.train.srrl_run import train_srrl
+            from shared.train.standalone import env_of
 
+            kwargs = {**resolved.run.env_kwargs, "step_limit": None}
+            env_of(resolved.run.env_id, kwargs, SRRL_ENV).close()  # before the run folder
             summary = train_srrl(
                 resolved.run, resolved.agent, resolved.reset, resolved.folder, resolved.resume
             )
@@ -73,8 +88,24 @@ def cmd_train(args: argparse.Namespace) -> int:
     except ValueError as err:  # the env, its spaces, the folder, the checkpoint
         log.error("%s", err, exc_info=log.isEnabledFor(logging.DEBUG))
         return 2
+    except KeyboardInterrupt:
+        log.error("%s", interrupted(resolved.folder))
+        return 130
     log.info("done: %s", json.dumps(summary))
     return 0
+
+
+def interrupted(folder: Path) -> str:
+    """The line for a Ctrl-C: where `--resume` goes on (the newest step checkpoint), if any."""
+    from shared.storage.run_folder import RunFolder
+
+    steps = RunFolder(folder).step_checkpoints()
+    if not steps:
+        return f"interrupted before the first checkpoint: {folder} has nothing to resume"
+    return (
+        f"interrupted; the last checkpoint is at step {steps[0][0]}: "
+        f"resume with srrl train --resume {folder}"
+    )
 
 
 def cmd_config_show(args: argparse.Namespace) -> int:
@@ -102,8 +133,9 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     add(
         "--framework",
         choices=("standalone", "srrl", "external"),
-        default="standalone",
-        help="standalone: one agent, classic resets; srrl: forward + reset agent (paper §4.3); "
+        default=None,
+        help="standalone (default): one agent, classic resets; "
+        "srrl: forward + reset agent (paper §4.3); "
         "external: SAC with a hard reset after every episode",
     )
     add("--agent", choices=AGENTS, help="agent to train (standalone)")
@@ -113,7 +145,7 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     add("--steps", type=non_negative_int, metavar="N", help="environment steps in total")
     add("--seed", type=non_negative_int, metavar="S", help="seed (0)")
     add("--out", type=Path, metavar="DIR", help="run folder: config, metrics, tb, checkpoints")
-    add("--profile", choices=PROFILES, default="paper", help="agent sizes (paper)")
+    add("--profile", choices=PROFILES, default=None, help="agent sizes (paper)")
     add("--config", type=Path, metavar="FILE.yaml", help="a run's config.yaml, or key: value")
     add(
         "--set",

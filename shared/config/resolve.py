@@ -24,8 +24,11 @@ from .settings import (
     Resolved,
     RunRequest,
     agent_from,
+    check_out,
+    check_resume_flags,
     env_kwargs,
     parse_pairs,
+    profile_of,
     validated,
     with_settings,
 )
@@ -78,6 +81,7 @@ def resolve_srrl(req: RunRequest) -> Resolved:
     if req.resume is not None:
         if req.config is not None:
             raise ConfigError("--resume continues the folder's own config.yaml: drop --config")
+        check_resume_flags(req)
         try:
             run_fields, forward, reset = read_srrl_config(RunFolder(req.resume).config)
         except (OSError, ValueError) as err:
@@ -93,23 +97,25 @@ def resolve_srrl(req: RunRequest) -> Resolved:
         raise ConfigError("SRRL runs name their agents with --forward and --reset, not --agent")
     if req.framework not in ("srrl", "external"):
         raise ConfigError(f"framework must be srrl or external, got {req.framework!r}")
+    check_out(req.out)
     if req.config is not None:
         return _srrl_from_file(req, run_sets, forward_sets, reset_sets)
     if req.steps is None:
         raise ConfigError("an SRRL run needs --steps N")
-    small = req.profile == "small"
+    profile = profile_of(req)
+    small = profile == "small"
     if small:
         run_sets = {**SMALL_RUN, **run_sets}
         forward_sets = {**SMALL_AGENT["forward"], **forward_sets}
         reset_sets = {**SMALL_AGENT["reset"], **reset_sets}
     forward_name = req.forward or ("dredq" if req.framework == "srrl" else "sac")
-    forward = agent_from(forward_name, req.profile, forward_sets, "forward")
+    forward = agent_from(forward_name, profile, forward_sets, "forward")
     reset = None
     if req.framework == "srrl":
         name = req.reset or "ebsac"
         if name not in RESET_AGENTS:
             raise ConfigError(f"reset agent must be one of {RESET_AGENTS}, got {name!r}")
-        reset = agent_from(name, req.profile, reset_sets, "reset")
+        reset = agent_from(name, profile, reset_sets, "reset")
     elif req.reset is not None or (reset_sets and not small):
         raise ConfigError("--framework external has no reset agent: drop --reset")
     run_fields = {
@@ -142,7 +148,7 @@ def _srrl_from_file(req: RunRequest, run_sets: dict, forward_sets: dict, reset_s
         has = getattr(agent, "agent", None)  # (no reset agent: None)
         if asked is not None and asked != has:
             raise ConfigError(f"{flag} {asked}: --config {req.config} has {has}")
-    if req.profile != "paper":
+    if req.profile is not None:  # even `paper`: the file's fields are not the paper profile's
         raise ConfigError("--config gives every agent field: --profile does not apply")
     if reset is None and reset_sets:
         raise ConfigError(f"--config {req.config} has no reset agent: drop the reset.* settings")

@@ -29,7 +29,7 @@ class RunRequest:
     agent: str | None = None  # standalone
     forward: str | None = None  # srrl: dredq; external: sac
     reset: str | None = None  # srrl: ebsac or lnt
-    profile: str = "paper"
+    profile: str | None = None  # paper | small; None: paper (an explicit one is told apart)
     env: str | None = None  # gymnasium id
     env_kwargs: str | None = None  # a JSON object of gymnasium.make keyword arguments
     env_set: Sequence[str] = ()  # `key=value`, one gymnasium.make keyword argument each
@@ -50,6 +50,37 @@ class Resolved:
     reset: SACConfig | None = None  # SRRL: the reset agent (None with external resets)
     folder: Path | None = None
     resume: bool = False
+
+
+def profile_of(req: RunRequest) -> str:
+    return req.profile or "paper"
+
+
+def check_resume_flags(req: RunRequest, framework_given: bool = False) -> None:
+    """`--resume DIR` continues the folder's own configuration: every flag but --steps and
+    --set would be ignored, so it is refused (`framework_given`: the command line named one)."""
+    given = {
+        "--framework": framework_given or None,
+        "--agent": req.agent,
+        "--forward": req.forward,
+        "--reset": req.reset,
+        "--profile": req.profile,
+        "--env": req.env,
+        "--seed": req.seed,
+        "--out": req.out,
+        "--config": req.config,
+        "--env-kwargs": req.env_kwargs,
+        "--env-set": list(req.env_set) or None,
+    }
+    extra = [flag for flag, value in given.items() if value is not None]
+    if extra:
+        raise ConfigError(f"--resume takes only --steps and --set, not {extra}")
+
+
+def check_out(out: Path | None) -> None:
+    """A new run's folder may exist (empty, or for a resume) but must not be a file."""
+    if out is not None and Path(out).exists() and not Path(out).is_dir():
+        raise ConfigError(f"--out {out} is a file, not a folder: pick a folder for the run")
 
 
 # --- settings ------------------------------------------------------------------------------------

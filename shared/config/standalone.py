@@ -14,8 +14,11 @@ from .settings import (
     Resolved,
     RunRequest,
     agent_from,
+    check_out,
+    check_resume_flags,
     env_kwargs,
     parse_pairs,
+    profile_of,
     read_yaml,
     split_settings,
     validated,
@@ -37,15 +40,20 @@ def resolve_train(req: RunRequest) -> Resolved:
             run_fields, file_agent = dict(data.get("run") or {}), dict(data.get("agent") or {})
         else:  # a flat mapping: the same keys as --set
             file_agent = dict(data)
-    agent = req.agent or file_agent.pop("agent", None)
-    file_agent.pop("agent", None)
+    named = file_agent.pop("agent", None)
+    if req.agent is not None and named is not None and req.agent != named:
+        raise ConfigError(f"--agent {req.agent}: --config {req.config} is a {named} run")
+    agent = req.agent or named
     if agent is None or (req.env is None and "env_id" not in run_fields):
         raise ConfigError("train needs --agent and --env (or a --config that names them)")
+    if req.steps is None and "steps" not in run_fields:
+        raise ConfigError("train needs --steps N (or a --config that gives them)")
     if req.out is None:
         raise ConfigError("train needs --out DIR (or --resume DIR)")
+    check_out(req.out)
     file_sets, file_trainer = split_settings(agent, file_agent, f"--config {req.config}")
     agent_sets, trainer_sets = split_settings(agent, settings, "--set")
-    agent_cfg = agent_from(agent, req.profile, {**file_sets, **agent_sets})
+    agent_cfg = agent_from(agent, profile_of(req), {**file_sets, **agent_sets})
     given = {"env_id": req.env, "steps": req.steps, "seed": req.seed}
     run_fields.update(file_trainer, **trainer_sets)
     run_fields["env_kwargs"] = env_kwargs(req, run_fields.get("env_kwargs"))
@@ -55,18 +63,7 @@ def resolve_train(req: RunRequest) -> Resolved:
 
 
 def _resume_train(req: RunRequest, settings: dict[str, Any]) -> Resolved:
-    given = {
-        "--agent": req.agent,
-        "--env": req.env,
-        "--seed": req.seed,
-        "--out": req.out,
-        "--config": req.config,
-        "--env-kwargs": req.env_kwargs,
-        "--env-set": list(req.env_set) or None,
-    }
-    extra = [flag for flag, value in given.items() if value is not None]
-    if extra:
-        raise ConfigError(f"--resume takes only --steps and --set, not {extra}")
+    check_resume_flags(req)
     try:
         run_fields, agent_cfg = read_config(RunFolder(req.resume).config)
     except ValueError as err:
