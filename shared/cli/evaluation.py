@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from .figures import written
+from .train import non_negative_int, positive_int
 
 log = logging.getLogger("srrl")
 
@@ -18,16 +19,18 @@ EXECUTORS = ("processes", "submitit-local", "slurm")
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     from shared.eval import experiment
-    from shared.eval.plan import jobs, load_plan
+    from shared.eval.plan import check_runs, jobs, load_plan
 
     try:
         plan = load_plan(args.plan)
         todo = jobs(plan, args.out, args.only or None)
+        check_runs(plan, todo)
+        _check_executor(args.executor)
     except ValueError as err:
         log.error("%s", err)
         return 2
     changed = _changed_runs(args.out / "plan.yaml", plan)
-    if changed:
+    if changed and _started(args.out, plan if "steps" in changed else changed):
         log.error(
             "%s was started with another plan (%s differ): finished runs would not be rerun "
             "and resumed ones keep their old settings; use a new --out",
@@ -66,6 +69,31 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 1
     log.info("all %d runs done in %s; next: srrl report %s", len(todo), args.out, args.out)
     return 0
+
+
+def _check_executor(executor: str) -> None:
+    """submitit's executors need submitit; slurm also SLURM's commands (before anything starts)."""
+    import importlib.util
+    import shutil
+
+    if executor == "processes":
+        return
+    if importlib.util.find_spec("submitit") is None:
+        raise ValueError(f"--executor {executor} needs the submitit package: pip install submitit")
+    if executor == "slurm" and shutil.which("srun") is None:
+        raise ValueError(
+            "--executor slurm needs SLURM (no srun on PATH): run it on the cluster's login node, "
+            "or use --executor processes"
+        )
+
+
+def _started(out: Path, runs) -> list[str]:
+    """The runs (names, or every run folder when `runs` is a plan) that trained in out already:
+    a plan edited before anything ran (a typo fixed) may replace the old one."""
+    from shared.storage.run_folder import RunFolder
+
+    names = [p.name for p in out.iterdir() if p.is_dir()] if not isinstance(runs, list) else runs
+    return [n for n in names if any(RunFolder(f).holds_run() for f in (out / n).glob("seed-*"))]
 
 
 def _archive(out: Path, dest: Path) -> None:
@@ -118,7 +146,12 @@ def add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("plan", help="PLAN.yaml, or a shipped plan: table1, tables23, *-small")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="DIR/<name>/seed-<s>/")
     p.add_argument("--executor", choices=EXECUTORS, default="processes", help="(processes)")
-    p.add_argument("--workers", type=int, default=None, help="runs at once (processes: #cores)")
+    p.add_argument(
+        "--workers",
+        type=non_negative_int,
+        default=None,
+        help="runs at once (processes; 0 or left out: one per core)",
+    )
     p.add_argument("--only", action="append", default=[], metavar="NAME", help="only these runs")
     p.add_argument("--dry-run", action="store_true", help="list the runs and their commands")
     p.add_argument(
@@ -145,7 +178,7 @@ def add_report(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="IQM and 95%% CIs, the paper's tables and figures")
     p.add_argument("dir", type=Path, metavar="DIR", help="an experiment folder")
     p.add_argument("--out", type=Path, default=None, help="(DIR/report)")
-    p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (2000)")
+    p.add_argument("--reps", type=positive_int, default=2000, help="bootstrap resamples (2000)")
     p.add_argument(
         "--paper",
         choices=("table1", "tables23", "none"),

@@ -21,8 +21,51 @@ from shared.runtime.net import free_port
 from shared.storage.run_folder import RunFolder
 
 from .children import Children
+from .train import positive_int
 
 log = logging.getLogger("srrl.eval")
+
+
+def port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port in 0…65535, got {value}")
+    return value
+
+
+def check_run_folder(run_dir: Path) -> None:
+    """Before anything starts: `run_dir` is a one-robot run of `srrl up`, whose learners left
+    their checkpoints in RUN/checkpoints/ (ValueError naming what to pass otherwise). A fleet's
+    robots share the learners (FLEET/checkpoints/) and the evaluator reads one folder: refused."""
+    folder = RunFolder(run_dir)
+    fleet = folder if folder.robots() else None
+    if run_dir.resolve().parent.name == "robots":
+        fleet = RunFolder(run_dir.resolve().parent.parent)
+    if fleet is not None and not folder.learner_checkpoint("forward").exists():
+        raise ValueError(
+            f"--run {run_dir}: a fleet's run (srrl up --robots N; its learners' checkpoints are "
+            f"in {fleet.checkpoints}): srrl eval takes the folder of a one-robot srrl up run"
+        )
+    if not folder.config.is_file():
+        raise ValueError(f"--run {run_dir}: no {folder.config} (pass the run folder of srrl up)")
+    import yaml
+
+    try:
+        data = yaml.safe_load(folder.config.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise ValueError(f"--run {run_dir}: cannot read {folder.config}: {err}") from None
+    has_reset = isinstance(data, dict) and data.get("reset") is not None
+    for role in ("forward", "reset") if has_reset else ("forward",):
+        path = folder.learner_checkpoint(role)
+        if not path.is_file():
+            hint = " (srrl train keeps its weights elsewhere)" if folder.latest.exists() else ""
+            raise ValueError(
+                f"--run {run_dir}: no {path}: srrl eval needs the folder of an srrl up run "
+                f"whose learners wrote their checkpoints{hint}"
+            )
 
 
 def run_env_pairs(run_dir: Path) -> tuple[str, list[str], str]:
@@ -53,6 +96,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             args.http_port = free_port()
         elif not args.auto_ack and not port_free(args.http_host, args.http_port):
             raise ValueError(f"port {args.http_port} is in use: pass --http-port N (0: any)")
+        check_run_folder(args.run)
         env_id, pairs, robot = run_env_pairs(args.run)
         site = None
         if args.robot_driver == "ros2":
@@ -99,12 +143,12 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--run", type=Path, required=True, help="the trained run's folder (srrl up)")
     p.add_argument("--robot-driver", choices=("sim", "ros2"), default="sim", help="sim (default)")
     p.add_argument("--site", type=Path, default=None, help="the robot's site file (ros2)")
-    p.add_argument("--episodes", type=int, default=10, help="forward episodes (10)")
+    p.add_argument("--episodes", type=positive_int, default=10, help="forward episodes (10)")
     p.add_argument("--seed", type=int, default=0, help="the simulator's seed (0)")
     p.add_argument("--out", type=Path, default=None, help="folder (RUN/eval-<driver>-HHMMSS)")
     p.add_argument("--auto-ack", action="store_true", help="simulation: no operator needed")
     p.add_argument("--http-host", default="127.0.0.1", help="the operator page's host")
-    p.add_argument("--http-port", type=int, default=8080, help="its port (8080; 0: any free)")
+    p.add_argument("--http-port", type=port, default=8080, help="its port (8080; 0: any free)")
     p.add_argument(
         "--token-file",
         type=Path,

@@ -33,6 +33,16 @@ def non_negative_int(text: str) -> int:
     return value
 
 
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def request_of(args: argparse.Namespace):
     """The `srrl train` flags as the configuration layer's plain request: the run flags every
     command shares (shared/runtime/flags.py) and train's own."""

@@ -27,24 +27,33 @@ THETA_MAX = math.radians(10)  # θ ~ U(±10°) per start pose
 FORWARD_RANGE = (-1.0, 15.0)  # the public code's colour range
 
 
+BAY = "srrl/ChargingBay-v0"
+
+
 def _agents(run_dir: Path):
     """(run fields, {role: agent}) from the folder's config.yaml and latest checkpoint."""
     from shared.config import files
     from shared.rl.agents import make_agent
     from shared.rl.envs import make_env, space_dims
-    from shared.storage import checkpoint
     from shared.storage.run_folder import RunFolder
 
     from .runs import run_kind
 
-    state, _ = checkpoint.load_trainer(run_dir)
     config = RunFolder(run_dir).config
-    if run_kind(run_dir) == "srrl":
+    if not config.is_file():
+        raise ValueError(f"{run_dir} has no config.yaml: the heat map needs a run folder")
+    srrl = run_kind(run_dir) == "srrl"
+    if srrl:
         run, forward, reset = files.read_srrl_config(config)
-        configs, weights = {"forward": forward, "reset": reset}, state["agent"]
+        configs = {"forward": forward, "reset": reset}
     else:
         run, agent = files.read_config(config)
-        configs, weights = {"forward": agent}, {"forward": state["agent"]}
+        configs = {"forward": agent}
+    if run.get("env_id") != BAY:
+        raise ValueError(
+            f"{run_dir} is a run on {run.get('env_id')}: the heat map needs a {BAY} run"
+        )
+    weights = _weights(Path(run_dir), srrl)
     env = make_env(run["env_id"], run.get("env_kwargs") or {})
     obs_dim, act_dim, _ = space_dims(env)
     agents = {}
@@ -55,6 +64,27 @@ def _agents(run_dir: Path):
         agent.load_state_dict(weights[role])
         agents[role] = agent
     return run, agents
+
+
+def _weights(run_dir: Path, srrl: bool) -> dict[str, Any]:
+    """{role: agent weights}: from the trainer's checkpoint (`srrl train`), or from the learners'
+    (`srrl up`: RUN/checkpoints/learner-<role>.ckpt)."""
+    from shared.storage import checkpoint
+    from shared.storage.run_folder import RunFolder
+
+    folder = RunFolder(run_dir)
+    if folder.latest.exists() or folder.step_checkpoints():
+        state, _ = checkpoint.load_trainer(run_dir)  # CheckpointError (a ValueError) names it
+        return state["agent"] if srrl else {"forward": state["agent"]}
+    learners = {r: folder.learner_checkpoint(r) for r in ("forward", "reset")}
+    if srrl and learners["forward"].exists():
+        return {
+            r: checkpoint.load(p, "learner")["agent"] for r, p in learners.items() if p.exists()
+        }
+    raise ValueError(
+        f"{run_dir} has no checkpoint: the heat map needs a run folder of srrl train "
+        f"({folder.latest}) or of srrl up ({learners['forward']})"
+    )
 
 
 def reset_reward_of(run: dict[str, Any]):

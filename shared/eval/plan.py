@@ -19,6 +19,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from ..env.config import one_line
 from ..storage.run_folder import RunFolder
 
 PLANS_PACKAGE = "shared.eval.plans"
@@ -120,16 +121,22 @@ def load_plan(source: str | Path) -> Plan:
     try:
         data = yaml.safe_load(text)
         return Plan(**(data if isinstance(data, dict) else {"runs": data}))
-    except (yaml.YAMLError, ValidationError, TypeError) as err:
-        raise ValueError(f"{where}: {err}") from None
+    except ValidationError as err:
+        raise ValueError(f"{where}: {one_line(err)}") from None
+    except (yaml.YAMLError, TypeError) as err:
+        raise ValueError(f"{where}: {' '.join(str(err).split())}") from None
 
 
-def _pairs(flag: str, values: dict[str, Any]) -> list[str]:
+def _key_values(values: dict[str, Any]) -> list[str]:
     out = []
     for key, value in values.items():
         text = yaml.safe_dump(value, default_flow_style=True).strip()
-        out += [flag, f"{key}={text.removesuffix('...').strip()}"]
+        out.append(f"{key}={text.removesuffix('...').strip()}")
     return out
+
+
+def _pairs(flag: str, values: dict[str, Any]) -> list[str]:
+    return [x for pair in _key_values(values) for x in (flag, pair)]
 
 
 def train_argv(spec: RunSpec, steps: int, seed: int, folder: Path) -> tuple[str, ...]:
@@ -163,3 +170,29 @@ def jobs(plan: Plan, out: Path, only: list[str] | None = None) -> list[Job]:
             folder = Path(out) / name / f"seed-{seed}"
             out_jobs.append(Job(name, seed, folder, steps, train_argv(spec, steps, seed, folder)))
     return out_jobs
+
+
+def check_runs(plan: Plan, todo: list[Job]) -> None:
+    """Resolve each configuration of `todo` (its first seed) as `srrl train` will, before
+    anything starts: a bad agent name or `set` key is a ValueError naming the run."""
+    from ..config import RunRequest, resolve_srrl, resolve_train
+
+    for name in dict.fromkeys(j.name for j in todo):
+        job, spec = next(j for j in todo if j.name == name), plan.runs[name]
+        req = RunRequest(
+            framework=spec.framework,
+            agent=spec.agent,
+            forward=spec.forward,
+            reset=spec.reset,
+            profile=spec.profile,
+            env=spec.env,
+            env_set=tuple(_key_values(spec.env_set)),
+            settings=tuple(_key_values(spec.set)),
+            steps=job.steps,
+            seed=job.seed,
+            out=job.folder,
+        )
+        try:
+            (resolve_train if spec.framework == "standalone" else resolve_srrl)(req)
+        except ValueError as err:
+            raise ValueError(f"run {name}: {err}") from None

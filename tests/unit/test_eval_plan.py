@@ -83,7 +83,8 @@ def test_bad_plans_are_refused_with_the_field_named(tmp_path):
 
 def test_a_folder_started_with_another_plan_is_refused(tmp_path, caplog):
     out = tmp_path / "exp"
-    out.mkdir()
+    (out / "a" / "seed-0").mkdir(parents=True)
+    (out / "a" / "seed-0" / "metrics.jsonl").write_text("")  # a started: its settings stay
     (out / "plan.yaml").write_text("seeds: [0]\nsteps: 10\nruns: {a: {agent: sac}}\n")
     edited = tmp_path / "edited.yaml"
     edited.write_text("seeds: [0, 1]\nsteps: 10\nruns: {a: {agent: redq}, b: {agent: sac}}\n")
