@@ -40,6 +40,8 @@ def check_run_folder(run_dir: Path) -> None:
     """Before anything starts: `run_dir` is a one-robot run of `srrl up`, whose learners left
     their checkpoints in RUN/checkpoints/ (ValueError naming what to pass otherwise). A fleet's
     robots share the learners (FLEET/checkpoints/) and the evaluator reads one folder: refused."""
+    import yaml
+
     folder = RunFolder(run_dir)
     fleet = folder if folder.robots() else None
     if run_dir.resolve().parent.name == "robots":
@@ -51,8 +53,6 @@ def check_run_folder(run_dir: Path) -> None:
         )
     if not folder.config.is_file():
         raise ValueError(f"--run {run_dir}: no {folder.config} (pass the run folder of srrl up)")
-    import yaml
-
     try:
         data = yaml.safe_load(folder.config.read_text())
     except (OSError, yaml.YAMLError) as err:
@@ -61,7 +61,12 @@ def check_run_folder(run_dir: Path) -> None:
     for role in ("forward", "reset") if has_reset else ("forward",):
         path = folder.learner_checkpoint(role)
         if not path.is_file():
-            hint = " (srrl train keeps its weights elsewhere)" if folder.latest.exists() else ""
+            trained = folder.latest.exists()  # an in-process run: its weights are in latest.pt
+            hint = (
+                f" (an srrl train run keeps them in {folder.latest}, not read here)"
+                if trained
+                else ""
+            )
             raise ValueError(
                 f"--run {run_dir}: no {path}: srrl eval needs the folder of an srrl up run "
                 f"whose learners wrote their checkpoints{hint}"
