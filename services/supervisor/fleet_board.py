@@ -136,6 +136,9 @@ class FleetBoard:
             "held_reason": "; ".join(held) or None,
             "pending_hard_resets": pending,
             "stopped": {r: x["stopped"] for r, x in robots.items() if x["stopped"]} or None,
+            "resume_needs_token": any(
+                x["resume_needs_token"] for x in robots.values() if x["reachable"]
+            ),
             "services": services,
             "learner": newest.get("learner", {}),
             "actors": newest.get("actors", {}),
@@ -182,6 +185,7 @@ def summary(robot: str, s: dict[str, Any] | None, reachable: bool, error: str | 
         "latency_ms_p50": sim.get("latency_ms_p50"),
         "latency_ms_p99": sim.get("latency_ms_p99"),
         "stopped": s.get("stopped"),
+        "resume_needs_token": s.get("resume_needs_token", True),
         "services": own,
     }
 

@@ -262,3 +262,13 @@ def test_a_fleet_names_each_supervisor_by_its_robot_and_the_actors_by_their_role
     assert spec_of(actor, "actor").name == "actor-reset"
     with pytest.raises(argparse.ArgumentTypeError):
         _robot_list("r0,r0")
+
+
+def test_the_fleet_page_asks_a_token_for_resume_only_where_a_robot_would(fake_fleet, monkeypatch):
+    board, client, _ = fake_fleet
+    assert client.get("/api/status").json()["resume_needs_token"] is True  # not said: assume so
+    for robot in ("r0", "r1"):  # runs without tokens (--auto-ack); r2 is not reached
+        monkeypatch.setitem(STATUS, robot, {**STATUS[robot], "resume_needs_token": False})
+    board.poll()
+    s = client.get("/api/status").json()
+    assert s["resume_needs_token"] is False and not s["robots"]["r0"]["resume_needs_token"]

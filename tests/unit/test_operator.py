@@ -114,3 +114,52 @@ def test_the_loop_waits_for_the_ack_and_for_resume(tmp_path):
     assert released == [True]
     stop.set()
     assert op.wait_released(op.request_hard_reset("reset_timeout", 2), stop, lambda: None) is False
+
+
+def api(tmp_path, tokens, auto_ack):
+    from fastapi.testclient import TestClient
+
+    from services.supervisor.peers import Peers
+    from services.supervisor.web.app import make_app
+    from services.supervisor.web.view import StatusBoard
+
+    board = StatusBoard("r0", "lockstep", Peers([], "digest"), "supervisor-r0")
+    op = operator(tmp_path, auto_ack=auto_ack)
+    return op, TestClient(make_app(board, op, tokens))
+
+
+def test_without_tokens_anyone_who_may_stop_may_resume(tmp_path):
+    """--auto-ack with no token (simulation): Stop is anyone's, so Resume must be too, else the
+    robot stays held until Ctrl-C. A token typed anyway (none to check) changes nothing."""
+    op, client = api(tmp_path, Tokens({}), auto_ack=True)
+    assert client.get("/api/status").json()["resume_needs_token"] is False
+    for headers in ({}, {"Authorization": f"Bearer {TOKEN}"}):
+        assert client.post("/api/stop", json={"reason": "x"}).json()["by"] == "anonymous"
+        assert op.stopped is not None
+        r = client.post("/api/resume", headers=headers)
+        assert r.status_code == 200 and r.json()["stopped"] is False and op.stopped is None
+    events = [(e["event"], e["by"]) for e in op.audit.entries()]
+    assert events == [("stop", "anonymous"), ("resume", "anonymous")] * 2
+    op.request_hard_reset("forward_violation", 7)  # (auto-acked: nothing pending)
+    assert client.post("/api/resume").status_code == 200
+
+
+@pytest.mark.parametrize("auto_ack", [False, True])
+def test_with_tokens_resume_needs_one_as_today(tmp_path, auto_ack):
+    op, client = api(tmp_path, Tokens({"alice": TOKEN}), auto_ack=auto_ack)
+    assert client.get("/api/status").json()["resume_needs_token"] is True
+    assert client.post("/api/stop", json={"reason": "x"}).json()["by"] == "anonymous"
+    assert client.post("/api/resume").status_code == 401
+    wrong = {"Authorization": "Bearer not-the-token!!"}
+    assert client.post("/api/resume", headers=wrong).status_code == 403
+    assert op.stopped is not None  # still held
+    good = {"Authorization": f"Bearer {TOKEN}"}
+    assert client.post("/api/resume", headers=good).status_code == 200 and op.stopped is None
+    assert op.audit.entries()[-1]["by"] == "alice"
+
+
+def test_no_tokens_without_auto_ack_still_needs_a_token_to_resume(tmp_path):
+    """(`srrl up` refuses such a run; an Operator wired so anyway does not open Resume.)"""
+    op, client = api(tmp_path, Tokens({}), auto_ack=False)
+    client.post("/api/stop", json={"reason": "x"})
+    assert client.post("/api/resume").status_code == 401 and op.stopped is not None

@@ -8,7 +8,8 @@ control loop). Every route reads the StatusBoard and the Operator; nothing here 
     GET  /api/hard-resets           every hard reset: id, robot, cause, state, times, who acked
     POST /api/hard-resets/{id}/ack  "Hard reset done" (Bearer token; idempotent)
     POST /api/stop                  hold the robot now, with a reason (no token: anyone may stop)
-    POST /api/resume                release a Stop (Bearer token; refused while a reset is pending)
+    POST /api/resume                release a Stop (Bearer token, none in a run without tokens —
+                                    --auto-ack only; refused while a reset is pending)
     GET  /api/audit                 the recent audit log
     GET  /api/events                server-sent events: the status, twice a second
     GET  /health                    503 until every required service is alive, 200 after
@@ -35,7 +36,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from shared.config.operators import Tokens
 
 from ..operator import Conflict, Operator
-from .auth import caller_name, operator_name
+from .auth import anyone_resumes, caller_name, operator_name, resumer_name
 from .metrics import CONTENT_TYPE, Metrics
 from .view import StatusBoard, status_of
 
@@ -108,6 +109,12 @@ def make_app(
             log.info("refused %s %s: %d", request.method, request.url.path, response.status_code)
         return response
 
+    # The page asks for a token before Resume only where the API will (auth.py).
+    resume_needs_token = not anyone_resumes(tokens, op.auto_ack)
+
+    def page_status() -> dict[str, Any]:
+        return {**status_of(board, op), "resume_needs_token": resume_needs_token}
+
     metrics = metrics or Metrics(lambda: status_of(board, op))
     closing = threading.Event()
     app.state.closing = closing
@@ -121,7 +128,7 @@ def make_app(
 
     @app.get("/api/status")
     def status() -> dict[str, Any]:
-        return status_of(board, op)
+        return page_status()
 
     @app.get("/api/map")
     def live_map() -> dict[str, Any]:
@@ -160,7 +167,8 @@ def make_app(
 
     @app.post("/api/resume", responses={**errors, 409: {"model": Message}})
     def resume(authorization: str | None = Header(None)) -> StopOut:
-        who = operator_name(tokens, authorization)
+        """Release a Stop: an operator's token, or none where Stop's anyone may (no tokens)."""
+        who = resumer_name(tokens, op.auto_ack, authorization)
         try:
             op.resume(who)
         except Conflict as err:
@@ -177,7 +185,7 @@ def make_app(
         async def stream():
             yield "retry: 1000\n\n"  # the browser reconnects by itself after a restart
             while not closing.is_set() and not await request.is_disconnected():
-                yield f"data: {json.dumps(status_of(board, op))}\n\n"
+                yield f"data: {json.dumps(page_status())}\n\n"
                 await asyncio.sleep(EVENT_PERIOD_S)
 
         return StreamingResponse(

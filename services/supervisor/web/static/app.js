@@ -18,7 +18,8 @@ $("stop").addEventListener("click", async () => {
 });
 $("resume").addEventListener("click", async () => {
   keepToken();
-  const data = await post("/api/resume", null, true);
+  // a run without operator tokens (--auto-ack) resumes without one, as it stops (GET /api/status)
+  const data = await post("/api/resume", null, !status || status.resume_needs_token !== false);
   if (data) say("Resumed.");
 });
 

@@ -4,6 +4,7 @@
 "use strict";
 
 let lastPending = new Set();
+let fleetStatus = null;
 
 async function ack(robot, id) {
   keepToken();
@@ -16,7 +17,8 @@ async function stopRobot(robot) {
 }
 async function resumeRobot(robot) {
   keepToken();
-  const data = await post(`/api/robots/${encodeURIComponent(robot)}/resume`, null, true);
+  const needs = ((fleetStatus || {}).robots || {})[robot]?.resume_needs_token !== false;
+  const data = await post(`/api/robots/${encodeURIComponent(robot)}/resume`, null, needs);
   if (data) say(`${robot} resumed.`);
 }
 $("stop-all").addEventListener("click", async () => {
@@ -25,7 +27,8 @@ $("stop-all").addEventListener("click", async () => {
 });
 $("resume-all").addEventListener("click", async () => {
   keepToken();
-  const data = await post("/api/resume", null, true);
+  // without operator tokens (--auto-ack) a robot resumes without one, as it stops
+  const data = await post("/api/resume", null, !fleetStatus || fleetStatus.resume_needs_token !== false);
   if (data) say("Every robot resumed.");
 });
 
@@ -94,6 +97,7 @@ function card(robot) {
 }
 
 function render(s, maps) {
+  fleetStatus = s;
   const robots = s.robots || {}, pending = s.pending_hard_resets || [];
   $("count").textContent = `· ${Object.keys(robots).length} robots · ${fmt(s.steps)} steps`;
   $("mode").textContent = s.mode; $("mode").className = `mode ${s.mode}`;
