@@ -23,7 +23,7 @@ from shared.srrl.loop import SRRLLoop
 from shared.storage.metrics import StepLines
 
 from .backend import NoReply, RemoteBackend, Stopped
-from .operator import Operator
+from .operator import HardReset, Operator
 from .peers import Peers
 from .web.metrics import Metrics
 from .web.view import StatusBoard
@@ -93,7 +93,10 @@ class Control:
             self.publish()
         if self.stop.is_set():
             log.info("stopped at step %d", loop.steps)
-        elif self.turns is not None:
+            return
+        if loop.machine.role is Role.HOLD:
+            self._hard_reset_at_end()
+        if self.turns is not None:
             self.turns.finish(loop.steps)  # the round goes on without it
 
     def _wait_back(self) -> bool:
@@ -140,13 +143,7 @@ class Control:
             cause = hr.cause
             log.warning("hard reset %s (%s) was requested before a restart", hr.id, cause)
         else:
-            self._hard_resets_seen = c.hard_resets
-            cause = next(e[1] for e in reversed(c.log) if e[0] == "hard_reset")
-            # Stop the robot first (held, it stands: its deadman does not run while the state
-            # is written), then HOLD on disk before the request: a restart cannot skip the human.
-            held = self.robot.hold() is not None
-            self.snaps.now()
-            hr = self.op.request_hard_reset(cause, self.loop.steps)
+            hr, cause, held = self._request_hard_reset()
         if hr.state != "done":
             if not held:
                 self.robot.hold()
@@ -158,6 +155,42 @@ class Control:
         self.publish(force=True)
         if not self.op.wait_released(hr, self.stop, self.while_held):
             return False
+        self._hard_reset_line(hr, cause)
+        return True
+
+    def _request_hard_reset(self) -> tuple[HardReset, str, bool]:
+        """The machine's newest hard reset, asked of the operator: (entry, cause, held)."""
+        c = self.loop.machine.counters
+        self._hard_resets_seen = c.hard_resets
+        cause = next(e[1] for e in reversed(c.log) if e[0] == "hard_reset")
+        # Stop the robot first (held, it stands: its deadman does not run while the state is
+        # written), then HOLD on disk before the request: a restart cannot skip the human.
+        held = self.robot.hold() is not None
+        self.snaps.now()
+        return self.op.request_hard_reset(cause, self.loop.steps), cause, held
+
+    def _hard_reset_at_end(self) -> None:
+        """The last step ended in a hard reset: the machine counted it (as the in-process
+        trainer does, so summary.json says it), so it is asked for too — the audit log, the API
+        and metrics.jsonl count the same resets, and the robot, left where it stopped, needs it
+        before it drives again. Not waited for: the run is over. With --auto-ack it is done
+        at once as every other; else it stays pending for a person, and a run that goes on
+        from this folder waits for its ack as after any restart."""
+        if self.loop.machine.counters.hard_resets == self._hard_resets_seen:
+            return  # asked for already (before a restart)
+        hr, cause, _ = self._request_hard_reset()
+        if hr.state == "done":
+            self._hard_reset_line(hr, cause)
+        else:
+            log.warning(
+                "hard reset %s (%s) requested at the last step: the robot needs it before it "
+                "drives again",
+                hr.id,
+                cause,
+            )
+        self.publish(force=True)
+
+    def _hard_reset_line(self, hr: HardReset, cause: str) -> None:
         self.lines.metrics.write(
             "hard_reset",
             self.loop.steps,
@@ -167,7 +200,6 @@ class Control:
             by=hr.acked_by,
             auto=hr.acked_by == "auto-ack",
         )
-        return True
 
     def while_held(self) -> None:
         """Every 50-100 ms while the robot is held: what a step would have done meanwhile —

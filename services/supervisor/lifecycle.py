@@ -57,6 +57,9 @@ def finish(folder: RunFolder, loop: SRRLLoop, backend: RemoteBackend, peers: Pee
         "held_s": o["held_s"],
         "stopped_s": o["stopped_s"],
         **loop.machine.counters.snapshot(),
+        # Of `hard_resets`: still waiting for a person's ack (one the last step asked for
+        # without --auto-ack, or a run stopped while held); the audit log lists them.
+        "hard_resets_pending": len(o["pending_hard_resets"]),
     }
     metrics.write("operator", loop.steps, held_s=o["held_s"], stopped_s=o["stopped_s"])
     folder.summary.write_text(json.dumps(summary, indent=1))

@@ -157,6 +157,28 @@ def test_with_auto_ack_a_hard_reset_goes_on_at_once(make):
     assert w.op.pending() == [] and w.op.resets["r0-1"].state == "done"
 
 
+@pytest.mark.parametrize("auto_ack", [True, False])
+def test_a_hard_reset_at_the_last_step_is_requested_not_waited_for(make, auto_ack):
+    """The machine counts the last step's hard reset (summary.json says it, as the in-process
+    trainer's does): the audit log and the API must list it too. The run still ends: with
+    --auto-ack it is done at once, else it stays pending for a person."""
+    w = make(auto_ack=auto_ack, violate_at={2})
+    finish(w, start(w, 2))
+    assert w.loop.steps == 2 and w.loop.machine.role is Role.HOLD
+    assert w.robot.kinds == ["start", "step", "step", "hold"]  # no reset: the run is over
+    assert w.loop.machine.counters.hard_resets == len(w.op.resets) == 1
+    hr = w.op.resets["r0-1"]
+    assert (hr.cause, hr.step, hr.state) == (
+        "forward_violation",
+        2,
+        "done" if auto_ack else "pending",
+    )
+    events = [e["event"] for e in w.op.audit.entries()]
+    assert events == ["hard_reset_requested", "hard_reset_acked"][: 2 if auto_ack else 1]
+    assert len(hard_reset_lines(w)) == int(auto_ack)  # metrics.jsonl: the acknowledged ones
+    assert len(w.snaps.names("now")) == 1  # HOLD on disk before the request
+
+
 def kill_actor_on_first_request(w) -> None:
     def answers(req) -> bool:
         if len(w.actors.requests) == 1:
