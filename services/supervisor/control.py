@@ -79,6 +79,11 @@ class Control:
                 loop.step()
                 if self.turns is not None and loop.steps != before:
                     self.turns.stepped(loop.steps)  # its acks first (a shutdown may cut them)
+                elif loop.steps != before and loop.steps % self.lines.run.log_every == 0:
+                    # Lockstep: the step's acks (its updates done) before its `update` line
+                    # counts them, as the in-process trainer's does; else the line is one
+                    # step's updates behind. (Realtime: nothing in flight; not waited for.)
+                    self.backend.feed.settle()
             except NoReply as err:  # fail safe: stop the robot, ask again next period
                 log.warning("%s: holding the robot", err)
                 self.resume_from(self.robot.hold())

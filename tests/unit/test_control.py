@@ -58,7 +58,7 @@ def make(tmp_path):
     def build(lockstep=False, auto_ack=False, violate_at=()):
         bus, peers, stop, dec = FakeBus(), all_up(), threading.Event(), Decoder()
         robot, actors = FakeRobot(bus, violate_at=set(violate_at)), FakeActors(bus)
-        FakeLearners(bus)
+        learners = FakeLearners(bus)
         op = Operator("r0", AuditLog(tmp_path / "audit.jsonl"), auto_ack)
         wiring = Wiring(bus, KEYS, peers, dec, stop, lockstep)
         link = RobotLink(wiring, 0.05, lambda: op.stopped is None)
@@ -76,7 +76,7 @@ def make(tmp_path):
         return SimpleNamespace(
             control=control, loop=loop, robot=robot, actors=actors, op=op, peers=peers,
             stop=stop, feed=feed, backend=backend, board=board, beat=beat, prom=prom,
-            metrics=metrics, snaps=snaps,
+            metrics=metrics, snaps=snaps, learners=learners,
         )  # fmt: skip
 
     yield build
@@ -177,6 +177,18 @@ def test_a_hard_reset_at_the_last_step_is_requested_not_waited_for(make, auto_ac
     assert events == ["hard_reset_requested", "hard_reset_acked"][: 2 if auto_ack else 1]
     assert len(hard_reset_lines(w)) == int(auto_ack)  # metrics.jsonl: the acknowledged ones
     assert len(w.snaps.names("now")) == 1  # HOLD on disk before the request
+
+
+def test_lockstep_update_lines_count_the_steps_own_updates(make):
+    """The `update` line at step N counts the learners' updates after step N's (the in-process
+    trainer's does): its acks are waited for first, not only before the next action."""
+    w = make(lockstep=True, auto_ack=True)
+    every = w.loop.run.log_every
+    finish(w, start(w, 2 * every))
+    progress = [(c[1], c[3]) for c in w.metrics.names("progress")]
+    assert [step for step, _ in progress] == [every, 2 * every]
+    done = sum(w.learners.version.values())  # (a fake learner: one update per trained step)
+    assert progress[-1][1] == done > 0
 
 
 def kill_actor_on_first_request(w) -> None:
