@@ -124,6 +124,27 @@ def test_operator_acks_a_hard_reset_and_stops_the_robot_in_a_browser(tmp_path):
     assert figures["click_to_moving_s"] < 5.0
 
 
+def lone_supervisor(tmp_path: Path, port: int, n: int = 1):
+    """A supervisor alone (--auto-ack, no token): it waits for the others, its API serves."""
+    cmd = [
+        str(Path(SRRL).with_name("srrl-supervisor")),
+        "--max-steps",
+        "10",
+        "--auto-ack",
+        "--profile",
+        "small",
+        "--out",
+        str(tmp_path / f"run{n}"),
+        "--http-port",
+        str(port),
+        "--listen",
+        f"tcp/127.0.0.1:{free_port()}",
+    ]
+    p = start(cmd, tmp_path / f"supervisor{n}.log")
+    wait_for(lambda: get_json(f"http://127.0.0.1:{port}/api/status"), 60, "the supervisor's API")
+    return p
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_the_page_reconnects_after_the_supervisor_restarts(tmp_path):
@@ -133,23 +154,7 @@ def test_the_page_reconnects_after_the_supervisor_restarts(tmp_path):
     url = f"http://127.0.0.1:{port}"
 
     def supervisor(n: int):
-        cmd = [
-            str(Path(SRRL).with_name("srrl-supervisor")),
-            "--max-steps",
-            "10",
-            "--auto-ack",
-            "--profile",
-            "small",
-            "--out",
-            str(tmp_path / f"run{n}"),
-            "--http-port",
-            str(port),
-            "--listen",
-            f"tcp/127.0.0.1:{free_port()}",
-        ]
-        p = start(cmd, tmp_path / f"supervisor{n}.log")
-        wait_for(lambda: get_json(f"{url}/api/status"), 60, "the supervisor's API")
-        return p
+        return lone_supervisor(tmp_path, port, n)
 
     first = supervisor(1)
     try:
@@ -168,3 +173,36 @@ def test_the_page_reconnects_after_the_supervisor_restarts(tmp_path):
             browser.close()
     finally:
         kill_group(first)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_without_tokens_the_pages_resume_releases_its_stop(tmp_path, monkeypatch):
+    """--auto-ack and no operator token (simulation): the page's Stop holds the robot, and its
+    Resume releases it as it was stopped — without asking for a token none could match."""
+    from playwright.sync_api import expect, sync_playwright
+
+    monkeypatch.delenv("SRRL_OPERATOR_TOKEN", raising=False)
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    proc = lone_supervisor(tmp_path, port)
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+            page = browser.new_page()
+            page.goto(url)
+            expect(page.locator("#conn")).to_contain_text("live", timeout=30_000)
+            expect(page.locator("#token")).to_have_value("")
+            page.click("#stop")
+            expect(page.locator("#reason")).to_contain_text("stopped", timeout=5_000)
+            expect(page.locator("#resume")).to_be_visible()
+            page.click("#resume")
+            expect(page.locator("#message")).to_have_text("Resumed.", timeout=5_000)
+            expect(page.locator("#resume")).to_be_hidden(timeout=5_000)
+            browser.close()
+        assert get_json(f"{url}/api/status")["stopped"] is None
+        audit = [(e["event"], e["by"]) for e in get_json(f"{url}/api/audit")]
+        assert audit == [("stop", "anonymous"), ("resume", "anonymous")]
+        assert stop(proc) == 0
+    finally:
+        kill_group(proc)
