@@ -63,3 +63,11 @@ def test_services_reproduce_the_in_process_trainer(tmp_path):
         assert learner["weights_digest"] == weights_digest(state["agents"][role]["nets"])
     summary = json.loads((services / "summary.json").read_text())
     assert summary["steps"] == STEPS
+    # The same number of updates at every `update` line (the step's own acks counted), and
+    # every hard reset counted is one the operator's audit log has, the last step's included.
+    count = [(row["step"], row["updates"]) for row in lines(inproc / "metrics.jsonl", "update")]
+    assert count == [(r["step"], r["updates"]) for r in lines(services / "metrics.jsonl", "update")]
+    assert count[-1][1] == summary["updates"]
+    audit = (services / "audit.jsonl").read_text().splitlines()
+    requested = [e for e in map(json.loads, audit) if e["event"] == "hard_reset_requested"]
+    assert len(requested) == summary["hard_resets"] == final["hard_resets"]
