@@ -75,7 +75,7 @@ def test_supervisor_and_sim_sigkill_nothing_lost_pending_reset_kept(tmp_path):
         while proc.poll() is None:
             steps = status().get("steps", 0)
             for h in status().get("pending_hard_resets") or []:
-                if h["id"] not in acked:
+                if h["id"] not in acked and h["step"] < STEPS:
                     assert post(f"{base}/api/hard-resets/{h['id']}/ack", TOKEN) == 200
                     acked.add(h["id"])
             if steps >= 150 and not kills:  # between two of its checkpoints
@@ -99,6 +99,11 @@ def test_supervisor_and_sim_sigkill_nothing_lost_pending_reset_kept(tmp_path):
     audit = [json.loads(line) for line in (out / "audit.jsonl").read_text().splitlines()]
     first_acks = [e for e in audit if e["event"] == "hard_reset_acked" and e["id"] == first["id"]]
     assert len(first_acks) == 1 and first_acks[0]["by"] == "operator"
+    # Every hard reset counted was asked for; one at the last step is not waited for (pending).
+    requested = {e["id"]: e["step"] for e in audit if e["event"] == "hard_reset_requested"}
+    done = {e["id"] for e in audit if e["event"] == "hard_reset_acked"}
+    left = [i for i in requested if i not in done]
+    assert all(requested[i] == STEPS for i in left), left
 
     report = subprocess.run(
         [SRRL, "inspect", str(out), "--json"], capture_output=True, text=True, timeout=60
@@ -110,3 +115,4 @@ def test_supervisor_and_sim_sigkill_nothing_lost_pending_reset_kept(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == STEPS and summary["robot_steps"] == forward["executed"]
     assert summary["uncounted_steps"] == forward["executed"] - STEPS  # the second kill's
+    assert summary["hard_resets"] == len(requested) and summary["hard_resets_pending"] == len(left)
