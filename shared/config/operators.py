@@ -42,6 +42,13 @@ class Tokens:
                     continue
                 name, sep, token = line.partition(":")
                 name, token = (name.strip(), token.strip()) if sep else (f"token-{n}", name)
+                if name in tokens:  # the audit log names who acked: one name, one person
+                    raise ConfigError(f"--token-file {token_file}:{n}: {name!r} is named twice")
+                if token in tokens.values():
+                    raise ConfigError(
+                        f"--token-file {token_file}:{n}: {name!r} has the token of "
+                        f"{next(k for k, v in tokens.items() if v == token)!r}"
+                    )
                 tokens[name] = token
         if os.environ.get(TOKEN_ENV):
             tokens.setdefault("operator", os.environ[TOKEN_ENV])

@@ -54,6 +54,16 @@ def test_short_tokens_and_missing_tokens_are_refused(tmp_path, monkeypatch):
         Tokens.load(tmp_path / "missing")
 
 
+def test_a_token_file_names_each_operator_once_with_a_token_of_their_own(tmp_path):
+    f = tmp_path / "tokens"
+    f.write_text("alice: aaaaaaaaaaaaaaaaaaaa\nalice: bbbbbbbbbbbbbbbbbbbb\n")
+    with pytest.raises(ValueError, match="tokens:2: 'alice' is named twice"):
+        Tokens.load(f)  # (the second line replaced the first: alice's old token stopped working)
+    f.write_text("alice: aaaaaaaaaaaaaaaaaaaa\nbob: aaaaaaaaaaaaaaaaaaaa\n")
+    with pytest.raises(ValueError, match="'bob' has the token of 'alice'"):
+        Tokens.load(f)  # (the audit log could not tell them apart)
+
+
 def test_ack_is_idempotent_audited_and_measures_the_wait(tmp_path):
     clock = Clock()
     op = operator(tmp_path, clock=clock)
