@@ -119,22 +119,52 @@ def interrupted(folder: Path) -> str:
 
 
 def cmd_config_show(args: argparse.Namespace) -> int:
-    """Print the agent configuration as a table of field, value and meaning."""
+    """Print an agent's configuration as a table of field, value and meaning; with --framework
+    an SRRL run's, as `srrl up` and `srrl train --framework` resolve it: its run fields (the
+    `small` profile's shorter phases among them), then each role's agent."""
     from shared.config.settings import parse_pairs, split_settings
     from shared.rl.config import agent_config, describe
 
     try:
+        if args.framework is not None:
+            return _show_srrl(args)
+        if args.agent is None:
+            raise ValueError("config show needs --agent NAME, or --framework srrl|external")
         agent_sets, _ = split_settings(args.agent, parse_pairs(args.set), "--set")
-        rows = describe(agent_config(args.agent, args.profile, **agent_sets))
+        _table(describe(agent_config(args.agent, args.profile, **agent_sets)))
     except ValueError as err:
         log.error("%s", err)
         return 2
+    return 0
+
+
+def _show_srrl(args: argparse.Namespace) -> int:
+    from shared.config import RunRequest, resolve_srrl
+    from shared.rl.config import describe
+
+    if args.agent is not None:
+        raise ValueError("an SRRL run names its agents with --forward and --reset, not --agent")
+    req = RunRequest(framework=args.framework, forward=args.forward, reset=args.reset,
+                     profile=args.profile, settings=tuple(args.set), steps=1)  # fmt: skip
+    r = resolve_srrl(req)
+    fields = type(r.run).model_fields
+    run = [(k, v, fields[k].description or "") for k, v in r.run.model_dump().items()]
+    sections = [("run", [row for row in run if row[0] != "steps"]), (f"forward: {r.agent.agent}",
+                describe(r.agent))]  # fmt: skip
+    if r.reset is not None:
+        sections.append((f"reset: {r.reset.agent}", describe(r.reset)))
+    for i, (title, rows) in enumerate(sections):
+        sys.stdout.write(("\n" if i else "") + f"# {title}\n")
+        _table(rows)
+    return 0
+
+
+def _table(rows: list) -> None:
     cells = [(k, json.dumps(v) if isinstance(v, list | tuple) else str(v), m) for k, v, m in rows]
     wk, wv = (max(len(c[i]) for c in [("field", "value", ""), *cells]) for i in (0, 1))
     lines = [f"{'field':<{wk}}  {'value':<{wv}}  meaning"]
     lines += [f"{k:<{wk}}  {v:<{wv}}  {m}" for k, v, m in cells]
     sys.stdout.write("\n".join(lines) + "\n")  # the table is the command's output, not a log line
-    return 0
 
 
 def add_train(sub: argparse._SubParsersAction) -> None:
@@ -173,7 +203,15 @@ def add_config(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("config", help="show agent configurations")
     config_sub = p.add_subparsers(dest="config_command", metavar="ACTION", required=True)
     show = config_sub.add_parser("show", help="a table of field, value and meaning")
-    show.add_argument("--agent", choices=AGENTS, required=True)
+    show.add_argument("--agent", choices=AGENTS, default=None, help="one agent's fields")
+    show.add_argument(
+        "--framework",
+        choices=("srrl", "external"),
+        default=None,
+        help="an SRRL run's fields and its agents' (as srrl up and srrl train --framework do)",
+    )
+    show.add_argument("--forward", choices=AGENTS, default=None, help="with --framework")
+    show.add_argument("--reset", choices=("ebsac", "lnt"), default=None, help="with --framework")
     show.add_argument("--profile", choices=PROFILES, default="paper")
-    show.add_argument("--set", **REPEATED, help="an agent field, to see it resolved")
+    show.add_argument("--set", **REPEATED, help="a field (forward.x, reset.x with --framework)")
     show.set_defaults(func=cmd_config_show)

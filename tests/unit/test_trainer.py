@@ -214,6 +214,24 @@ def test_config_show_prints_the_table(capsys):
     assert "[128, 128]" in row
 
 
+def test_config_show_of_an_srrl_run_is_what_srrl_up_resolves(capsys, caplog):
+    """The `small` profile's SRRL presets (shorter phases, warm-ups, batches) are the run's and
+    the agents', not `config show --agent`'s (SPEC's): shown per section, --set on top."""
+    argv = ["config", "show", "--framework", "srrl", "--profile", "small", "--set", "q_min=0.2"]
+    assert cli.main([*argv, "--set", "reset.warmup_steps=70"]) == 0
+    text = capsys.readouterr().out
+    run, forward, reset = text.split("\n# ")[0], *text.split("\n# ")[1:]
+    value = {s: {r.split()[0]: r.split()[1] for r in b.splitlines()[2:] if r.strip()}
+             for s, b in (("run", run), ("forward", forward), ("reset", reset))}  # fmt: skip
+    assert run.startswith("# run") and forward.startswith("forward: dredq")
+    assert reset.startswith("reset: ebsac")
+    assert value["run"]["reset_step_limit"] == "50" and value["run"]["q_min"] == "0.2"
+    assert value["forward"]["batch_size"] == "64" and value["reset"]["warmup_steps"] == "70"
+    assert cli.main(["config", "show", "--framework", "external", "--forward", "sac"]) == 0
+    assert "# reset" not in capsys.readouterr().out
+    assert cli.main(["config", "show"]) == 2 and "--agent NAME, or --framework" in caplog.text
+
+
 def test_cli_choices_are_the_librarys():
     train_parser = cli.build_parser()._subparsers._group_actions[0].choices["train"]
     choices = {a.dest: a.choices for a in train_parser._actions if a.choices}
