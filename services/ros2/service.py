@@ -24,7 +24,7 @@ from shared.config.site import Site, load_site
 from shared.runtime.driver import Pacer
 from shared.runtime.latency import Latencies
 from shared.runtime.process import quiet_gc
-from shared.runtime.service import Service, make_run_env, run_service, service_parser
+from shared.runtime.service import TRY_AGAIN, Service, make_run_env, run_service, service_parser
 from shared.storage.run_folder import RunFolder, write_json_atomic
 from shared.transport.bus import Bus, session_config
 from shared.transport.messages import Command
@@ -99,7 +99,7 @@ def serve(svc: Service) -> int:
         robot_bus = Bus(f"ros2-{svc.keys.robot}", session_config("client", [], [site.ros2.connect]))
     except Exception as err:  # zenoh's error: the robot's router is not there (yet)
         log.error("cannot reach the robot's router %s: %s", site.ros2.connect, err)
-        return 1  # srrl up restarts it (backoff)
+        return TRY_AGAIN  # srrl up restarts it (backoff)
     try:
         return drive(svc, site, env, types, robot_bus, dt)
     finally:

@@ -5,16 +5,19 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import re
 import signal
 import subprocess
 import time
 from pathlib import Path
 
 log = logging.getLogger("srrl.up")
+_STAMP = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d[,.]\d+ ")
 
 STOP_WAIT_S = 8.0
 HEALTHY_S = 60.0  # a child up this long before it dies starts a new series of restarts
 REFUSED = 2  # the exit status of a usage or configuration error: a restart won't help
+TRY_AGAIN = 75  # what a child needs is not there yet (its router): restarted, never "alike"
 EARLY_S = 10.0  # a child that fails this soon after its start,
 SAME_EARLY = 3  # this many times in a row with the same last error, will fail again: given up
 
@@ -99,8 +102,9 @@ class Children:
         """Has `name` now failed early (an error exit within EARLY_S of its start, not a signal)
         SAME_EARLY times in a row with the same last error line? (A crash at start that a
         restart repeats: a bad setting the parent could not check.)"""
-        early = rc > 0 and now - self.started_at.get(name, now) < EARLY_S
+        early = rc > 0 and rc != TRY_AGAIN and now - self.started_at.get(name, now) < EARLY_S
         why = (last_errors(self.log_dir / f"{name}.log", self.log_from.get(name, 0)) or [""])[-1]
+        why = _STAMP.sub("", why)  # (a logged error line begins with its time)
         count, before = self.early.get(name, (0, ""))
         count = (count + 1 if why == before else 1) if early else 0
         self.early[name] = (count, why)

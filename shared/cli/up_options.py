@@ -64,8 +64,10 @@ def checked(args: argparse.Namespace) -> Path:
         raise ValueError("--resume goes on with the run in --out DIR: give --out")
     out = args.out or Path("runs") / time.strftime(f"up-{args.side}-%Y%m%d-%H%M%S")
     folder = RunFolder(out)
-    # (metrics, not checkpoints: on one host the learner side's checkpoints may come first)
-    held = any(f.metrics.exists() for f in [folder, *map(folder.robot, folder.robots())])
+    if args.side == "learner":  # the learner host's folder: its learners' checkpoints
+        held = any(folder.learner_checkpoint(r).exists() for r in ("forward", "reset"))
+    else:  # metrics, not checkpoints: on one host the learner side's may come first
+        held = any(f.metrics.exists() for f in [folder, *map(folder.robot, folder.robots())])
     if args.resume and not held:
         raise ValueError(f"--resume: {out} holds no run to go on with")
     if args.resume and args.side != "learner":
@@ -91,7 +93,8 @@ def resumable(folder: RunFolder, digest: str, args: argparse.Namespace) -> None:
         if not f.supervisor_checkpoint(robot).exists():
             raise ValueError(
                 f"--resume: no supervisor checkpoint of robot {robot} in {f.root} (a run of "
-                f"another --robot/--robots, or one stopped before its first step)"
+                f"another --robot/--robots, or one that stopped before its first checkpoint: "
+                f"start it anew in another --out)"
             )
     try:
         run, forward, reset = read_srrl_config(folders[0].config)

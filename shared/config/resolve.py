@@ -104,6 +104,7 @@ def resolve_srrl(req: RunRequest) -> Resolved:
         raise ConfigError("an SRRL run needs --steps N")
     profile = profile_of(req)
     small = profile == "small"
+    asked_reset = bool(reset_sets)  # (before the small presets join them)
     if small:
         run_sets = {**SMALL_RUN, **run_sets}
         forward_sets = {**SMALL_AGENT["forward"], **forward_sets}
@@ -116,8 +117,8 @@ def resolve_srrl(req: RunRequest) -> Resolved:
         if name not in RESET_AGENTS:
             raise ConfigError(f"reset agent must be one of {RESET_AGENTS}, got {name!r}")
         reset = agent_from(name, profile, reset_sets, "reset")
-    elif req.reset is not None or (reset_sets and not small):
-        raise ConfigError("--framework external has no reset agent: drop --reset")
+    elif req.reset is not None or asked_reset:
+        raise ConfigError("--framework external has no reset agent: drop --reset and reset.*")
     run_fields = {
         "framework": req.framework,
         "env_id": req.env or "srrl/ChargingBay-v0",

@@ -34,14 +34,22 @@ def port_free(host: str, port: int) -> bool:
             return False
 
 
-_ENDPOINT = re.compile(r"(tcp|tls|udp|quic)/(\[[0-9a-fA-F:.]+\]|[^/:\s]+):(\d+)")
+_ENDPOINT = re.compile(r"([a-z][a-z0-9-]*)/([^?#\s]+)([?#]\S*)?")  # PROTO/ADDRESS[?meta][#cfg]
+_HOST_PORT = re.compile(r"(\[[^\]\s]+\]|[^\s/:\[\]]+):(\d+)")  # host:port, [v6%scope]:port
+_IP_PROTOCOLS = ("tcp", "tls", "udp", "quic", "ws")
 
 
 def endpoint_arg(text: str) -> str:
-    """argparse type of --listen/--connect: PROTO/HOST:PORT (tcp, tls, udp or quic; a port of
-    0 to 65535)."""
+    """argparse type of --listen/--connect: a Zenoh endpoint, PROTO/ADDRESS with its `?`
+    metadata and `#` configuration (`tcp/0.0.0.0:7447#iface=eth0`); for tcp, tls, udp, quic
+    and ws the address is HOST:PORT with a port of 0 to 65535 (others, e.g. unixsock-stream
+    or serial, are Zenoh's to check)."""
     match = _ENDPOINT.fullmatch(text)
-    if match is None or int(match.group(3)) > 65535:
+    ok = match is not None
+    if ok and match.group(1) in _IP_PROTOCOLS:
+        host_port = _HOST_PORT.fullmatch(match.group(2))
+        ok = host_port is not None and int(host_port.group(2)) <= 65535
+    if not ok:
         raise argparse.ArgumentTypeError(
             f"{text!r}: an endpoint is PROTO/HOST:PORT, e.g. tcp/0.0.0.0:7447 or tls/gpu.lab:7447"
         )

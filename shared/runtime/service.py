@@ -32,7 +32,16 @@ from ..transport.messages import Decoder, Heartbeat, encode
 from .flags import service_parser, spec_of
 from .process import install_stop, setup_logging
 
-__all__ = ["Beat", "EnvDims", "Service", "make_run_env", "run_service", "service_parser"]
+TRY_AGAIN = 75  # EX_TEMPFAIL: what it needs is not there yet (a router): restart it, no fault
+__all__ = [
+    "TRY_AGAIN",
+    "Beat",
+    "EnvDims",
+    "Service",
+    "make_run_env",
+    "run_service",
+    "service_parser",
+]
 
 log = logging.getLogger("srrl")
 
@@ -115,6 +124,9 @@ def run_service(
     except ValueError as err:  # the env's spaces, an endpoint, the certificates
         log.error("%s: %s", spec.name, err)
         return 2
+    except ConnectionError as err:  # the router is not up (yet): a restart may find it
+        log.error("%s (srrl up starts it again)", err)
+        return TRY_AGAIN
     try:
         svc = Service(args, spec, dims, keys, bus, Decoder(), stop, Beat(bus, keys, spec))
         return int(serve(svc) or 0)

@@ -64,7 +64,12 @@ class Bus:
 
     def __init__(self, name: str, config: zenoh.Config):
         self.name = name
-        self.session = zenoh.open(config)
+        try:
+            self.session = zenoh.open(config)
+        except zenoh.ZError as err:  # a client whose router is not there (yet)
+            if "Unable to connect" not in str(err):
+                raise
+            raise ConnectionError(f"{name}: {str(err).split('!')[0]}") from None
         self._entities: list[Any] = []
         self._closed = False
 

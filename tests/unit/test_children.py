@@ -70,3 +70,30 @@ def test_a_killed_child_is_restarted(tmp_path):
         c.procs["actor-forward-r0"].kill()
     assert c.restarts["actor-forward-r0"] == kids.SAME_EARLY
     c.stop()
+
+
+@pytest.mark.timeout(60)
+def test_logged_errors_alike_but_for_their_time_are_alike(tmp_path, caplog):
+    c = Children(tmp_path)
+    log_line = (
+        "import logging, sys; logging.basicConfig(format='%(asctime)s %(levelname)s x: "
+        "%(message)s'); logging.error('bad setting'); sys.exit(1)"
+    )
+    c.start("sim-r0", py(log_line))
+    until_given_up(c)
+    assert c.restarts["sim-r0"] == kids.SAME_EARLY - 1 and "bad setting" in caplog.text
+    c.stop()
+
+
+@pytest.mark.timeout(60)
+def test_a_child_whose_router_is_not_up_yet_is_restarted_until_the_cap(tmp_path):
+    """Exit 75 (TRY_AGAIN, what a service says when its router is not there yet: the other
+    host starts later) is never a failure alike: restarted up to --max-restarts, as before."""
+    from shared.runtime.service import TRY_AGAIN
+
+    assert kids.TRY_AGAIN == TRY_AGAIN
+    c = Children(tmp_path)
+    c.start("sim-r0", py(f"print('cannot reach tcp/gpu:7447'); raise SystemExit({TRY_AGAIN})"))
+    until_given_up(c, max_restarts=kids.SAME_EARLY)  # one more than "alike" would allow
+    assert c.restarts["sim-r0"] == kids.SAME_EARLY
+    c.stop()

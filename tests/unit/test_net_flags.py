@@ -14,13 +14,27 @@ from shared.runtime.net import endpoint_arg, port_arg, port_free
 
 
 @pytest.mark.parametrize(
-    "text", ["tcp/0.0.0.0:7447", "tls/gpu.lab:7447", "tcp/127.0.0.1:0", "tcp/[::]:7447"]
+    "text",
+    [
+        "tcp/0.0.0.0:7447",
+        "tls/gpu.lab:7447",
+        "tcp/127.0.0.1:0",
+        "tcp/[::]:7447",
+        "tcp/gpu-host_1:7447",
+        "tcp/0.0.0.0:7447#iface=eth0",  # what Zenoh takes (checked against zenoh.open)
+        "tcp/h:7447?rel=1",
+        "tcp/[fe80::1%eth0]:7447",
+        "ws/127.0.0.1:8000",
+        "unixsock-stream//tmp/zenoh.sock",
+    ],
 )
 def test_endpoints_of_every_form_pass(text):
     assert endpoint_arg(text) == text
 
 
-@pytest.mark.parametrize("text", ["bogus", "tcp/host", "tcp/x:70000", "http://x:80", "tcp/:1"])
+@pytest.mark.parametrize(
+    "text", ["bogus", "tcp/host", "tcp/x:70000", "http://x:80", "tcp/:1", "tcp/a b:1", "/x"]
+)
 def test_bad_endpoints_are_usage_errors(text):
     with pytest.raises(argparse.ArgumentTypeError, match="PROTO/HOST:PORT"):
         endpoint_arg(text)
@@ -55,3 +69,15 @@ def test_certs_refuse_to_replace_a_ca_unless_forced(tmp_path, caplog):
     assert "already holds a CA" in caplog.text and (folder / "ca.pem").read_bytes() == ca
     assert cli.main(["certs", str(folder), "--force"]) == 0
     assert (folder / "ca.pem").read_bytes() != ca
+
+
+def test_a_client_whose_router_is_not_there_says_so():
+    """zenoh.open fails at once for a client with no router: a ConnectionError naming the
+    process, which the services turn into exit 75 (restart me: srrl up does)."""
+    from shared.runtime.net import free_port
+    from shared.transport.bus import Bus
+    from shared.transport.bus_session import session_config
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with pytest.raises(ConnectionError, match=f"sim-r0: Unable to connect.*{endpoint}"):
+        Bus("sim-r0", session_config("client", connect=[endpoint]))

@@ -84,6 +84,16 @@ def test_resume_of_an_srrl_run_refuses_the_other_flags(srrl_run):
         resolve_srrl(request("--resume", str(srrl_run), "--seed", "3"))
 
 
+@pytest.mark.parametrize("profile", ["small", "paper"])
+def test_reset_settings_without_a_reset_agent_are_refused(profile):
+    """--framework external has none: reset.* is refused at every profile (at `small` it was
+    taken for the profile's own reset presets and ignored)."""
+    argv = ["--framework", "external", "--profile", profile, "--steps", "10", "--out", "x"]
+    with pytest.raises(ConfigError, match="no reset agent: drop --reset and reset"):
+        resolve_srrl(request(*argv, "--set", "reset.utd=2"))
+    assert resolve_srrl(request(*argv)).reset is None
+
+
 def test_missing_steps_is_named(tmp_path, caplog):
     assert cli.main(["train", "--agent", "sac", "--env", "Pendulum-v1", "--out", "ns"]) == 2
     assert "train needs --steps N" in caplog.text
