@@ -14,7 +14,7 @@ import numpy as np
 from shared.config.files import read_srrl_config
 from shared.rl.agents import make_agent
 from shared.storage import checkpoint
-from shared.storage.run_folder import RunFolder
+from shared.storage.run_folder import RunFolder, learner_checkpoint_in
 
 DEVIATIONS = ("delta_x", "delta_y", "delta_theta", "delta_v")
 
@@ -30,16 +30,16 @@ class Policies:
 def load_policies(run_dir: Path, obs_dim: int, act_dim: int) -> Policies:
     """The run's forward and reset agents from its learners' checkpoints (ValueError: no such
     run, or a checkpoint that does not fit)."""
-    folder = RunFolder(Path(run_dir))
-    if not folder.config.exists():
+    config, checkpoints, _ = RunFolder(Path(run_dir)).trained()  # (a fleet's: its learners')
+    if not config.exists():
         raise ValueError(f"--run {run_dir}: no config.yaml (not a run folder of srrl up)")
-    run, fwd_cfg, reset_cfg = read_srrl_config(folder.config)
+    run, fwd_cfg, reset_cfg = read_srrl_config(config)
     agents = []
     for role, cfg in (("forward", fwd_cfg), ("reset", reset_cfg)):
         if cfg is None:
             agents.append(None)
             continue
-        path = folder.learner_checkpoint(role)
+        path = learner_checkpoint_in(checkpoints, role)
         state = checkpoint.load(path, "learner")  # CheckpointError (a ValueError) names it
         agent = make_agent(cfg.model_copy(update={"device": "cpu"}), obs_dim, act_dim)
         try:

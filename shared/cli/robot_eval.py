@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from shared.runtime.net import free_port
-from shared.storage.run_folder import RunFolder
+from shared.storage.run_folder import RunFolder, learner_checkpoint_in
 
 from .children import Children
 from .train import positive_int
@@ -37,29 +37,22 @@ def port(text: str) -> int:
 
 
 def check_run_folder(run_dir: Path) -> None:
-    """Before anything starts: `run_dir` is a one-robot run of `srrl up`, whose learners left
-    their checkpoints in RUN/checkpoints/ (ValueError naming what to pass otherwise). A fleet's
-    robots share the learners (FLEET/checkpoints/) and the evaluator reads one folder: refused."""
+    """Before anything starts: `run_dir` is a run of `srrl up` whose learners left their
+    checkpoints (one robot's: RUN/checkpoints/; a fleet's, FLEET or FLEET/robots/<id>:
+    FLEET/checkpoints/); ValueError naming what to pass otherwise."""
     import yaml
 
     folder = RunFolder(run_dir)
-    fleet = folder if folder.robots() else None
-    if run_dir.resolve().parent.name == "robots":
-        fleet = RunFolder(run_dir.resolve().parent.parent)
-    if fleet is not None and not folder.learner_checkpoint("forward").exists():
-        raise ValueError(
-            f"--run {run_dir}: a fleet's run (srrl up --robots N; its learners' checkpoints are "
-            f"in {fleet.checkpoints}): srrl eval takes the folder of a one-robot srrl up run"
-        )
-    if not folder.config.is_file():
-        raise ValueError(f"--run {run_dir}: no {folder.config} (pass the run folder of srrl up)")
+    config, checkpoints, _ = folder.trained()
+    if not config.is_file():
+        raise ValueError(f"--run {run_dir}: no {config} (pass the run folder of srrl up)")
     try:
-        data = yaml.safe_load(folder.config.read_text())
+        data = yaml.safe_load(config.read_text())
     except (OSError, yaml.YAMLError) as err:
-        raise ValueError(f"--run {run_dir}: cannot read {folder.config}: {err}") from None
+        raise ValueError(f"--run {run_dir}: cannot read {config}: {err}") from None
     has_reset = isinstance(data, dict) and data.get("reset") is not None
     for role in ("forward", "reset") if has_reset else ("forward",):
-        path = folder.learner_checkpoint(role)
+        path = learner_checkpoint_in(checkpoints, role)
         if not path.is_file():
             trained = folder.latest.exists()  # an in-process run: its weights are in latest.pt
             hint = (
@@ -74,10 +67,11 @@ def check_run_folder(run_dir: Path) -> None:
 
 
 def run_env_pairs(run_dir: Path) -> tuple[str, list[str], str]:
-    """The trained run's env (id and --env-set pairs) and robot id, from its config.yaml."""
+    """The trained run's env (id and --env-set pairs) and robot id, from its config.yaml (a
+    fleet's: the robot named, or its first)."""
     import yaml
 
-    path = RunFolder(run_dir).config
+    path, _, robot = RunFolder(run_dir).trained()
     try:
         data = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as err:
@@ -86,7 +80,7 @@ def run_env_pairs(run_dir: Path) -> tuple[str, list[str], str]:
         raise ValueError(f"--run {run_dir}: not an SRRL run (its config.yaml has no forward)")
     run = data.get("run") or {}
     pairs = [f"{k}={json.dumps(v)}" for k, v in (run.get("env_kwargs") or {}).items()]
-    robot = (data.get("services") or {}).get("robot", "r0")
+    robot = robot or (data.get("services") or {}).get("robot", "r0")
     return run.get("env_id", "srrl/ChargingBay-v0"), pairs, robot
 
 

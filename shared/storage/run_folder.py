@@ -132,6 +132,20 @@ class RunFolder:
             return False
         return isinstance(summary, dict) and int(summary.get("steps", 0)) >= max_steps
 
+    def trained(self) -> tuple[Path, Path, str | None]:
+        """Where an `srrl up` run keeps (its config.yaml, its learners' checkpoint folder, the
+        robot to evaluate by default): this folder's own for one robot. A fleet's learners are
+        the fleet's: for FLEET, its first robot's config.yaml (every robot's gives the same task)
+        and FLEET/checkpoints; for FLEET/robots/<id>, that robot's config.yaml and the same."""
+        if self.robots():
+            first = self.robots()[0]
+            return self.robot(first).config, self.checkpoints, first
+        fleet = RunFolder(self.root.resolve().parent.parent)  # (if this is FLEET/robots/<id>)
+        own = self.learner_checkpoint("forward").exists()
+        if not own and self.root.resolve().parent.name == "robots" and fleet.checkpoints.is_dir():
+            return self.config, fleet.checkpoints, self.root.name
+        return self.config, self.checkpoints, None
+
     def robots(self) -> list[str]:
         """The robots of a fleet's run (none: a run of one robot, all in RUN/)."""
         folder = self.root / "robots"

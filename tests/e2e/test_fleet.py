@@ -64,6 +64,13 @@ def test_a_lockstep_fleet_loses_nothing_and_a_seeded_run_repeats_exactly(tmp_pat
     for robot in ROBOTS:
         first, second = record(runs[0], robot), record(runs[1], robot)
         assert first and first == second, robot
+    # the fleet's policy, evaluated: its learners' checkpoints with a robot's config (r1's)
+    cmd = [SRRL, "eval", "--run", str(run / "robots" / "r1"), "--episodes", "1", "--auto-ack"]
+    res = subprocess.run([*cmd, "--http-port", "0", "--out", str(tmp_path / "eval")],
+                         capture_output=True, text=True, timeout=200)  # fmt: skip
+    assert res.returncode == 0, res.stderr[-3000:]
+    report = json.loads((tmp_path / "eval" / "report.json").read_text())
+    assert report["episodes"] == 1 and len(report["per_episode"]) == 1, report
 
 
 def status(url: str) -> dict:

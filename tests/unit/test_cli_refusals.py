@@ -159,14 +159,19 @@ def test_eval_of_a_folder_without_learner_checkpoints_starts_nothing(tmp_path, c
     assert [p.name for p in run.iterdir()] == ["config.yaml"]  # no eval-sim-* folder
 
 
-def test_eval_of_a_fleet_names_where_its_learners_are(tmp_path, caplog):
+def test_eval_of_a_fleet_reads_the_fleets_learners(tmp_path, caplog):
+    """FLEET or FLEET/robots/<id>: a robot's config.yaml, the fleet's learners (FLEET/checkpoints:
+    one learner per role for every robot); here none yet, so refused naming where it looked."""
     fleet = tmp_path / "fleet"
     srrl_folder(fleet / "robots" / "r0", learners=False)
     (fleet / "checkpoints").mkdir()
     for run in (fleet, fleet / "robots" / "r0"):
         caplog.clear()
         assert cli.main(eval_argv(run)) == 2
-        assert "a fleet's run" in caplog.text and str(fleet / "checkpoints") in caplog.text
+        assert f"no {fleet / 'checkpoints' / 'learner-forward.ckpt'}" in caplog.text
+        config, checkpoints, robot = RunFolder(run).trained()
+        assert (config, checkpoints, robot) == (
+            fleet / "robots" / "r0" / "config.yaml", fleet / "checkpoints", "r0")  # fmt: skip
     assert not list(fleet.rglob("eval-*"))
 
 
