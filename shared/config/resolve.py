@@ -104,7 +104,6 @@ def resolve_srrl(req: RunRequest) -> Resolved:
         raise ConfigError("an SRRL run needs --steps N")
     profile = profile_of(req)
     small = profile == "small"
-    asked_reset = bool(reset_sets)  # (before the small presets join them)
     if small:
         run_sets = {**SMALL_RUN, **run_sets}
         forward_sets = {**SMALL_AGENT["forward"], **forward_sets}
@@ -117,7 +116,9 @@ def resolve_srrl(req: RunRequest) -> Resolved:
         if name not in RESET_AGENTS:
             raise ConfigError(f"reset agent must be one of {RESET_AGENTS}, got {name!r}")
         reset = agent_from(name, profile, reset_sets, "reset")
-    elif req.reset is not None or asked_reset:
+    elif req.reset is not None or (reset_sets and not small):
+        # (at `small`, reset.* with external resets is let through: the shipped small plans give
+        # every pairing one cadence, reset.* included, through one YAML anchor)
         raise ConfigError("--framework external has no reset agent: drop --reset and reset.*")
     run_fields = {
         "framework": req.framework,

@@ -84,14 +84,15 @@ def test_resume_of_an_srrl_run_refuses_the_other_flags(srrl_run):
         resolve_srrl(request("--resume", str(srrl_run), "--seed", "3"))
 
 
-@pytest.mark.parametrize("profile", ["small", "paper"])
-def test_reset_settings_without_a_reset_agent_are_refused(profile):
-    """--framework external has none: reset.* is refused at every profile (at `small` it was
-    taken for the profile's own reset presets and ignored)."""
-    argv = ["--framework", "external", "--profile", profile, "--steps", "10", "--out", "x"]
+def test_reset_settings_without_a_reset_agent_are_refused():
+    """--framework external has none: reset.* is refused (at `small` let through: the shipped
+    small plans give every pairing one cadence, reset.* included, through one YAML anchor)."""
+    argv = ["--framework", "external", "--steps", "10", "--out", "x"]
     with pytest.raises(ConfigError, match="no reset agent: drop --reset and reset"):
         resolve_srrl(request(*argv, "--set", "reset.utd=2"))
     assert resolve_srrl(request(*argv)).reset is None
+    small = resolve_srrl(request(*argv, "--profile", "small", "--set", "reset.utd=2"))
+    assert small.reset is None
 
 
 def test_missing_steps_is_named(tmp_path, caplog):
