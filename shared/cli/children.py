@@ -15,6 +15,7 @@ log = logging.getLogger("srrl.up")
 _STAMP = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d[,.]\d+ ")
 
 STOP_WAIT_S = 8.0
+BACKOFF_S = 1.0  # the first restart's wait; doubled with each (as compose's), at most 30 s
 HEALTHY_S = 60.0  # a child up this long before it dies starts a new series of restarts
 REFUSED = 2  # the exit status of a usage or configuration error: a restart won't help
 TRY_AGAIN = 75  # what a child needs is not there yet (its router): restarted, never "alike"
@@ -85,7 +86,7 @@ class Children:
                 )
                 self.say_why(name)
                 return False
-            wait = min(30.0, 2.0**n)
+            wait = min(30.0, BACKOFF_S * 2.0**n)
             log.warning(
                 "%s exited with %d (see %s): restart #%d in %.0f s", name, rc, log_file, n + 1, wait
             )

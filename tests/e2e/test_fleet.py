@@ -64,13 +64,18 @@ def test_a_lockstep_fleet_loses_nothing_and_a_seeded_run_repeats_exactly(tmp_pat
     for robot in ROBOTS:
         first, second = record(runs[0], robot), record(runs[1], robot)
         assert first and first == second, robot
-    # the fleet's policy, evaluated: its learners' checkpoints with a robot's config (r1's)
-    cmd = [SRRL, "eval", "--run", str(run / "robots" / "r1"), "--episodes", "1", "--auto-ack"]
-    res = subprocess.run([*cmd, "--http-port", "0", "--out", str(tmp_path / "eval")],
-                         capture_output=True, text=True, timeout=200)  # fmt: skip
-    assert res.returncode == 0, res.stderr[-3000:]
-    report = json.loads((tmp_path / "eval" / "report.json").read_text())
-    assert report["episodes"] == 1 and len(report["per_episode"]) == 1, report
+    # `srrl eval` of the fleet: its learners' checkpoints load with a robot's config (the
+    # evaluator's own loader, in this process; the evaluator's run is test_ros2.py's)
+    from services.evaluator.episodes import load_policies
+    from shared.cli.robot_eval import check_run_folder
+    from shared.rl.envs import make_env, space_dims
+
+    obs_dim, act_dim, _ = space_dims(make_env("srrl/ChargingBay-v0", {}))
+    for where in (run, run / "robots" / "r1"):
+        check_run_folder(where)
+        policies = load_policies(where, obs_dim, act_dim)
+        assert policies.forward is not None and policies.reset is not None
+        assert policies.forward.updates > 0  # the trained agent, not a fresh one
 
 
 def status(url: str) -> dict:

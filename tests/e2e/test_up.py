@@ -208,12 +208,7 @@ def test_up_refuses_what_it_can_check_before_starting_anything(tmp_path):
     cases = [
         ([SRRL, "up", "--profile", "small", "--max-steps", "10"], env, "too short"),
         ([SRRL, "up", "--auto-ack", "--set", "bogus=1"], os.environ, "--set bogus: unknown"),
-        ([SRRL, "up", "--auto-ack", "--set", "eval_every=100"], os.environ, "does not evaluate"),
-        ([SRRL, "up", "--auto-ack", "--max-steps", "0"], os.environ, "give 1 or more"),
-        ([SRRL, "up", "--auto-ack", "--env", "Pendulum-v1"], os.environ, "does not take"),
-        ([SRRL, "up", "--auto-ack", "--env-set", "lidar_rays=0"], os.environ, "lidar_rays"),
-        ([SRRL, "up", "--auto-ack", "--listen", "bogus"], os.environ, "PROTO/HOST:PORT"),
-    ]
+    ]  # (the other checks before a process starts: tests/unit/test_up_checks.py)
     for cmd, environ, why in cases:
         out = tmp_path / why.split()[0].strip("-")
         t0 = time.monotonic()

@@ -23,28 +23,31 @@ def up(out, steps: int, *extra: str) -> subprocess.CompletedProcess:
 @pytest.mark.timeout(400)
 def test_a_stopped_run_goes_on_with_resume_and_loses_nothing(tmp_path):
     out = tmp_path / "run"
-    first = up(out, 200)
+    first = up(out, 100)  # (the supervisor checkpoints every 100 steps and at the end)
     assert first.returncode == 0, first.stderr[-3000:]
+    # refused before anything starts (`srrl up`'s checks, here in this process: no children)
+    from shared import cli
+    from shared.cli.up_options import checked
+
     refused = {
-        "already holds a run": up(out, 400),  # without --resume: never written into
-        "was started with other run flags": up(out, 400, "--resume", "--seed", "3"),
-        "already ran 200 steps": up(out, 200, "--resume"),
-        "holds no run": up(tmp_path / "empty", 400, "--resume"),
+        "already holds a run": [],  # without --resume: never written into
+        "was started with other run flags": ["--resume", "--seed", "3"],
+        "already ran 100 steps": ["--resume", "--max-steps", "100"],
     }
-    for why, res in refused.items():
-        assert res.returncode == 2 and why in res.stderr, (why, res.stderr[-2000:])
-        assert "status:" not in res.stderr  # (nothing was started)
-    assert not (tmp_path / "empty").exists()
+    for why, extra in refused.items():
+        argv = ["up", *UP[2:], "--max-steps", "200", "--out", str(out), *extra]
+        with pytest.raises(ValueError, match=why):
+            checked(cli.build_parser().parse_args(argv))
     before = json.loads((out / "summary.json").read_text())
-    again = up(out, 400, "--resume")
+    again = up(out, 200, "--resume")
     assert again.returncode == 0, again.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["steps"] == 400 and summary["uncounted_steps"] == 0
+    assert summary["steps"] == 200 and summary["uncounted_steps"] == 0
     assert summary["hard_resets"] >= before["hard_resets"]
-    assert summary["forward_steps"] + summary["reset_steps"] == 400
+    assert summary["forward_steps"] + summary["reset_steps"] == 200
     steps = [r["step"] for r in lines(out / "metrics.jsonl", "counters")]
-    assert steps == sorted(steps) and steps[-1] == 400 and 200 in steps  # one run, continued
+    assert steps == [100, 200]  # one run, continued
     log = (out / "logs" / "supervisor-r0.log").read_text()
-    assert "resuming" in log and "from its checkpoint at step 200" in log
+    assert "resuming" in log and "from its checkpoint at step 100" in log
     check = subprocess.run([SRRL, "inspect", str(out)], capture_output=True, text=True, timeout=60)
     assert check.returncode == 0 and "nothing lost, nothing twice" in check.stdout, check.stdout

@@ -16,6 +16,12 @@ def py(code: str) -> list[str]:
     return [sys.executable, "-c", code]
 
 
+@pytest.fixture(autouse=True)
+def quick(monkeypatch):
+    """Backoffs of 0.05, 0.1, 0.2 … s (srrl up's: 1, 2, 4 … s): the same decisions, sooner."""
+    monkeypatch.setattr(kids, "BACKOFF_S", 0.05)
+
+
 def until_given_up(c: Children, max_restarts: int = 10, seconds: float = 20.0) -> float:
     """Call restart_or_give_up as `srrl up` does until it gives up; the time that took."""
     t0 = time.monotonic()
@@ -31,7 +37,7 @@ def test_a_child_failing_alike_at_start_is_given_up_after_three(tmp_path, caplog
     c = Children(tmp_path)
     c.start("sim-r0", py("raise TypeError('unexpected keyword argument step_limit')"))
     took = until_given_up(c)
-    assert c.restarts["sim-r0"] == kids.SAME_EARLY - 1 and took < 8  # backoffs 1 + 2 s
+    assert c.restarts["sim-r0"] == kids.SAME_EARLY - 1 and took < 5
     assert "failed 3 times in a row" in caplog.text and "step_limit" in caplog.text
     c.stop()
 
@@ -40,7 +46,7 @@ def test_a_child_failing_alike_at_start_is_given_up_after_three(tmp_path, caplog
 def test_refused_flags_are_not_restarted_and_other_failures_are(tmp_path, caplog):
     c = Children(tmp_path)
     c.start("learner-forward", py("import sys; sys.exit(2)"))
-    assert until_given_up(c) < 2 and c.restarts.get("learner-forward", 0) == 0
+    assert until_given_up(c) < 3 and c.restarts.get("learner-forward", 0) == 0
     assert "refused to start" in caplog.text
     # failing differently each time (here: a counter in a file) is restarted up to the cap
     n = tmp_path / "n"

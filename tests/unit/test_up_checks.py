@@ -27,6 +27,27 @@ def test_the_learner_side_resumes_from_its_learners_checkpoints(tmp_path):
 
 def test_the_robot_side_resumes_only_with_a_supervisor_checkpoint(tmp_path):
     side = ["--side", "robot", "--connect", "tcp/gpu:7447", "--out", str(tmp_path), "--resume"]
+    with pytest.raises(ValueError, match="holds no run to go on with"):
+        checked(up_args(*side))
     (tmp_path / "metrics.jsonl").write_text("")  # stopped before its first checkpoint
     with pytest.raises(ValueError, match=r"no supervisor checkpoint of robot r0 .* another --out"):
         checked(up_args(*side))
+
+
+@pytest.mark.parametrize(
+    ("extra", "why"),
+    [
+        (["--set", "eval_every=100"], "--set eval_every: srrl up does not evaluate"),
+        (["--set", "checkpoint_every=5"], "checkpoint by time: --checkpoint-every S"),
+        (["--max-steps", "0"], "--max-steps 0: give 1 or more"),
+        (["--env", "Pendulum-v1"], "env 'Pendulum-v1' does not take ['step_limit']"),
+        (["--env-set", "lidar_rays=0"], "lidar_rays: Input should be greater than or equal to 1"),
+        (["--resume"], "--resume goes on with the run in --out DIR"),
+    ],
+)
+def test_what_the_children_would_die_of_is_refused_first(tmp_path, extra, why):
+    with pytest.raises(ValueError) as err:
+        checked(up_args("--out", str(tmp_path / "run"), *extra) if extra != ["--resume"]
+                else up_args(*extra))  # fmt: skip
+    assert why in str(err.value)
+    assert not (tmp_path / "run").exists()
