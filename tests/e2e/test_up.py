@@ -1,4 +1,5 @@
-"""`srrl up` as a newcomer runs it, and the two-host setup, with real processes and Zenoh."""
+"""`srrl up` as a newcomer runs it (and goes on with `--resume`), and the two-host setup, with
+real processes and Zenoh."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import time
 
 import pytest
 
-from .helpers import SRRL, free_port, get_json, kill_group, start, stop
+from .helpers import SRRL, free_port, get_json, kill_group, lines, start, stop
 
 SERVICE_SCRIPTS = ("srrl-sim", "srrl-ros2", "srrl-actor", "srrl-learner", "srrl-supervisor")
 SERVICES = {
@@ -22,8 +23,8 @@ SERVICES = {
 }
 
 
-@pytest.mark.timeout(240)
-def test_srrl_up_demo_runs_learns_and_exits_cleanly(tmp_path):
+@pytest.mark.timeout(360)
+def test_srrl_up_demo_runs_learns_exits_cleanly_and_goes_on_with_resume(tmp_path):
     port, out = free_port(), tmp_path / "run"
     cmd = [SRRL, "up", "--max-steps", "300", "--profile", "small", "--auto-ack"]
     proc = start([*cmd, "--out", str(out), "--http-port", str(port)], tmp_path / "up.log")
@@ -54,6 +55,38 @@ def test_srrl_up_demo_runs_learns_and_exits_cleanly(tmp_path):
         assert (out / name).is_file()
     log = (tmp_path / "up.log").read_text()
     assert "all processes stopped" in log and "did not stop in time" not in log
+    goes_on_with_resume(out, summary, tmp_path)
+
+
+def goes_on_with_resume(out, before: dict, tmp_path) -> None:
+    """`srrl up --resume`: the stopped run goes on from every process's checkpoint in its
+    folder (the same flags, a larger --max-steps), nothing lost and nothing twice; what cannot
+    go on is refused before anything starts (`srrl up`'s checks, here in this process)."""
+    from shared import cli
+    from shared.cli.up_options import checked
+
+    flags = ["up", "--profile", "small", "--auto-ack", "--max-steps", "400", "--out", str(out)]
+    refused = {
+        "already holds a run": [],  # without --resume: never written into
+        "was started with other run flags": ["--resume", "--seed", "3"],
+        "already ran 300 steps": ["--resume", "--max-steps", "300"],
+    }
+    for why, extra in refused.items():
+        with pytest.raises(ValueError, match=why):
+            checked(cli.build_parser().parse_args([*flags, *extra]))
+    cmd = [SRRL, *flags, "--resume", "--http-port", str(free_port())]
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=150)
+    assert again.returncode == 0, again.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 400 and summary["uncounted_steps"] == 0
+    assert summary["hard_resets"] >= before["hard_resets"]
+    assert summary["forward_steps"] + summary["reset_steps"] == 400
+    steps = [r["step"] for r in lines(out / "metrics.jsonl", "counters")]
+    assert steps == [100, 200, 300, 400]  # one run, continued
+    log = (out / "logs" / "supervisor-r0.log").read_text()
+    assert "resuming" in log and "from its checkpoint at step 300" in log
+    check = subprocess.run([SRRL, "inspect", str(out)], capture_output=True, text=True, timeout=60)
+    assert check.returncode == 0 and "nothing lost, nothing twice" in check.stdout, check.stdout
 
 
 @pytest.mark.slow
