@@ -77,5 +77,8 @@ def test_one_round_against_a_worktree_of_head_prints_the_ratio_and_removes_it():
     row = next(x for x in done.stdout.splitlines() if x.startswith("| small | sac |"))
     before, after, ratio = (c.strip() for c in row.strip("|").split("|")[2:])
     assert float(before) > 0 and float(after) > 0
-    assert float(ratio.split()[0]) == pytest.approx(float(after) / float(before), rel=0.02)
+    # (the ratio is printed to 2 decimals, the rates to 3-4 digits: a slow after-round, 0.18,
+    # is off its rates' ratio by up to 0.005, more than 2 % of it)
+    expected = float(after) / float(before)
+    assert float(ratio.split()[0]) == pytest.approx(expected, rel=0.02, abs=0.0051)
     assert "srrl-before-after-" not in _worktrees()
