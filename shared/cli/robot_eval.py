@@ -17,23 +17,13 @@ import sys
 import time
 from pathlib import Path
 
-from shared.runtime.net import free_port
+from shared.runtime.net import free_port, port_arg
 from shared.storage.run_folder import RunFolder, learner_checkpoint_in
 
 from .children import Children
 from .train import positive_int
 
 log = logging.getLogger("srrl.eval")
-
-
-def port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"expected a port in 0…65535, got {value}")
-    return value
 
 
 def check_run_folder(run_dir: Path) -> None:
@@ -147,7 +137,7 @@ def add_eval(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=None, help="folder (RUN/eval-<driver>-HHMMSS)")
     p.add_argument("--auto-ack", action="store_true", help="simulation: no operator needed")
     p.add_argument("--http-host", default="127.0.0.1", help="the operator page's host")
-    p.add_argument("--http-port", type=port, default=8080, help="its port (8080; 0: any free)")
+    p.add_argument("--http-port", type=port_arg, default=8080, help="its port (8080; 0: any free)")
     p.add_argument(
         "--token-file",
         type=Path,

@@ -137,9 +137,9 @@ class RunFolder:
         robot to evaluate by default): this folder's own for one robot. A fleet's learners are
         the fleet's: for FLEET, its first robot's config.yaml (every robot's gives the same task)
         and FLEET/checkpoints; for FLEET/robots/<id>, that robot's config.yaml and the same."""
-        if self.robots():
-            first = self.robots()[0]
-            return self.robot(first).config, self.checkpoints, first
+        robots = self.robots()
+        if robots:
+            return self.robot(robots[0]).config, self.checkpoints, robots[0]
         fleet = RunFolder(self.root.resolve().parent.parent)  # (if this is FLEET/robots/<id>)
         own = self.learner_checkpoint("forward").exists()
         if not own and self.root.resolve().parent.name == "robots" and fleet.checkpoints.is_dir():

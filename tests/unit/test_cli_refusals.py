@@ -179,7 +179,10 @@ def test_eval_of_a_fleet_reads_the_fleets_learners(tmp_path, caplog):
     ("extra", "message"),
     [
         (["--episodes", "0"], "argument --episodes: must be >= 1"),
-        (["--http-port", "99999"], "argument --http-port: expected a port in 0…65535"),
+        (
+            ["--http-port", "99999"],
+            "argument --http-port: '99999': a port is 0 (any free one) to 65535",
+        ),
     ],
 )
 def test_eval_flags_are_checked_by_argparse(tmp_path, capsys, extra, message):
