@@ -15,11 +15,6 @@ from shared.rl.config import AGENTS, PROFILES, TRAINER_KEYS
 
 log = logging.getLogger("srrl")
 
-# The SRRL trainer makes its env with step_limit=None: its state machine ends the episodes.
-SRRL_ENV = {
-    "step_limit": "SRRL runs pass step_limit=None (their state machine ends the episodes): "
-    "use srrl/ChargingBay-v0 or an env that takes step_limit"
-}
 REPEATED: dict[str, Any] = dict(action="append", default=[], metavar="KEY=VALUE")
 
 
@@ -81,11 +76,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         return 2
     try:
         if srrl:
+            from shared.rl.envs import SRRL_STEP_LIMIT, make_env
             from shared.train.srrl_run import train_srrl
-            from shared.train.standalone import env_of
 
             kwargs = {**resolved.run.env_kwargs, "step_limit": None}
-            env_of(resolved.run.env_id, kwargs, SRRL_ENV).close()  # before the run folder
+            make_env(resolved.run.env_id, kwargs, SRRL_STEP_LIMIT).close()  # before the run folder
             summary = train_srrl(
                 resolved.run, resolved.agent, resolved.reset, resolved.folder, resolved.resume
             )

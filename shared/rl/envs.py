@@ -5,6 +5,7 @@ env's state as plain data (`Recorder`: a checkpoint needs no pickle of the env o
 from __future__ import annotations
 
 import dataclasses
+import re
 from typing import Any
 
 import gymnasium as gym
@@ -13,14 +14,31 @@ import numpy as np
 _MAX_EVAL_STEPS = 100_000  # per episode: an env without a time limit must not hang evaluation
 
 
-def make_env(env_id: str, env_kwargs: dict[str, Any]) -> gym.Env:
-    """gymnasium.make, after registering our envs; errors name the id and the kwargs."""
+# SRRL runs (in process and as services) make their env with this: their state machine ends
+# the episodes. Why, for an env that does not take it (`make_env`'s `added`).
+SRRL_STEP_LIMIT = {
+    "step_limit": "SRRL runs pass step_limit=None (their state machine ends the episodes): "
+    "use srrl/ChargingBay-v0 or an env that takes step_limit"
+}
+
+
+def make_env(env_id: str, env_kwargs: dict[str, Any], added: dict[str, str] | None = None):
+    """gymnasium.make, after registering our envs; errors name the id and the kwargs, and a
+    keyword the env refuses in one line: one of the user's (--env-set, --env-kwargs), or one
+    the caller adds itself (`added`: keyword → why)."""
     if env_id.startswith("srrl/"):
         import shared.env  # noqa: F401  registers srrl/ChargingBay-v0 (and loads numba)
     try:
         return gym.make(env_id, **env_kwargs)
     except gym.error.Error as err:
         raise ValueError(f"cannot make env {env_id!r} with {env_kwargs}: {err}") from None
+    except TypeError as err:  # gymnasium.make re-raises the env's own TypeError
+        found = re.search(r"unexpected keyword argument '(\w+)'", str(err))
+        if found is None:
+            raise ValueError(f"cannot make env {env_id!r} with {env_kwargs}: {err}") from None
+        key = found.group(1)
+        why = (added or {}).get(key, "drop it from --env-set/--env-kwargs")
+        raise ValueError(f"env {env_id!r} takes no keyword argument {key!r}: {why}") from None
 
 
 @dataclasses.dataclass(frozen=True)

@@ -25,7 +25,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ..config import RunSpec
-from ..rl.envs import ActionMap, make_env, space_dims
+from ..rl.envs import SRRL_STEP_LIMIT, ActionMap, make_env, space_dims
 from ..transport.bus import Bus, session_config
 from ..transport.keys import Keys
 from ..transport.messages import Decoder, Heartbeat, encode
@@ -74,14 +74,7 @@ def env_dims(run: Any) -> EnvDims:
 def make_run_env(run: Any):
     """The run's env as the services step it: the SRRL machine counts phases, the env must not
     truncate on its own."""
-    kwargs = {**run.env_kwargs, "step_limit": None}
-    try:
-        return make_env(run.env_id, kwargs)
-    except TypeError as err:  # an env that takes other keyword arguments: a config error
-        raise ValueError(
-            f"env {run.env_id!r} does not take {sorted(kwargs)} ({err}); the services step an "
-            "env that takes the charging bay's step_limit (SRRL counts the phases itself)"
-        ) from None
+    return make_env(run.env_id, {**run.env_kwargs, "step_limit": None}, SRRL_STEP_LIMIT)
 
 
 @dataclasses.dataclass

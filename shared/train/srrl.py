@@ -19,7 +19,7 @@ import numpy as np
 
 from ..rl.agents import make_agent
 from ..rl.config import SACConfig
-from ..rl.envs import Recorder, flat, make_env, space_dims, success_examples
+from ..rl.envs import SRRL_STEP_LIMIT, Recorder, flat, make_env, space_dims, success_examples
 from ..rl.learning import add_stats, learn_step, mean_stats
 from ..rl.replay import ExampleBuffer, ReplayBuffer
 from ..srrl.config import SRRLRunConfig
@@ -44,7 +44,9 @@ class SRRLTrainer:
         self.reset_cfg = reset_cfg if run.framework == "srrl" else None
         self.seeds = seeds = run_seeds(run.seed)
         # The machine counts phase steps; the env must not truncate on its own.
-        self.env = Recorder(make_env(run.env_id, {**run.env_kwargs, "step_limit": None}))
+        self.env = Recorder(
+            make_env(run.env_id, {**run.env_kwargs, "step_limit": None}, SRRL_STEP_LIMIT)
+        )
         self.eval_env = Recorder(make_env(run.env_id, run.env_kwargs))
         obs_dim, self.act_dim, self.amap = space_dims(self.env)
         self.agents = {Role.FORWARD: make_agent(forward_cfg, obs_dim, self.act_dim, run.seed)}

@@ -16,7 +16,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import logging
-import re
 import time
 from pathlib import Path
 from typing import Any
@@ -72,20 +71,6 @@ def violation_cause(terminated: bool, info: dict[str, Any]) -> str | None:
     return "out_of_bounds" if info.get("out_of_bounds") else "termination"
 
 
-def env_of(env_id: str, env_kwargs: dict[str, Any], added: dict[str, str] | None = None):
-    """`make_env`, with a keyword the env refuses named in one line: one of the user's
-    (--env-set, --env-kwargs), or one the trainer adds itself (`added`: keyword → why)."""
-    try:
-        return make_env(env_id, env_kwargs)
-    except TypeError as err:  # gymnasium.make re-raises the env's own TypeError
-        found = re.search(r"unexpected keyword argument '(\w+)'", str(err))
-        if found is None:
-            raise ValueError(f"cannot make env {env_id!r} with {env_kwargs}: {err}") from None
-        key = found.group(1)
-        why = (added or {}).get(key, "drop it from --env-set/--env-kwargs")
-        raise ValueError(f"env {env_id!r} takes no keyword argument {key!r}: {why}") from None
-
-
 class Trainer:
     """The loop's state (envs, agent, replay, warm-up RNG, progress) and its steps; no files:
     `train` owns the run folder."""
@@ -96,7 +81,7 @@ class Trainer:
         self.seeds = [
             int(c.generate_state(1)[0]) for c in np.random.SeedSequence(run.seed).spawn(5)
         ]
-        self.env, self.eval_env = (Recorder(env_of(run.env_id, run.env_kwargs)) for _ in range(2))
+        self.env, self.eval_env = (Recorder(make_env(run.env_id, run.env_kwargs)) for _ in range(2))
         obs_dim, self.act_dim, self.amap = space_dims(self.env)
         self.agent = make_agent(agent_cfg, obs_dim, self.act_dim, run.seed)
         self.buffer = ReplayBuffer(agent_cfg.replay_size, obs_dim, self.act_dim, self.seeds[2])

@@ -40,7 +40,7 @@ def test_the_robot_side_resumes_only_with_a_supervisor_checkpoint(tmp_path):
         (["--set", "eval_every=100"], "--set eval_every: srrl up does not evaluate"),
         (["--set", "checkpoint_every=5"], "checkpoint by time: --checkpoint-every S"),
         (["--max-steps", "0"], "--max-steps 0: give 1 or more"),
-        (["--env", "Pendulum-v1"], "env 'Pendulum-v1' does not take ['step_limit']"),
+        (["--env", "Pendulum-v1"], "env 'Pendulum-v1' takes no keyword argument 'step_limit'"),
         (["--env-set", "lidar_rays=0"], "lidar_rays: Input should be greater than or equal to 1"),
         (["--resume"], "--resume goes on with the run in --out DIR"),
     ],
