@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from shared.config.operators import operator_tokens
+from shared.runtime.net import page_url
 from shared.runtime.service import Service, run_service, service_parser
 from shared.storage.run_folder import write_json_atomic
 from shared.transport.messages import Command, Observation, encode
@@ -128,8 +129,7 @@ def serve(svc: Service) -> int:
         tokens = operator_tokens(args.token_file, False)  # ConfigError: exit 2, one line
         asks = Asks(svc.keys.robot, args.episodes)
         server = serve_http(make_app(asks, tokens), args.http_host, args.http_port)
-    host = "127.0.0.1" if args.http_host in ("0.0.0.0", "") else args.http_host
-    op = Operator(asks, f"http://{host}:{args.http_port}/", svc)
+    op = Operator(asks, page_url(args.http_host, args.http_port, "/"), svc)
     if asks is not None:
         log.info("the operator's page: %s", op.url)
     log.info("evaluating %s: %d forward episodes of ≤ %d steps", args.run, args.episodes,

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from shared.runtime.net import fetch_json, free_port
+from shared.runtime.net import fetch_json, free_port, page_url
 from shared.storage.run_folder import RunFolder
 from shared.transport.keys import service_name
 
@@ -188,8 +188,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     children = Children(RunFolder(out).logs)
-    url = f"http://{'127.0.0.1' if args.http_host == '0.0.0.0' else args.http_host}"
-    url += f":{args.http_port}/api/status"
+    url = page_url(args.http_host, args.http_port, "/api/status")
     code = 0
     try:
         planned = plan(args, out)

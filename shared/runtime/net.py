@@ -20,18 +20,35 @@ def free_port() -> int:
 
 
 def port_free(host: str, port: int) -> bool:
-    """Can `port` be bound on `host`? A host that is no address of this machine is an error
-    (ValueError naming it), not a port in use."""
-    with socket.socket() as s:
+    """Can `port` be bound on `host` (a name, an IPv4 or an IPv6 address: `::` is every IPv6
+    one)? A host that is no address of this machine is an error (ValueError naming it), not a
+    port in use."""
+    try:
+        family, kind, proto, _, address = socket.getaddrinfo(
+            host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
+        )[0]
+    except socket.gaierror as err:
+        raise ValueError(f"--http-host {host}: not a host name or address ({err})") from None
+    with socket.socket(family, kind, proto) as s:
         try:
-            s.bind((host, port))
+            s.bind(address)
             return True
-        except socket.gaierror as err:
-            raise ValueError(f"--http-host {host}: not a host name or address ({err})") from None
         except OSError as err:
             if err.errno == 99:  # EADDRNOTAVAIL: the address is not one of this machine's
                 raise ValueError(f"--http-host {host}: not an address of this machine") from None
             return False
+
+
+def page_url(host: str, port: int, path: str = "") -> str:
+    """The URL a browser on this machine opens for a server bound to host:port: loopback for
+    the wildcard addresses (`0.0.0.0`, `::`, empty), an IPv6 address in brackets."""
+    if host in ("0.0.0.0", ""):
+        host = "127.0.0.1"
+    elif host == "::":
+        host = "::1"
+    if ":" in host:
+        host = f"[{host}]"
+    return f"http://{host}:{port}{path}"
 
 
 _ENDPOINT = re.compile(r"([a-z][a-z0-9-]*)/([^?#\s]+)([?#]\S*)?")  # PROTO/ADDRESS[?meta][#cfg]

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import socket
+import threading
 
 import pytest
 
 from shared import cli
 from shared.runtime.flags import name_arg
-from shared.runtime.net import endpoint_arg, port_arg, port_free
+from shared.runtime.net import endpoint_arg, page_url, port_arg, port_free
 
 
 @pytest.mark.parametrize(
@@ -81,3 +83,50 @@ def test_a_client_whose_router_is_not_there_says_so():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with pytest.raises(ConnectionError, match=f"sim-r0: Unable to connect.*{endpoint}"):
         Bus("sim-r0", session_config("client", connect=[endpoint]))
+
+
+def _ipv6() -> bool:
+    try:
+        with socket.socket(socket.AF_INET6) as s:
+            s.bind(("::1", 0))
+        return True
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not _ipv6(), reason="this machine has no IPv6 loopback")
+def test_an_ipv6_http_host_is_bound_with_its_own_family():
+    """`--http-host ::` (every IPv6 address) and `::1` were refused as "not a host name":
+    the check bound an IPv4 socket."""
+    assert port_free("::", 0) and port_free("::1", 0)
+    with socket.socket(socket.AF_INET6) as s:
+        s.bind(("::1", 0))
+        s.listen()
+        assert not port_free("::1", s.getsockname()[1])
+
+
+def test_the_page_url_of_a_host():
+    assert page_url("0.0.0.0", 8000, "/api/status") == "http://127.0.0.1:8000/api/status"
+    assert page_url("::", 8000) == "http://[::1]:8000"
+    assert page_url("fe80::1", 80, "/") == "http://[fe80::1]:80/"
+    assert page_url("gpu.lab", 8000) == "http://gpu.lab:8000"
+
+
+@pytest.mark.skipif(not _ipv6(), reason="this machine has no IPv6 loopback")
+def test_the_status_server_serves_on_ipv6_and_names_its_url():
+    from fastapi import FastAPI
+
+    from services.supervisor.web.app import HttpServer
+    from shared.runtime.net import fetch_json, free_port
+
+    app = FastAPI()
+    app.state.closing = threading.Event()
+    app.get("/api/status")(lambda: {"ok": True})
+    port = free_port()
+    server = HttpServer(app, "::", port)
+    server.start()
+    try:
+        assert server.url == f"http://[::1]:{port}"
+        assert fetch_json(f"{server.url}/api/status", timeout=5.0) == {"ok": True}
+    finally:
+        server.stop()

@@ -34,6 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from shared.config.operators import Tokens
+from shared.runtime.net import page_url
 
 from ..operator import Conflict, Operator
 from .auth import anyone_resumes, caller_name, operator_name, resumer_name
@@ -216,7 +217,7 @@ class HttpServer:
         self.app = app
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, name="http", daemon=True)
-        self.url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{port}"
+        self.url = page_url(host, port)
 
     def start(self, timeout: float = 10.0) -> None:
         """Serve, or raise ValueError when the port cannot be bound (uvicorn's thread ends)."""
