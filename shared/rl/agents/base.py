@@ -11,6 +11,8 @@ The in-process trainer calls `update` L times per environment step; so does the 
 
 from __future__ import annotations
 
+import hashlib
+import logging
 import math
 from typing import Any
 
@@ -22,6 +24,8 @@ from ..networks import Actor
 from ..optim import make_optimizer, polyak_
 from ..replay import TorchBatch
 from .step import Update
+
+log = logging.getLogger(__name__)
 
 ACT_SEED_OFFSET = 7_919  # the acting generator's seed is the agent's seed + this
 
@@ -247,7 +251,22 @@ class Agent:
             o.load_state_dict(state["optims"][k])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
-        self.generator.set_state(state["generator"].cpu())  # a CPU tensor, even for CUDA
+        self.load_generator(state["generator"].cpu())  # a CPU tensor, even for CUDA
         if "act_generator" in state:  # checkpoints from before the split have none
             self.act_generator.set_state(state["act_generator"].cpu())
         self.updates = int(state["updates"])
+
+    def load_generator(self, saved: torch.Tensor) -> None:
+        """The learner's generator from a checkpoint. A CUDA generator's state (seed, offset: 16
+        bytes) and a CPU one's (5056) do not fit each other: a CUDA learner's checkpoint read by
+        a CPU agent (srrl eval, the heat maps), or a run resumed on the other device, seeds this
+        generator from the saved state instead (its draws go on, not the same numbers)."""
+        if saved.numel() == self.generator.get_state().numel():
+            self.generator.set_state(saved)
+            return
+        digest = hashlib.sha256(saved.numpy().tobytes()).digest()
+        self.generator.manual_seed(int.from_bytes(digest[:8], "little") >> 1)
+        log.warning(
+            "the checkpoint's learner generator is another device's: %s's is seeded from it",
+            self.device,
+        )
