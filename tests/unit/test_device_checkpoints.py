@@ -83,3 +83,14 @@ def a_batch():
 
     g = torch.Generator().manual_seed(0)
     return TorchBatch(*(torch.rand(4, *s, generator=g) for s in ((6,), (2,), (), (6,), (), ())))
+
+
+def test_a_cuda_index_the_host_lacks_is_refused_by_name(monkeypatch):
+    from shared.rl.agents.base import resolve_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    assert resolve_device("cuda") == torch.device("cuda")
+    assert resolve_device("cuda:0") == torch.device("cuda:0")
+    with pytest.raises(ValueError, match="'cuda:1' requested but this host has 1 CUDA device"):
+        resolve_device("cuda:1")

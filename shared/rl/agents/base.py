@@ -40,6 +40,9 @@ def resolve_device(name: str) -> torch.device:
         raise ValueError(f"bad device {name!r}: {err}") from None
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device {name!r} requested but CUDA is not available")
+    if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():
+        n = torch.cuda.device_count()
+        raise ValueError(f"device {name!r} requested but this host has {n} CUDA device(s)")
     return device
 
 
