@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# The checks that need a GPU, in one command (~10 min on one H100), ending in one table:
+# The checks that need a GPU, in one command (at most 10 min: the steps' time limits add up to
+# 570 s; a step cut short reports what it did), ending in one table:
 #   1. the CUDA tests (pytest -m cuda: the optimiser and the captured update on CUDA),
 #   2. the learners' updates/s on CUDA at the paper's sizes, eager, captured, and captured with
 #      the critics' big layers in bf16; DREDQ captured with its matmuls in TF32 too (goal: DREDQ
 #      >= 300 updates/s on one H100),
-#   3. a 20 000-step lockstep `srrl up` (profile small) with both learners on CUDA, captured.
+#   3. a 10 000-step lockstep `srrl up` (profile small) with both learners on CUDA, captured
+#      (the steps it did and their rate from its summary.json; the device each learner reports).
 # Run: bash benchmarks/gpu_check.sh [OUTDIR]. Python: $PY (default python3), which must hold a
 # CUDA build of torch; the repo is put on PYTHONPATH, so no `pip install` is needed. Packages it
 # lacks can come as wheels in .whl/ (installed to /tmp/site first), e.g. on a machine without
@@ -14,7 +16,7 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-python3}
 OUT=${1:-/tmp/gpu-check}
-DEVICE=${DEVICE:-cuda} PROFILE=${PROFILE:-paper} STEPS=${STEPS:-20000}
+DEVICE=${DEVICE:-cuda} PROFILE=${PROFILE:-paper} STEPS=${STEPS:-10000}
 mkdir -p "$OUT"
 if [ -d .whl ] && compgen -G ".whl/*.whl" >/dev/null; then
     "$PY" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
@@ -26,39 +28,46 @@ if [ "$DEVICE" = cuda ] && ! "$PY" -c "import torch, sys; sys.exit(not torch.cud
     exit 2
 fi
 rows=()
-row() { rows+=("$(printf '%-38s %-44s %6ss' "$1" "$2" "$3")"); }
+row() { rows+=("$(printf '%-38s %-44s %7s' "$1" "$2" "$3")"); }
 
-# 1. the CUDA tests
+# 1. the CUDA tests (addopts cleared: no pytest-xdist needed; -v: a run cut short still counts)
 start=$SECONDS
-timeout 240 "$PY" -m pytest -q -p no:cacheprovider -n 0 -m cuda -o addopts="" \
+timeout -k 5 140 "$PY" -m pytest -v -p no:cacheprovider -m cuda -o addopts="" \
     tests/unit/test_optim.py tests/unit/test_update_step.py >"$OUT/tests.log" 2>&1
 rc=$?
-result=$(grep -Eo '[0-9]+ (passed|failed|skipped|error)[a-z]*' "$OUT/tests.log" | paste -sd, -)
-row "CUDA tests (pytest -m cuda)" "${result:-no result} (rc $rc)" $((SECONDS - start))
+result=$(grep -Eo '[0-9]+ (passed|failed|skipped|errors?)\b' "$OUT/tests.log" | paste -sd, -)
+if [ -z "$result" ]; then  # no summary line (cut short): the tests that finished
+    result=$(grep -Eo ' (PASSED|FAILED|SKIPPED|ERROR) ' "$OUT/tests.log" | sort | uniq -c |
+        awk '{printf "%s%s %s", (NR > 1 ? ", " : ""), $1, tolower($2)}')
+fi
+row "CUDA tests (pytest -m cuda)" "${result:-no result} (rc $rc)" "$((SECONDS - start))s"
 
 # 2. updates/s at the paper's sizes
 start=$SECONDS
-timeout 300 "$PY" benchmarks/learner.py --device "$DEVICE" --profile "$PROFILE" --seconds 5 \
+timeout -k 5 150 "$PY" benchmarks/learner.py --device "$DEVICE" --profile "$PROFILE" --seconds 3 \
     --agents dredq sac ebsac --variants fp32 compile compile-bf16 >"$OUT/learner.log" 2>&1
 rc=$?
 # DREDQ with every fp32 matmul in TF32 (the public JAX code's default on an H100), CUDA only
-[ "$DEVICE" = cuda ] && timeout 120 "$PY" benchmarks/learner.py --device cuda --profile "$PROFILE" \
-    --seconds 5 --agents dredq --variants compile-tf32 >>"$OUT/learner.log" 2>&1
+[ "$DEVICE" = cuda ] && timeout -k 5 70 "$PY" benchmarks/learner.py --device cuda --profile "$PROFILE" \
+    --seconds 3 --agents dredq --variants compile-tf32 >>"$OUT/learner.log" 2>&1
 while read -r agent variant rate _; do
     row "updates/s $agent $variant ($PROFILE)" "$rate" "-"
 done < <(grep -E '^(dredq|sac|ebsac) +[a-z0-9-]+ +([0-9]|failed)' "$OUT/learner.log")
-row "learner benchmark" "rc $rc (log: $OUT/learner.log)" $((SECONDS - start))
+row "learner benchmark" "rc $rc (log: $OUT/learner.log)" "$((SECONDS - start))s"
 
-# 3. 20 000 lockstep steps with the learners on CUDA
+# 3. lockstep steps with the learners on CUDA
 start=$SECONDS
 rm -rf "$OUT/up"
-timeout 420 "$PY" -m shared.cli up --pacing lockstep --max-steps "$STEPS" --profile small \
+timeout -k 5 190 "$PY" -m shared.cli up --pacing lockstep --max-steps "$STEPS" --profile small \
     --device "$DEVICE" --auto-ack --http-port 0 --out "$OUT/up" \
     --set forward.compile=true --set reset.compile=true >"$OUT/up.log" 2>&1
 rc=$?
 wall=$((SECONDS - start))
-last=$(grep -Eo 'step [0-9]+ \|' "$OUT/up.log" | tail -1)
-row "srrl up lockstep $STEPS, $DEVICE learners" "rc $rc, last ${last:-none}, $((STEPS / (wall > 0 ? wall : 1))) steps/s" $wall
+# the steps done: the run's summary.json (a clean stop, SIGTERM included), else the last status line
+steps_done=$("$PY" -c "import json, sys; print(int(json.load(open(sys.argv[1]))['steps']))" \
+    "$OUT/up/summary.json" 2>/dev/null || grep -Eo 'step [0-9]+ \|' "$OUT/up.log" | tail -1 | tr -dc 0-9)
+devices=$(grep -ho 'learner on [^ ]*' "$OUT"/up/logs/learner-*.log 2>/dev/null | cut -d' ' -f3 | paste -sd/ -)
+row "srrl up lockstep $STEPS, $DEVICE learners" "rc $rc, ${steps_done:-0} steps, $(( ${steps_done:-0} / (wall > 0 ? wall : 1) )) steps/s, on ${devices:-?}" "${wall}s"
 
 echo
 "$PY" -c "import torch; print('device:', torch.cuda.get_device_name() if '$DEVICE' == 'cuda' else 'cpu', '| torch', torch.__version__)"
