@@ -38,6 +38,7 @@ services:
     <<: *gpu
     command: [
       "srrl-learner", "--role", "forward", "--device", "${SRRL_DEVICE:-cuda}",
+      "--out", "/app/runs/${SRRL_RUN:-run}",
       "--checkpoint-dir", "/app/runs/${SRRL_RUN:-run}/checkpoints",
       "--robot", "${SRRL_ROBOT:-r0}", "--mode", "client",
       "--connect", "${SRRL_ZENOH:?set SRRL_ZENOH to the robot host's router (tcp/HOST:7447)}",
@@ -49,6 +50,7 @@ services:
     <<: *gpu
     command: [
       "srrl-learner", "--role", "reset", "--device", "${SRRL_DEVICE:-cuda}",
+      "--out", "/app/runs/${SRRL_RUN:-run}",
       "--checkpoint-dir", "/app/runs/${SRRL_RUN:-run}/checkpoints",
       "--robot", "${SRRL_ROBOT:-r0}", "--mode", "client",
       "--connect", "${SRRL_ZENOH:?set SRRL_ZENOH to the robot host's router (tcp/HOST:7447)}",

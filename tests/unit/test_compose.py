@@ -224,6 +224,15 @@ def test_the_gpu_override_gives_the_learners_a_gpu():
         assert any(d.get("driver") == "nvidia" and "gpu" in d["capabilities"] for d in devices)
 
 
+def test_the_gpu_learners_take_the_flags_of_the_cpu_ones():
+    """compose.gpu.yaml replaces the learners' commands whole: the same flags as compose.yaml's
+    (the run folder's --out, for learner-<role>.json, included); only values differ there."""
+    base, gpu = commands(load(COMPOSE)), commands(load(GPU))
+    for name in LEARNERS:
+        flags = sorted(f for f, _ in options(split(base[name])[1]))
+        assert sorted(f for f, _ in options(split(gpu[name])[1])) == flags, name
+
+
 def test_supervisor_serves_health_and_waits_for_the_operator():
     svc = load(COMPOSE)["services"]["supervisor"]
     assert "/health" in " ".join(svc["healthcheck"]["test"])
