@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The checks that need a GPU, in one command (at most 10 min: the steps' time limits add up to
-# 570 s; a step cut short reports what it did), ending in one table:
+# 580 s; a step cut short reports what it did), ending in one table:
 #   1. the CUDA tests (pytest -m cuda: the optimiser and the captured update on CUDA),
 #   2. the learners' updates/s on CUDA at the paper's sizes, eager, captured, and captured with
 #      the critics' big layers in bf16; DREDQ captured with its matmuls in TF32 too (goal: DREDQ
@@ -55,10 +55,11 @@ while read -r agent variant rate _; do
 done < <(grep -E '^(dredq|sac|ebsac) +[a-z0-9-]+ +([0-9]|failed)' "$OUT/learner.log")
 row "learner benchmark" "rc $rc (log: $OUT/learner.log)" "$((SECONDS - start))s"
 
-# 3. lockstep steps with the learners on CUDA
+# 3. lockstep steps with the learners on CUDA (-k 15: srrl up stops its children within ~10 s
+# of a SIGTERM; killed before that, they would live on, holding the GPU)
 start=$SECONDS
 rm -rf "$OUT/up"
-timeout -k 5 190 "$PY" -m shared.cli up --pacing lockstep --max-steps "$STEPS" --profile small \
+timeout -k 15 190 "$PY" -m shared.cli up --pacing lockstep --max-steps "$STEPS" --profile small \
     --device "$DEVICE" --auto-ack --http-port 0 --out "$OUT/up" \
     --set forward.compile=true --set reset.compile=true >"$OUT/up.log" 2>&1
 rc=$?
