@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The checks that need a GPU, in one command (at most 10 min: the steps' time limits add up to
 # 580 s; a step cut short reports what it did), ending in one table:
-#   1. the CUDA tests (pytest -m cuda: the optimiser and the captured update on CUDA),
+#   1. the CUDA tests (pytest -m cuda: the optimiser, a CUDA learner's checkpoint and weights on
+#      a CPU host and resumed, the captured update on CUDA),
 #   2. the learners' updates/s on CUDA at the paper's sizes, eager, captured, and captured with
 #      the critics' big layers in bf16; DREDQ captured with its matmuls in TF32 too (goal: DREDQ
 #      >= 300 updates/s on one H100),
@@ -33,7 +34,8 @@ row() { rows+=("$(printf '%-38s %-44s %7s' "$1" "$2" "$3")"); }
 # 1. the CUDA tests (addopts cleared: no pytest-xdist needed; -v: a run cut short still counts)
 start=$SECONDS
 timeout -k 5 140 "$PY" -m pytest -v -p no:cacheprovider -m cuda -o addopts="" \
-    tests/unit/test_optim.py tests/unit/test_update_step.py >"$OUT/tests.log" 2>&1
+    tests/unit/test_optim.py tests/unit/test_device_checkpoints.py tests/unit/test_update_step.py \
+    >"$OUT/tests.log" 2>&1
 rc=$?
 result=$(grep -Eo '[0-9]+ (passed|failed|skipped|errors?)\b' "$OUT/tests.log" | paste -sd, -)
 if [ -z "$result" ]; then  # no summary line (cut short): the tests that finished

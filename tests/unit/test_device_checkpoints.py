@@ -5,12 +5,16 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import pytest
 import torch
 
 from shared.rl.agents import make_agent
 from shared.rl.config import agent_config
+from shared.rl.replay import TorchBatch
+from shared.storage import checkpoint
 
+SHAPES = ((6,), (2,), (), (6,), (), ())
 CUDA_STATE = torch.tensor([7, 0, 0, 0, 0, 0, 0, 0, 32, 0, 0, 0, 0, 0, 0, 0], dtype=torch.uint8)
 
 
@@ -79,10 +83,8 @@ def test_same_device_checkpoint_restores_the_generator_exactly():
 
 
 def a_batch():
-    from shared.rl.replay import TorchBatch
-
     g = torch.Generator().manual_seed(0)
-    return TorchBatch(*(torch.rand(4, *s, generator=g) for s in ((6,), (2,), (), (6,), (), ())))
+    return TorchBatch(*(torch.rand(4, *s, generator=g) for s in SHAPES))
 
 
 def test_a_cuda_index_the_host_lacks_is_refused_by_name(monkeypatch):
@@ -94,3 +96,41 @@ def test_a_cuda_index_the_host_lacks_is_refused_by_name(monkeypatch):
     assert resolve_device("cuda:0") == torch.device("cuda:0")
     with pytest.raises(ValueError, match="'cuda:1' requested but this host has 1 CUDA device"):
         resolve_device("cuda:1")
+
+
+CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+DEVICES = ["cpu", pytest.param("cuda", marks=[CUDA, pytest.mark.cuda])]
+
+
+def updates(a, name: str, device: str, first: int, n: int) -> list[dict]:
+    out = []
+    for i in range(first, first + n):
+        g = torch.Generator().manual_seed(i)
+        b = TorchBatch(*(torch.rand(8, *s, generator=g).to(device) for s in SHAPES))
+        kw = {"examples": torch.rand(8, 6, generator=g).to(device)} if name == "ebsac" else {}
+        out.append(a.update(b, **kw))
+    return out
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("name", ["sac", "ebsac", "dredq", "wcsac"])
+def test_a_learner_goes_to_a_cpu_host_and_on(name, device, tmp_path):
+    """A (CUDA) learner's checkpoint file: read by a CPU agent (srrl eval, the heat maps), which
+    then acts as the learner does; resumed on the learner's device, the same updates as the
+    learner's next. Its weights on the wire load into a CPU actor."""
+    learner = make_agent(agent_config(name, "small", device=device), 6, 2, seed=3)
+    updates(learner, name, device, 0, 2)
+    state = {"agent": learner.state_dict()}
+    state = checkpoint.load(checkpoint.save(tmp_path / "l.ckpt", "learner", state), "learner")
+    obs = torch.rand(5, 6, generator=torch.Generator().manual_seed(9)).numpy()
+    cpu = agent(name)
+    cpu.load_state_dict(copy.deepcopy(state["agent"]))
+    assert cpu.updates == learner.updates == 2
+    np.testing.assert_allclose(cpu.act(obs, True), learner.act(obs, True), atol=1e-5)
+    actor = agent(name)
+    actor.load_policy_arrays(learner.policy_arrays(with_critic_target=True), learner.updates)
+    np.testing.assert_allclose(actor.act(obs, True), learner.act(obs, True), atol=1e-5)
+    resumed = make_agent(agent_config(name, "small", device=device), 6, 2, seed=0)
+    resumed.load_state_dict(copy.deepcopy(state["agent"]))
+    assert resumed.generator.get_state().equal(learner.generator.get_state())
+    assert updates(resumed, name, device, 2, 2) == updates(learner, name, device, 2, 2)
