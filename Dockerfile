@@ -20,6 +20,12 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 RUN groupadd --system --gid 1000 srrl \
  && useradd --system --uid 1000 --gid srrl --home-dir /app --shell /usr/sbin/nologin srrl
 
+# `compile: true` (the captured update) builds code at run time: C++ on a CPU, Triton's launcher
+# on a GPU. Both need a C/C++ compiler, which python:3.11-slim does not have.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends g++ \
+ && rm -rf /var/lib/apt/lists/*
+
 WORKDIR /src
 RUN if [ -n "$TORCH_INDEX_URL" ]; then pip install --index-url "$TORCH_INDEX_URL" torch==2.13.0; fi
 
