@@ -112,12 +112,16 @@ class Children:
         return count >= SAME_EARLY
 
     def stop(self) -> None:
-        """SIGTERM the supervisor first (it holds the robot), then the rest; at the deadline,
-        every straggler gets SIGUSR1 (its stacks into its log) and SIGKILL, all together."""
+        """SIGTERM the supervisor first (it holds the robot), then the rest, the router once they
+        have exited; at the deadline, every straggler gets SIGUSR1 (its stacks into its log) and
+        SIGKILL, all together."""
         order = sorted(self.procs, key=lambda n: (not n.startswith("supervisor"), n == "router"))
         deadline = time.monotonic() + STOP_WAIT_S
         for name in order:
             proc = self.procs[name]
+            if name == "router":  # last: a client whose router is gone hangs in its close
+                for other in order[:-1]:
+                    _wait(self.procs[other], deadline - time.monotonic())
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
                 if name.startswith("supervisor"):

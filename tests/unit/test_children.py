@@ -103,3 +103,33 @@ def test_a_child_whose_router_is_not_up_yet_is_restarted_until_the_cap(tmp_path)
     until_given_up(c, max_restarts=kids.SAME_EARLY)  # one more than "alike" would allow
     assert c.restarts["sim-r0"] == kids.SAME_EARLY
     c.stop()
+
+
+@pytest.mark.timeout(60)
+def test_the_router_is_stopped_after_the_others_have_exited(tmp_path):
+    """A client whose router went first hangs in its session's close (a `--side learner
+    --listen` run's learners were SIGKILLed at the deadline): the router gets SIGTERM last."""
+    events = tmp_path / "events"
+
+    def child(name: str, linger: float) -> list[str]:
+        say = f"open({str(events)!r}, 'a').write({name!r} + ' %s\\n' % w)"
+        return py(
+            "import signal, sys, time\n"
+            f"def bye(*_):\n    w = 'term'; {say}; time.sleep({linger}); w = 'exit'; {say}\n"
+            "    sys.exit(0)\n"
+            "signal.signal(signal.SIGTERM, bye)\n"
+            f"w = 'up'; {say}\n"
+            "while True: time.sleep(0.05)"
+        )
+
+    c = Children(tmp_path / "logs")
+    c.start("router", child("router", 0.0))
+    c.start("learner-forward", child("learner", 0.5))
+    deadline = time.monotonic() + 20
+    while (events.read_text() if events.exists() else "").count(" up") < 2:
+        assert time.monotonic() < deadline, "the children did not start"
+        time.sleep(0.05)
+    c.stop()
+    lines = events.read_text().split()[4:]  # after the two "up"s
+    order = [" ".join(p) for p in zip(lines[::2], lines[1::2], strict=True)]
+    assert order == ["learner term", "learner exit", "router term", "router exit"], order
