@@ -143,7 +143,7 @@ def add_experiment(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "experiment", help="train a plan's configurations × seeds (resumable, in parallel)"
     )
-    p.add_argument("plan", help="PLAN.yaml, or a shipped plan: table1, tables23, *-small")
+    p.add_argument("plan", help="PLAN.yaml, or a shipped plan: table1, tables23, *-small, *-cpu")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="DIR/<name>/seed-<s>/")
     p.add_argument("--executor", choices=EXECUTORS, default="processes", help="(processes)")
     p.add_argument(
