@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import logging
 import time
 from pathlib import Path
@@ -192,6 +193,20 @@ class Trainer:
         return means
 
 
+def final_eval(out_dir: Path, step: int) -> dict[str, Any] | None:
+    """The eval line a finished run wrote at `step` (one off the eval grid follows the last
+    checkpoint, so the checkpoint's `last_eval` is the one before it)."""
+    try:
+        lines = RunFolder(out_dir).metrics.read_text().splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        rec = json.loads(line) if line.strip() else {}
+        if rec.get("kind") == "eval" and rec.get("step") == step:
+            return {k: v for k, v in rec.items() if k not in ("kind", "step")}
+    return None
+
+
 def train(run: TrainConfig, agent_cfg: SACConfig, out_dir: Path, resume: bool = False) -> dict:
     """Train (or resume) one agent; writes out_dir (see files) and returns a final summary."""
     out_dir, started = Path(out_dir), time.perf_counter()
@@ -202,6 +217,7 @@ def train(run: TrainConfig, agent_cfg: SACConfig, out_dir: Path, resume: bool = 
         tr.load_state_dict(ckpt)
         if tr.p.step >= run.steps:
             log.info("%s is at step %d already (asked for %d)", out_dir, tr.p.step, run.steps)
+            tr.p.last_eval = final_eval(out_dir, tr.p.step) or tr.p.last_eval
             return tr.summary(started)
         metrics = MetricsWriter(out_dir, tr.p.step, tr.agent.updates, ckpt["metrics_offset"])
         log.info(

@@ -286,3 +286,11 @@ def test_stop_at_return_ends_the_run_at_the_first_eval_that_reaches_it(tmp_path)
     assert (tmp_path / "checkpoints" / "latest.pt").exists()  # resumable from where it stopped
     with pytest.raises(ValueError):
         TrainConfig(env_id="Pendulum-v1", steps=10, stop_at_return=float("nan"))
+
+
+def test_resuming_a_finished_run_reports_its_final_eval(tmp_path):
+    """A final eval off the grid is written after the last checkpoint: the summary has it."""
+    run = RUN.model_copy(update={"steps": 120, "eval_every": 100, "checkpoint_every": 100})
+    done = train(run, AGENT, tmp_path)
+    assert [r["step"] for r in records(tmp_path) if r["kind"] == "eval"] == [100, 120]
+    assert train(run, AGENT, tmp_path, resume=True)["eval"] == done["eval"]
