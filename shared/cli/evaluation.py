@@ -25,7 +25,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         plan = load_plan(args.plan)
         todo = jobs(plan, args.out, args.only or None)
         check_runs(plan, todo)
-        _check_executor(args.executor)
+        if not args.dry_run:  # a listing starts nothing: it needs no SLURM or submitit
+            _check_executor(args.executor)
     except ValueError as err:
         log.error("%s", err)
         return 2

@@ -132,6 +132,8 @@ def test_slurm_without_slurm_is_one_line(tmp_path, caplog, monkeypatch):
     assert cli.main([*argv, "--executor", "slurm"]) == 2
     assert "--executor slurm needs SLURM (no srun on PATH)" in caplog.text
     assert not out.exists()
+    assert cli.main([*argv, "--executor", "slurm", "--dry-run"]) == 0  # a listing runs nothing
+    assert not out.exists()
 
 
 def test_a_plan_may_be_edited_until_a_run_started(tmp_path, caplog):
