@@ -68,12 +68,12 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
         "--pacing",
         choices=PACINGS,
         default="lockstep",
-        help="lockstep: reproduce the in-process trainer; realtime: 1/dt Hz",
+        help="lockstep (default): reproduce the in-process trainer; realtime: 1/dt Hz",
     )
     g.add_argument("--framework", choices=("srrl", "external"), default="srrl")
     g.add_argument("--forward", default=None, help="forward agent (dredq; external: sac)")
     g.add_argument("--reset", default=None, help="reset agent: ebsac or lnt (ebsac)")
-    g.add_argument("--profile", choices=("paper", "small"), default="paper", help="sizes")
+    g.add_argument("--profile", choices=("paper", "small"), default="paper", help="sizes (paper)")
     g.add_argument("--seed", type=int, default=0, help="the run's seed (0)")
     g.add_argument("--env", default=None, help="gymnasium id (srrl/ChargingBay-v0)")
     g.add_argument("--env-set", action="append", default=[], metavar="KEY=VALUE")
