@@ -254,5 +254,9 @@ def run_submitit(
 
 
 def describe(plan: Plan, jobs: Sequence[Job]) -> str:
-    rows = [f"{j.name} seed {j.seed}: srrl {' '.join(j.argv)}" for j in jobs]
-    return "\n".join([f"{len(jobs)} runs × {plan.steps} steps", *rows])
+    rows = [
+        f"{j.name} seed {j.seed}{' (done)' if j.done else ''}: srrl {' '.join(j.argv)}"
+        for j in jobs
+    ]
+    done = sum(j.done for j in jobs)
+    return "\n".join([f"{len(jobs)} runs × {plan.steps} steps ({done} done)", *rows])

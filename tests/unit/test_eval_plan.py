@@ -129,3 +129,14 @@ def test_another_cost_is_not_another_plan(tmp_path):
     costed = tmp_path / "costed.yaml"
     costed.write_text("seeds: [0]\nsteps: 10\nruns: {a: {agent: sac, cost: 2}}\n")
     assert cli.main(["experiment", str(costed), "--out", str(out), "--dry-run"]) == 0
+
+
+def test_a_dry_run_says_which_runs_are_done(tmp_path, capsys):
+    path, out = tmp_path / "plan.yaml", tmp_path / "out"
+    path.write_text("seeds: [0, 1]\nsteps: 10\nruns: {a: {agent: sac}}\n")
+    (out / "a" / "seed-1").mkdir(parents=True)
+    (out / "a" / "seed-1" / "done.json").write_text("{}")
+    assert cli.main(["experiment", str(path), "--out", str(out), "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "2 runs × 10 steps (1 done)"
+    assert lines[1].startswith("a seed 0: srrl train") and lines[2].startswith("a seed 1 (done): ")
