@@ -21,8 +21,10 @@ def free_port() -> int:
 
 def port_free(host: str, port: int) -> bool:
     """Can `port` be bound on `host`? A host that is no address of this machine is an error
-    (ValueError naming it), not a port in use."""
+    (ValueError naming it), not a port in use. As the server binds (uvicorn: SO_REUSEADDR), so
+    that the last run's connections in TIME_WAIT do not make its port look taken for a minute."""
     with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
             return True

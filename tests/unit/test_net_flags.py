@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import socket
 
 import pytest
 
@@ -58,6 +59,19 @@ def test_a_bad_http_host_is_named_not_taken_for_a_port_in_use():
         port_free("999.1.1.1", 18091)
     with pytest.raises(ValueError, match="not an address of this machine"):
         port_free("192.0.2.1", 18091)  # TEST-NET-1: routable nowhere, never this machine's
+
+
+def test_a_port_whose_last_server_left_connections_in_time_wait_is_free():
+    """The same `srrl up --http-port P` again (e.g. --resume) right after a run: free."""
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    client = socket.create_connection(("127.0.0.1", port))
+    conn, _ = server.accept()
+    conn.close()  # the server's side closes first: its end waits in TIME_WAIT
+    client.close()
+    assert not port_free("127.0.0.1", port)  # still listening
+    server.close()
+    assert port_free("127.0.0.1", port)
 
 
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="srrl certs needs openssl")
