@@ -25,7 +25,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         plan = load_plan(args.plan)
         todo = jobs(plan, args.out, args.only or None)
         check_runs(plan, todo)
-        _check_executor(args.executor)
+        if not args.dry_run:  # a listing starts nothing: it needs no SLURM or submitit
+            _check_executor(args.executor)
     except ValueError as err:
         log.error("%s", err)
         return 2
@@ -143,7 +144,7 @@ def add_experiment(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "experiment", help="train a plan's configurations × seeds (resumable, in parallel)"
     )
-    p.add_argument("plan", help="PLAN.yaml, or a shipped plan: table1, tables23, *-small")
+    p.add_argument("plan", help="PLAN.yaml, or a shipped plan: table1, tables23, *-small, *-cpu")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="DIR/<name>/seed-<s>/")
     p.add_argument("--executor", choices=EXECUTORS, default="processes", help="(processes)")
     p.add_argument(

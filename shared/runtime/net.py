@@ -22,7 +22,8 @@ def free_port() -> int:
 def port_free(host: str, port: int) -> bool:
     """Can `port` be bound on `host` (a name, an IPv4 or an IPv6 address: `::` is every IPv6
     one)? A host that is no address of this machine is an error (ValueError naming it), not a
-    port in use."""
+    port in use. Bound as the server binds (uvicorn: SO_REUSEADDR), so that the last run's
+    connections in TIME_WAIT do not make its port look taken for a minute."""
     try:
         family, kind, proto, _, address = socket.getaddrinfo(
             host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
@@ -30,6 +31,7 @@ def port_free(host: str, port: int) -> bool:
     except socket.gaierror as err:
         raise ValueError(f"--http-host {host}: not a host name or address ({err})") from None
     with socket.socket(family, kind, proto) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(address)
             return True
