@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # The checks that need a GPU, in one command (at most 10 min: the steps' time limits add up to
-# 580 s; a step cut short reports what it did), ending in one table:
+# 590 s; a step cut short reports what it did), ending in one table:
 #   1. the CUDA tests (pytest -m cuda: the optimiser, a CUDA learner's checkpoint and weights on
 #      a CPU host and resumed, the captured update on CUDA),
 #   2. the learners' updates/s on CUDA at the paper's sizes, eager, captured, and captured with
 #      the critics' big layers in bf16; DREDQ captured with its matmuls in TF32 too (goal: DREDQ
 #      >= 300 updates/s on one H100),
-#   3. a 10 000-step lockstep `srrl up` (profile small) with both learners on CUDA, captured
+#   3. a 20 000-step lockstep `srrl up` (profile small) with both learners on CUDA, captured
 #      (the steps it did and their rate from its summary.json; the device each learner reports).
 # Run: bash benchmarks/gpu_check.sh [OUTDIR]. Python: $PY (default python3), which must hold a
 # CUDA build of torch; the repo is put on PYTHONPATH, so no `pip install` is needed. Packages it
@@ -17,7 +17,7 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-python3}
 OUT=${1:-/tmp/gpu-check}
-DEVICE=${DEVICE:-cuda} PROFILE=${PROFILE:-paper} STEPS=${STEPS:-10000}
+DEVICE=${DEVICE:-cuda} PROFILE=${PROFILE:-paper} STEPS=${STEPS:-20000}
 mkdir -p "$OUT"
 if [ -d .whl ] && compgen -G ".whl/*.whl" >/dev/null; then
     "$PY" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
@@ -33,7 +33,7 @@ row() { rows+=("$(printf '%-38s %-44s %7s' "$1" "$2" "$3")"); }
 
 # 1. the CUDA tests (addopts cleared: no pytest-xdist needed; -v: a run cut short still counts)
 start=$SECONDS
-timeout -k 5 140 "$PY" -m pytest -v -p no:cacheprovider -m cuda -o addopts="" \
+timeout -k 5 130 "$PY" -m pytest -v -p no:cacheprovider -m cuda -o addopts="" \
     tests/unit/test_optim.py tests/unit/test_device_checkpoints.py tests/unit/test_update_step.py \
     >"$OUT/tests.log" 2>&1
 rc=$?
@@ -46,11 +46,11 @@ row "CUDA tests (pytest -m cuda)" "${result:-no result} (rc $rc)" "$((SECONDS - 
 
 # 2. updates/s at the paper's sizes
 start=$SECONDS
-timeout -k 5 150 "$PY" benchmarks/learner.py --device "$DEVICE" --profile "$PROFILE" --seconds 3 \
+timeout -k 5 140 "$PY" benchmarks/learner.py --device "$DEVICE" --profile "$PROFILE" --seconds 3 \
     --agents dredq sac ebsac --variants fp32 compile compile-bf16 >"$OUT/learner.log" 2>&1
 rc=$?
 # DREDQ with every fp32 matmul in TF32 (the public JAX code's default on an H100), CUDA only
-[ "$DEVICE" = cuda ] && timeout -k 5 70 "$PY" benchmarks/learner.py --device cuda --profile "$PROFILE" \
+[ "$DEVICE" = cuda ] && timeout -k 5 60 "$PY" benchmarks/learner.py --device cuda --profile "$PROFILE" \
     --seconds 3 --agents dredq --variants compile-tf32 >>"$OUT/learner.log" 2>&1
 while read -r agent variant rate _; do
     row "updates/s $agent $variant ($PROFILE)" "$rate" "-"
@@ -61,7 +61,7 @@ row "learner benchmark" "rc $rc (log: $OUT/learner.log)" "$((SECONDS - start))s"
 # of a SIGTERM; killed before that, they would live on, holding the GPU)
 start=$SECONDS
 rm -rf "$OUT/up"
-timeout -k 15 190 "$PY" -m shared.cli up --pacing lockstep --max-steps "$STEPS" --profile small \
+timeout -k 15 230 "$PY" -m shared.cli up --pacing lockstep --max-steps "$STEPS" --profile small \
     --device "$DEVICE" --auto-ack --http-port 0 --out "$OUT/up" \
     --set forward.compile=true --set reset.compile=true >"$OUT/up.log" 2>&1
 rc=$?
