@@ -25,8 +25,8 @@ def port_free(host: str, port: int) -> bool:
     port in use. Bound as the server binds (uvicorn: SO_REUSEADDR), so that the last run's
     connections in TIME_WAIT do not make its port look taken for a minute."""
     try:
-        family, kind, proto, _, address = socket.getaddrinfo(
-            host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
+        family, kind, proto, _, address = socket.getaddrinfo(  # "": every address, as uvicorn
+            host or None, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
         )[0]
     except socket.gaierror as err:
         raise ValueError(f"--http-host {host}: not a host name or address ({err})") from None

@@ -75,6 +75,13 @@ def test_a_port_whose_last_server_left_connections_in_time_wait_is_free():
     assert port_free("127.0.0.1", port)
 
 
+def test_an_empty_http_host_is_every_address_as_uvicorn_serves_it():
+    """`--http-host ""` (uvicorn: every address; page_url: loopback) was checked as a name."""
+    assert port_free("", 0)
+    with socket.create_server(("0.0.0.0", 0)) as server:
+        assert not port_free("", server.getsockname()[1])
+
+
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="srrl certs needs openssl")
 def test_certs_refuse_to_replace_a_ca_unless_forced(tmp_path, caplog):
     folder = tmp_path / "certs"
