@@ -201,8 +201,11 @@ def final_eval(out_dir: Path, step: int) -> dict[str, Any] | None:
     except OSError:
         return None
     for line in reversed(lines):
-        rec = json.loads(line) if line.strip() else {}
-        if rec.get("kind") == "eval" and rec.get("step") == step:
+        try:
+            rec = json.loads(line)
+        except ValueError:  # blank, or cut by a stop while it was written (as current_step)
+            continue
+        if isinstance(rec, dict) and rec.get("kind") == "eval" and rec.get("step") == step:
             return {k: v for k, v in rec.items() if k not in ("kind", "step")}
     return None
 
