@@ -7,7 +7,8 @@
 #      the critics' big layers in bf16; DREDQ captured with its matmuls in TF32 too (goal: DREDQ
 #      >= 300 updates/s on one H100),
 #   3. a 20 000-step lockstep `srrl up` (profile small) with both learners on CUDA, captured
-#      (the steps it did and their rate from its summary.json; the device each learner reports).
+#      (the steps it did, from its summary.json, per second of its wall time, start-up included;
+#      the device each learner reports).
 # Run: bash benchmarks/gpu_check.sh [OUTDIR]. Python: $PY (default python3), which must hold a
 # CUDA build of torch; the repo is put on PYTHONPATH, so no `pip install` is needed. Packages it
 # lacks can come as wheels in .whl/ (installed to /tmp/site first), e.g. on a machine without

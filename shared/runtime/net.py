@@ -48,8 +48,8 @@ def page_url(host: str, port: int, path: str = "") -> str:
         host = "127.0.0.1"
     elif host == "::":
         host = "::1"
-    if ":" in host:
-        host = f"[{host}]"
+    if ":" in host:  # IPv6, its zone's % written as %25 (RFC 6874)
+        host = f"[{host.replace('%', '%25')}]"
     return f"http://{host}:{port}{path}"
 
 

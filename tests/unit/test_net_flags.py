@@ -129,6 +129,7 @@ def test_the_page_url_of_a_host():
     assert page_url("0.0.0.0", 8000, "/api/status") == "http://127.0.0.1:8000/api/status"
     assert page_url("::", 8000) == "http://[::1]:8000"
     assert page_url("fe80::1", 80, "/") == "http://[fe80::1]:80/"
+    assert page_url("fe80::1%eth0", 80) == "http://[fe80::1%25eth0]:80"
     assert page_url("gpu.lab", 8000) == "http://gpu.lab:8000"
 
 
