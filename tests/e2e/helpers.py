@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,10 +15,19 @@ from pathlib import Path
 from shared.runtime.net import fetch_json as get_json
 from shared.runtime.net import free_port
 
-__all__ = ["SRRL", "free_port", "get_json", "kill_group", "lines", "start", "stop", "wait_for"]
+__all__ = [
+    "CHROMIUM", "SRRL", "chromium", "free_port", "get_json", "kill_group", "lines", "start", "stop",
+    "wait_for",
+]  # fmt: skip
 
 BIN = Path(sys.executable).parent
 SRRL = str(BIN / "srrl")
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"  # Debian's: Playwright downloads none
+
+
+def chromium(pw):
+    """A headless Debian chromium driven by Playwright (`pw`: a sync_playwright() context)."""
+    return pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
 
 
 def start(args: list[str], log: Path) -> subprocess.Popen:

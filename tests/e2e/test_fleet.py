@@ -22,8 +22,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from .helpers import SRRL, free_port, get_json, kill_group, lines, start, stop, wait_for
-from .test_operator_page import CHROMIUM, TOKEN, shots_dir
+from .helpers import SRRL, chromium, free_port, get_json, kill_group, lines, start, stop, wait_for
+from .test_operator_page import TOKEN, shots_dir
 
 ROBOTS = ("r0", "r1", "r2")
 COMPARED = ("episode", "counters", "hard_reset")
@@ -150,7 +150,7 @@ def test_a_realtime_fleet_one_robot_held_or_killed_never_stops_the_others(tmp_pa
         assert httpx.post(f"{url}/api/hard-resets/{hr['id']}/ack").status_code == 401
         # --- the page: every robot, the pending reset with its robot's id ----------------------
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+            browser = chromium(pw)
             for name, size in (("desktop", (1280, 900)), ("phone", (390, 844))):
                 page = browser.new_page(viewport={"width": size[0], "height": size[1]})
                 page.goto(url)

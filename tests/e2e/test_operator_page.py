@@ -7,16 +7,24 @@ Screenshots (desktop and phone width) go to the test's folder, or to $SRRL_SCREE
 from __future__ import annotations
 
 import os
-import shutil
 import time
 from pathlib import Path
 
 import httpx
 import pytest
 
-from .helpers import SRRL, free_port, get_json, kill_group, start, stop, wait_for
+from .helpers import (
+    CHROMIUM,
+    SRRL,
+    chromium,
+    free_port,
+    get_json,
+    kill_group,
+    start,
+    stop,
+    wait_for,
+)
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 TOKEN = "e2e-operator-token-0123456789"
 pytestmark = pytest.mark.skipif(
     not os.path.exists(CHROMIUM) and not os.environ.get("CI"),
@@ -58,7 +66,7 @@ def test_operator_acks_a_hard_reset_and_stops_the_robot_in_a_browser(tmp_path):
     try:
         wait_for(lambda: get_json(f"{url}/api/status"), 90, "the supervisor's API")
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+            browser = chromium(pw)
             page = browser.new_page(viewport={"width": 1280, "height": 900})
             page.goto(url)
             expect(page.locator("#conn")).to_contain_text("live", timeout=30_000)
@@ -159,7 +167,7 @@ def test_the_page_reconnects_after_the_supervisor_restarts(tmp_path):
     first = supervisor(1)
     try:
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+            browser = chromium(pw)
             page = browser.new_page()
             page.goto(url)
             expect(page.locator("#conn")).to_contain_text("live", timeout=30_000)
@@ -188,7 +196,7 @@ def test_without_tokens_the_pages_resume_releases_its_stop(tmp_path, monkeypatch
     proc = lone_supervisor(tmp_path, port)
     try:
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+            browser = chromium(pw)
             page = browser.new_page()
             page.goto(url)
             expect(page.locator("#conn")).to_contain_text("live", timeout=30_000)

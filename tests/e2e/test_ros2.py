@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import time
 from pathlib import Path
@@ -17,10 +16,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from .helpers import SRRL, free_port, get_json, kill_group, start, stop, wait_for
+from .helpers import SRRL, chromium, free_port, get_json, kill_group, start, stop, wait_for
 from .ros2_robot import TOKEN, FakeRobot, only_zeros
-
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
 
 def up(tmp: Path, site: Path, port: int, steps: int) -> object:
@@ -175,7 +172,7 @@ def page_shows_the_driver(port: int) -> None:
     from playwright.sync_api import expect, sync_playwright
 
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        browser = chromium(pw)
         page = browser.new_page()
         page.goto(f"http://127.0.0.1:{port}")
         expect(page.locator("#driver-panel")).to_be_visible(timeout=20_000)
