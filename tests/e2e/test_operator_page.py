@@ -6,6 +6,7 @@ Screenshots (desktop and phone width) go to the test's folder, or to $SRRL_SCREE
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from pathlib import Path
@@ -153,10 +154,24 @@ def lone_supervisor(tmp_path: Path, port: int, n: int = 1):
     return p
 
 
+@contextlib.contextmanager
+def live_page(url: str):
+    """The page at `url` in a headless chromium, once it says "live" (its event stream is up)."""
+    from playwright.sync_api import expect, sync_playwright
+
+    with sync_playwright() as pw:
+        browser = chromium(pw)
+        page = browser.new_page()
+        page.goto(url)
+        expect(page.locator("#conn")).to_contain_text("live", timeout=30_000)
+        yield page
+        browser.close()
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_the_page_reconnects_after_the_supervisor_restarts(tmp_path):
-    from playwright.sync_api import expect, sync_playwright
+    from playwright.sync_api import expect
 
     port = free_port()
     url = f"http://127.0.0.1:{port}"
@@ -166,11 +181,7 @@ def test_the_page_reconnects_after_the_supervisor_restarts(tmp_path):
 
     first = supervisor(1)
     try:
-        with sync_playwright() as pw:
-            browser = chromium(pw)
-            page = browser.new_page()
-            page.goto(url)
-            expect(page.locator("#conn")).to_contain_text("live", timeout=30_000)
+        with live_page(url) as page:
             assert stop(first) == 0
             expect(page.locator("#conn")).to_contain_text("reconnecting", timeout=10_000)
             second = supervisor(2)
@@ -178,7 +189,6 @@ def test_the_page_reconnects_after_the_supervisor_restarts(tmp_path):
                 expect(page.locator("#conn")).to_contain_text("live", timeout=30_000)
             finally:
                 stop(second)
-            browser.close()
     finally:
         kill_group(first)
 
@@ -188,18 +198,14 @@ def test_the_page_reconnects_after_the_supervisor_restarts(tmp_path):
 def test_without_tokens_the_pages_resume_releases_its_stop(tmp_path, monkeypatch):
     """--auto-ack and no operator token (simulation): the page's Stop holds the robot, and its
     Resume releases it as it was stopped — without asking for a token none could match."""
-    from playwright.sync_api import expect, sync_playwright
+    from playwright.sync_api import expect
 
     monkeypatch.delenv("SRRL_OPERATOR_TOKEN", raising=False)
     port = free_port()
     url = f"http://127.0.0.1:{port}"
     proc = lone_supervisor(tmp_path, port)
     try:
-        with sync_playwright() as pw:
-            browser = chromium(pw)
-            page = browser.new_page()
-            page.goto(url)
-            expect(page.locator("#conn")).to_contain_text("live", timeout=30_000)
+        with live_page(url) as page:
             expect(page.locator("#token")).to_have_value("")
             page.click("#stop")
             expect(page.locator("#reason")).to_contain_text("stopped", timeout=5_000)
@@ -207,7 +213,6 @@ def test_without_tokens_the_pages_resume_releases_its_stop(tmp_path, monkeypatch
             page.click("#resume")
             expect(page.locator("#message")).to_have_text("Resumed.", timeout=5_000)
             expect(page.locator("#resume")).to_be_hidden(timeout=5_000)
-            browser.close()
         assert get_json(f"{url}/api/status")["stopped"] is None
         audit = [(e["event"], e["by"]) for e in get_json(f"{url}/api/audit")]
         assert audit == [("stop", "anonymous"), ("resume", "anonymous")]
