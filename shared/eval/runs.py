@@ -4,14 +4,13 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from ..storage.metrics import eval_records
 from ..storage.run_folder import RunFolder
 
 # Raw data keep radians; the paper's Table 3 reports Δθ in degrees.
@@ -52,18 +51,6 @@ def _with_derived(line: dict[str, Any]) -> dict[str, Any]:
             if isinstance(line.get(source), int | float):
                 line[name] = convert(line[source])
     return line
-
-
-def eval_records(path: Path) -> Iterator[tuple[str, dict[str, Any]]]:
-    """Each `eval` line of a metrics.jsonl as (its text, its parsed value); a torn or foreign
-    line is skipped."""
-    for text in path.read_text().splitlines() if path.is_file() else []:
-        try:
-            line = json.loads(text)
-        except ValueError:
-            continue
-        if isinstance(line, dict) and line.get("kind") == "eval":
-            yield text, line
 
 
 def read_evals(folder: Path) -> list[dict[str, Any]]:

@@ -7,13 +7,25 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 from .run_folder import RunFolder, write_json_atomic
 
 log = logging.getLogger(__name__)
+
+
+def eval_records(path: Path) -> Iterator[tuple[str, dict[str, Any]]]:
+    """Each `eval` line of a metrics.jsonl as (its text, its parsed value); a torn or foreign
+    line is skipped."""
+    for text in path.read_text().splitlines() if path.is_file() else []:
+        try:
+            line = json.loads(text)
+        except ValueError:
+            continue
+        if isinstance(line, dict) and line.get("kind") == "eval":
+            yield text, line
 
 
 class MetricsWriter:

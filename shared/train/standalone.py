@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 import logging
 import time
 from pathlib import Path
@@ -33,7 +32,7 @@ from ..rl.learning import add_stats, mean_stats, update_once
 from ..rl.perf import tune_allocator
 from ..rl.replay import ExampleBuffer, ReplayBuffer
 from ..storage import checkpoint
-from ..storage.metrics import MetricsWriter
+from ..storage.metrics import MetricsWriter, eval_records
 from ..storage.run_folder import RunFolder
 
 log = logging.getLogger(__name__)
@@ -197,17 +196,10 @@ def final_eval(out_dir: Path, step: int) -> dict[str, Any] | None:
     """The eval line a finished run wrote at `step` (one off the eval grid follows the last
     checkpoint, so the checkpoint's `last_eval` is the one before it)."""
     try:
-        lines = RunFolder(out_dir).metrics.read_text().splitlines()
+        at = [rec for _, rec in eval_records(RunFolder(out_dir).metrics) if rec.get("step") == step]
     except OSError:
         return None
-    for line in reversed(lines):
-        try:
-            rec = json.loads(line)
-        except ValueError:  # blank, or cut by a stop while it was written (as current_step)
-            continue
-        if isinstance(rec, dict) and rec.get("kind") == "eval" and rec.get("step") == step:
-            return {k: v for k, v in rec.items() if k not in ("kind", "step")}
-    return None
+    return {k: v for k, v in at[-1].items() if k not in ("kind", "step")} if at else None
 
 
 def train(run: TrainConfig, agent_cfg: SACConfig, out_dir: Path, resume: bool = False) -> dict:
