@@ -11,6 +11,8 @@ import subprocess
 import time
 from pathlib import Path
 
+from shared.runtime.process import TRY_AGAIN  # (a child exits so when its router is not up yet)
+
 log = logging.getLogger("srrl.up")
 _STAMP = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d[,.]\d+ ")
 
@@ -18,7 +20,6 @@ STOP_WAIT_S = 8.0
 BACKOFF_S = 1.0  # the first restart's wait; doubled with each (as compose's), at most 30 s
 HEALTHY_S = 60.0  # a child up this long before it dies starts a new series of restarts
 REFUSED = 2  # the exit status of a usage or configuration error: a restart won't help
-TRY_AGAIN = 75  # what a child needs is not there yet (its router): restarted, never "alike"
 EARLY_S = 10.0  # a child that fails this soon after its start,
 SAME_EARLY = 3  # this many times in a row with the same last error, will fail again: given up
 

@@ -13,6 +13,9 @@ from typing import Any
 
 log = logging.getLogger("srrl")
 
+# A service's exit status when what it needs is not there yet (its router): EX_TEMPFAIL. srrl up
+# restarts it (with its backoff) and never counts it as a crash that repeats itself.
+TRY_AGAIN = 75
 GC_SLOW_S = 0.02  # a collection longer than this is logged: it eats into a 50 ms control period
 _gc_started = [0.0]
 

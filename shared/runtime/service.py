@@ -30,9 +30,8 @@ from ..transport.bus import Bus, session_config
 from ..transport.keys import Keys
 from ..transport.messages import Decoder, Heartbeat, encode
 from .flags import service_parser, spec_of
-from .process import install_stop, setup_logging
+from .process import TRY_AGAIN, install_stop, setup_logging
 
-TRY_AGAIN = 75  # EX_TEMPFAIL: what it needs is not there yet (a router): restart it, no fault
 __all__ = [
     "TRY_AGAIN",
     "Beat",
