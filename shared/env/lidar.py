@@ -2,14 +2,17 @@
 
 pymunk's per-ray `segment_query_first` costs ~1.1 ms per 300-ray scan here (measured, see
 benchmarks/sim.py); one numba-compiled loop over rays × walls does the same scan in ~6 µs, which is
-what makes ≥ 10 000 steps/s possible. pymunk's query stays the reference in the tests.
+what makes ≥ 10 000 steps/s possible. pymunk's query stays the reference in the tests. numba is
+imported and the loop compiled (or loaded from numba's cache beside this file) at the first scan:
+a process that only builds the env for its spaces (a learner, an actor, the supervisor) or reads
+a real robot's scans never imports it (~0.4 s of CPU with scipy).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
-import numba
 import numpy as np
 
 HULL_ECHO = 1  # an echo at or inside the platform's hull: a collision (SPEC §1)
@@ -29,8 +32,7 @@ def hull_distances(angles: np.ndarray, half_length: float, half_width: float) ->
     return np.minimum(along, across)
 
 
-@numba.njit(cache=True, nogil=True)
-def _scan(
+def _scan_loop(
     px, py, theta, ray_cos, ray_sin, walls, range_max, noise, hull, cost_margin, distances
 ):  # pragma: no cover - compiled
     cos_t = math.cos(theta)
@@ -62,6 +64,17 @@ def _scan(
         if d <= hull[i] + cost_margin:
             flags |= COST_ECHO
     return flags
+
+
+_compiled: list[Any] = []
+
+
+def _scan(*args: Any) -> int:
+    if not _compiled:
+        import numba
+
+        _compiled.append(numba.njit(cache=True, nogil=True)(_scan_loop))
+    return _compiled[0](*args)
 
 
 class Lidar:

@@ -27,7 +27,7 @@ def make_env(env_id: str, env_kwargs: dict[str, Any], added: dict[str, str] | No
     keyword the env refuses in one line: one of the user's (--env-set, --env-kwargs), or one
     the caller adds itself (`added`: keyword → why)."""
     if env_id.startswith("srrl/"):
-        import shared.env  # noqa: F401  registers srrl/ChargingBay-v0 (and loads numba)
+        import shared.env  # noqa: F401  registers srrl/ChargingBay-v0 (make loads the simulator)
     try:
         return gym.make(env_id, **env_kwargs)
     except gym.error.Error as err:

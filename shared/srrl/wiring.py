@@ -6,7 +6,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import torch
 
 N_SEEDS = 7
 
@@ -30,6 +29,8 @@ def abort_score(agent: Any, obs: np.ndarray, action: np.ndarray, lnt_max_return:
     """R(s, a) ∈ [0, 1] of the reset agent's target critics (Eq. 8): EBSAC's
     (mean Q̄ + 1)/(K_ex + 1); LNT's (mean Q̄ + 1)/(K + 1) with K = `lnt_max_return`, the largest
     cumulative reset reward (public code: 15 = 300 steps × 0.05), not 0.05/(1 − γ)."""
+    import torch  # here, not above: the supervisor imports this module for the seeds only
+
     o = torch.as_tensor(np.array(obs, np.float32), device=agent.device).unsqueeze(0)
     a = torch.as_tensor(np.array(action, np.float32), device=agent.device).unsqueeze(0)
     if hasattr(agent, "reset_score"):
