@@ -6,10 +6,13 @@ The services' learners and supervisor and the in-process trainers all write it.
     save_trainer(run_dir, step, state) # step_<N>.pt and latest.pt (a trainer's resume state)
     state, path = load_trainer(run_dir)  # latest.pt, else the newest whole step_<N>.pt
 
-A file holds {"format": FORMAT, "version": VERSION, "kind": kind, "state": state}, written by
-`torch.save` and read by `torch.load(weights_only=True)`: only tensors, numbers, strings, lists,
-tuples and dicts come back (no class is ever constructed from the file). numpy arrays in `state`
-travel as tensors tagged {"__ndarray__": tensor} and come back as arrays. A crash or `kill -9`
+A file holds {"format": FORMAT, "version": VERSION, "kind": kind, "state": state}. A state with
+tensors in it (a learner's, a trainer's) is written by `torch.save` and read by
+`torch.load(weights_only=True)`: only tensors, numbers, strings, lists, tuples and dicts come back
+(no class is ever constructed from the file); numpy arrays in it travel as tensors tagged
+{"__ndarray__": tensor} and come back as arrays. A state without tensors (the supervisor's) is
+written as msgpack (packed.py: the same values come back, arrays as arrays), so that its process
+never imports torch; `load` tells the two apart by the file's first bytes. A crash or `kill -9`
 while writing leaves the previous file whole: the new one is complete on disk before it replaces
 it. A full disk fails the write (OSError) and leaves the previous file too.
 """
@@ -23,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
+from . import packed
 from .run_folder import LATEST, RunFolder
 
 log = logging.getLogger(__name__)
@@ -52,6 +55,8 @@ _PLAIN = frozenset((int, float, str, bool, type(None)))
 def _pack(value: Any) -> Any:
     """`value` as what `torch.load(weights_only=True)` reads back; TypeError for anything else
     (found when the file is written, not when a resume fails to read it)."""
+    import torch  # (a state with tensors in it: torch is loaded already)
+
     if type(value) in _PLAIN or isinstance(value, torch.Tensor | bytes):
         return value
     if isinstance(value, np.ndarray):  # shared, not copied (the caller's state is its own),
@@ -72,6 +77,8 @@ def _pack(value: Any) -> Any:
 
 
 def _unpack(value: Any) -> Any:
+    import torch
+
     if isinstance(value, dict):
         if set(value) == {_ND} and isinstance(value[_ND], torch.Tensor):
             return value[_ND].numpy()
@@ -83,7 +90,16 @@ def _unpack(value: Any) -> Any:
 
 def save(path: Path, kind: str, state: dict[str, Any]) -> Path:
     """Write `state` to `path` atomically (tmp → fsync → rename → fsync the folder)."""
-    body = {"format": FORMAT, "version": VERSION, "kind": kind, "state": _pack(state)}
+    body = {"format": FORMAT, "version": VERSION, "kind": kind, "state": state}
+    try:
+        data = packed.encode(body)
+    except packed.HasTensor:
+        return _atomic(Path(path), _torch_writer(path, {**body, "state": _pack(state)}))
+    return _atomic(Path(path), lambda f: f.write(data))
+
+
+def _torch_writer(path: Path, body: dict[str, Any]) -> Any:
+    import torch
 
     def write(f: Any) -> None:
         try:
@@ -91,7 +107,7 @@ def save(path: Path, kind: str, state: dict[str, Any]) -> Path:
         except RuntimeError as err:  # torch reports a failed write (ENOSPC) this way
             raise OSError(f"writing {path} failed: {str(err).splitlines()[0][:200]}") from None
 
-    return _atomic(Path(path), write)
+    return write
 
 
 def _atomic(path: Path, write: Any) -> Path:
@@ -119,9 +135,11 @@ def load(path: Path, kind: str) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}")
+    with open(path, "rb") as f:
+        in_msgpack = f.read(len(packed.MAGIC)) == packed.MAGIC
     try:
-        body = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # truncated zip, garbage, a pickle with classes in it, ...
+        body = packed.decode(path.read_bytes()) if in_msgpack else _torch_load(path)
+    except Exception as err:  # truncated, garbage, a pickle with classes in it, ...
         raise CheckpointError(
             f"{path} is not a readable checkpoint (truncated or corrupt, or an older srrl's "
             "pickle, which is never unpickled): "
@@ -140,7 +158,13 @@ def load(path: Path, kind: str) -> dict[str, Any]:
         )
     if not isinstance(body.get("state"), dict):
         raise CheckpointError(f"{path} holds no state")
-    return _unpack(body["state"])
+    return body["state"] if in_msgpack else _unpack(body["state"])
+
+
+def _torch_load(path: Path) -> Any:
+    import torch
+
+    return torch.load(path, map_location="cpu", weights_only=True)
 
 
 # --- the in-process trainers' checkpoints (`srrl train`, `srrl train --resume`) ------------------

@@ -80,17 +80,17 @@ def test_a_class_inside_is_never_constructed(tmp_path):
 
 
 def test_a_crash_mid_write_or_a_full_disk_leaves_the_previous_checkpoint(tmp_path, monkeypatch):
-    path = checkpoint.save(tmp_path / "c.ckpt", "learner", {"v": 1})
+    path = checkpoint.save(tmp_path / "c.ckpt", "learner", {"v": torch.ones(1)})  # torch's zip
     (tmp_path / "c.ckpt.tmp").write_bytes(b"half a file")  # kill -9 during the next write
-    assert checkpoint.load(path, "learner") == {"v": 1}
+    assert checkpoint.load(path, "learner")["v"].item() == 1
 
     def full_disk(*_a, **_k):  # what torch.save raises when a write fails with ENOSPC
         raise RuntimeError("[enforce fail at inline_container.cc:783] . PytorchStreamWriter failed")
 
     monkeypatch.setattr(torch, "save", full_disk)
     with pytest.raises(OSError, match="PytorchStreamWriter failed"):
-        checkpoint.save(path, "learner", {"v": 2})
-    assert checkpoint.load(path, "learner") == {"v": 1}
+        checkpoint.save(path, "learner", {"v": torch.full((1,), 2.0)})
+    assert checkpoint.load(path, "learner")["v"].item() == 1
     assert not (tmp_path / "c.ckpt.tmp").exists()
 
 
