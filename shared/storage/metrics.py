@@ -45,12 +45,11 @@ class MetricsWriter:
             with self.path.open("r+b") as f:
                 f.truncate(resume_offset)
         self._file = self.path.open("a", encoding="utf-8")
-        from torch.utils.tensorboard import SummaryWriter  # slow import: only when training
+        from .scalars import Scalars  # (tensorboard's protobufs: only where a run is written)
 
         # purge_step drops TensorBoard events after the checkpoint for the same reason.
-        self._tb = SummaryWriter(
-            str(folder.tensorboard), purge_step=None if resume_offset is None else step + 1
-        )
+        purge_step = None if resume_offset is None else step + 1
+        self._tb = Scalars(folder.tensorboard, purge_step)
         self._clock = (time.perf_counter(), step, updates)  # for the speeds in `progress`
 
     def write(self, kind: str, step: int, **values: Any) -> None:
