@@ -1,15 +1,19 @@
-"""Settings of the whole test session: one torch (OpenMP) thread per process, inherited by every
-process a test starts. The suite runs on as many pytest-xdist workers as there are cores
-(pyproject's addopts), so each worker gets a core; and two runs that must match bit for bit (a
-resumed run and the one that never stopped, the services and the in-process trainer) compute
-with the same thread count. (A module whose module-scoped fixture is costly — a training run,
-certificates and a router, a report — keeps its tests on one worker with an xdist_group mark,
-so the fixture is built once.)"""
+"""Settings of the whole test session: one torch (OpenMP) thread per process and no compile worker
+pool, inherited by every process a test starts. The suite runs on as many pytest-xdist workers
+as there are cores (pyproject's addopts), so each worker gets a core; and two runs that must
+match bit for bit (a resumed run and the one that never stopped, the services and the in-process
+trainer) compute with the same thread count. (A module whose module-scoped fixture is costly — a
+training run, certificates and a router, a report — keeps its tests on one worker with an
+xdist_group mark, so the fixture is built once.)"""
 
 import os
 
 os.environ["OMP_NUM_THREADS"] = "1"
 os.environ["MKL_NUM_THREADS"] = "1"
+# torch.compile's Inductor compiles in this process rather than in a pool of worker processes
+# (each of which imports torch): with a worker per core already, the pool only costs CPU —
+# the captured-update tests took 46 s of CPU with it and 35 s without (cold caches, one core).
+os.environ["TORCHINDUCTOR_COMPILE_THREADS"] = "1"
 
 
 def pytest_configure(config):
