@@ -1,4 +1,5 @@
-"""The agents' optimisers: AdaBelief with optax's exact update, and a by-name factory."""
+"""The agents' optimisers: AdaBelief with optax's exact update, torch.optim.Adam's update, and a
+by-name factory; both on optim_base.Optimizer (torch.optim's layout, without torch.optim)."""
 
 from __future__ import annotations
 
@@ -7,10 +8,12 @@ from typing import Any
 
 import torch
 
+from .optim_base import Optimizer
+
 OPTIMIZERS = ("adabelief", "adam")
 
 
-class AdaBelief(torch.optim.Optimizer):
+class AdaBelief(Optimizer):
     """`optax.adabelief` (= chain(scale_by_belief, scale_by_learning_rate)) as a torch optimiser.
 
     The public reference (tgottwald/srrl, environment.yaml) pins optax==0.1.9, whose
@@ -42,13 +45,14 @@ class AdaBelief(torch.optim.Optimizer):
             raise ValueError(f"AdaBelief: b1, b2 must lie in [0, 1), got {b1}, {b2}")
         if not (eps >= 0.0 and eps_root >= 0.0):
             raise ValueError(f"AdaBelief: eps, eps_root must be >= 0, got {eps}, {eps_root}")
+        # torch.optim.Adam's keys: its checkpoints load here, and the reverse
         defaults = dict(
             lr=lr, b1=b1, b2=b2, eps=eps, eps_root=eps_root, new_mu_in_belief=new_mu_in_belief
         )
         super().__init__(params, defaults)
 
     @torch.no_grad()
-    def step(self, closure=None):  # type: ignore[override]
+    def step(self, closure=None):
         """One update of every parameter that has a gradient; returns closure()'s loss if given."""
         loss = None
         if closure is not None:
@@ -153,7 +157,44 @@ def adam_(params, grads, exp_avgs, exp_avg_sqs, step_size, bc2_sqrt, group: dict
     torch._foreach_sub_(params, step)
 
 
-def adam_prepare(optim: torch.optim.Adam, p: torch.Tensor) -> tuple[dict, float, float]:
+class Adam(Optimizer):
+    """torch.optim.Adam without weight decay, amsgrad or maximize: the same update, op for op, as
+    its single-tensor step (the one it takes on a CPU), the same state and state_dict."""
+
+    def __init__(self, params: Iterable[Any], lr: float = 1e-3, betas=(0.9, 0.999), eps=1e-8):
+        if not (lr >= 0.0 and eps >= 0.0 and all(0.0 <= b < 1.0 for b in betas)):
+            raise ValueError(f"Adam: lr, eps >= 0 and betas in [0, 1), got {lr}, {eps}, {betas}")
+        # torch.optim.Adam's keys: its checkpoints load here, and the reverse
+        defaults = dict(
+            lr=lr,
+            betas=tuple(betas),
+            eps=eps,
+            weight_decay=0,
+            amsgrad=False,
+            maximize=False,
+            foreach=None,
+            capturable=False,
+            differentiable=False,
+            fused=None,
+            decoupled_weight_decay=False,
+        )
+        super().__init__(params, defaults)
+
+    @torch.no_grad()
+    def step(self) -> None:
+        for group in self.param_groups:
+            b1, b2 = group["betas"]
+            for p in group["params"]:
+                if p.grad is None:
+                    continue
+                state, step_size, bc2_sqrt = adam_prepare(self, p)
+                state["exp_avg"].lerp_(p.grad, 1 - b1)
+                state["exp_avg_sq"].mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
+                denom = (state["exp_avg_sq"].sqrt() / bc2_sqrt).add_(group["eps"])
+                p.addcdiv_(state["exp_avg"], denom, value=-step_size)
+
+
+def adam_prepare(optim: Adam, p: torch.Tensor) -> tuple[dict, float, float]:
     """Count one more Adam step for `p` (creating its state as torch does on the first); returns
     (state, lr/(1 − b1^t), √(1 − b2^t)) as torch.optim.Adam computes them."""
     group = optim.param_groups[0]
@@ -175,15 +216,15 @@ def polyak_(targets, sources, tau: float) -> None:
     torch._foreach_lerp_(list(targets), list(sources), tau)
 
 
-def make_optimizer(name: str, params, lr: float) -> torch.optim.Optimizer:
+def make_optimizer(name: str, params, lr: float) -> Optimizer:
     """The optimiser `name` ∈ OPTIMIZERS at learning rate `lr`, all else at its defaults.
 
     "adabelief" is `AdaBelief` (optax.adabelief's defaults, as the public code uses for actor
-    and critics); "adam" is torch.optim.Adam with torch's defaults (the public code's
-    entropy-coefficient optimiser, optax.adam, has the same b1, b2, eps = 1e-8).
+    and critics); "adam" is `Adam`, torch.optim.Adam's update with torch's defaults (the public
+    code's entropy-coefficient optimiser, optax.adam, has the same b1, b2, eps = 1e-8).
     """
     if name == "adabelief":
         return AdaBelief(params, lr=lr)
     if name == "adam":
-        return torch.optim.Adam(params, lr=lr)
+        return Adam(params, lr=lr)
     raise ValueError(f"unknown optimizer {name!r}; choose one of {', '.join(OPTIMIZERS)}")

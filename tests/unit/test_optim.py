@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from shared.rl.optim import AdaBelief, make_optimizer
+from shared.rl.optim import AdaBelief, Adam, make_optimizer
 
 GRADS = np.array(
     [
@@ -162,7 +162,7 @@ def test_make_optimizer():
     p = [torch.zeros(2, requires_grad=True)]
     assert isinstance(make_optimizer("adabelief", p, 1e-3), AdaBelief)
     adam = make_optimizer("adam", p, 1e-3)
-    assert type(adam) is torch.optim.Adam and adam.param_groups[0]["lr"] == 1e-3
+    assert type(adam) is Adam and adam.param_groups[0]["lr"] == 1e-3
     with pytest.raises(ValueError, match="adabelief, adam"):
         make_optimizer("sgd", p, 1e-3)
 

@@ -22,6 +22,7 @@ import torch
 from ..config import SACConfig
 from ..networks import Actor
 from ..optim import make_optimizer, polyak_
+from ..optim_base import Optimizer
 from ..replay import TorchBatch
 from .step import Update
 
@@ -81,7 +82,7 @@ class Agent:
         )
         self.alpha_optim = make_optimizer(config.alpha_optimizer, [self.log_alpha], config.alpha_lr)
         self.nets: dict[str, torch.nn.Module] = {"actor": self.actor}
-        self.optims: dict[str, torch.optim.Optimizer] = {
+        self.optims: dict[str, Optimizer] = {
             "actor": self.actor_optim,
             "alpha": self.alpha_optim,
         }
