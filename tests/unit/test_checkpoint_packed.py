@@ -1,16 +1,12 @@
 """The checkpoint container for states without tensors (shared/storage/packed.py: msgpack): what
 goes in comes back equal, type for type; a damaged or truncated file is refused; a state with a
-tensor still goes to torch's container; and the processes that never touch a tensor or the
-simulator import neither torch nor numba (the supervisor: ~2 s of CPU less at every start)."""
+tensor still goes to torch's container. (That the supervisor then never imports torch:
+tests/unit/test_startup.py.)"""
 
 from __future__ import annotations
 
 import errno
-import json
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,8 +14,6 @@ import torch
 
 from shared.storage import checkpoint, packed
 from shared.storage.checkpoint import CheckpointError
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def supervisor_like() -> dict:
@@ -117,33 +111,3 @@ def test_a_full_disk_keeps_the_previous_msgpack_checkpoint(tmp_path, monkeypatch
     monkeypatch.undo()
     assert checkpoint.load(path, "supervisor") == {"v": 1}
     assert not (tmp_path / "s.ckpt.tmp").exists()
-
-
-PROBE = """
-import json, sys
-from pathlib import Path
-import services.{service}.service
-from shared.storage import checkpoint
-if "{service}" == "supervisor":  # its snapshot, written and read back
-    path = checkpoint.save(Path(sys.argv[1]) / "s.ckpt", "supervisor", {{"a": [1, (2, 3)]}})
-    checkpoint.load(path, "supervisor")
-print(json.dumps({{m: m in sys.modules for m in ("torch", "numba", "pymunk")}}))
-"""
-
-
-@pytest.mark.timeout(120)
-@pytest.mark.parametrize(
-    "service, loaded",
-    [
-        ("supervisor", {"torch": False, "numba": False, "pymunk": True}),  # the map's geometry
-        ("learner", {"torch": True, "numba": False, "pymunk": False}),
-        ("actor", {"torch": True, "numba": False, "pymunk": False}),
-    ],
-)
-def test_a_service_imports_only_what_it_uses(service, loaded, tmp_path):
-    code = PROBE.format(service=service)
-    out = subprocess.run(
-        [sys.executable, "-c", code, str(tmp_path)], cwd=ROOT, capture_output=True, text=True
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert json.loads(out.stdout.splitlines()[-1]) == loaded
