@@ -45,7 +45,6 @@ class AdaBelief(Optimizer):
             raise ValueError(f"AdaBelief: b1, b2 must lie in [0, 1), got {b1}, {b2}")
         if not (eps >= 0.0 and eps_root >= 0.0):
             raise ValueError(f"AdaBelief: eps, eps_root must be >= 0, got {eps}, {eps_root}")
-        # torch.optim.Adam's keys: its checkpoints load here, and the reverse
         defaults = dict(
             lr=lr, b1=b1, b2=b2, eps=eps, eps_root=eps_root, new_mu_in_belief=new_mu_in_belief
         )
@@ -180,29 +179,48 @@ class Adam(Optimizer):
         )
         super().__init__(params, defaults)
 
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        super().load_state_dict(state_dict)
+        for state in self.state.values():  # an older torch's step count, a number: as torch does
+            if "step" in state and not isinstance(state["step"], torch.Tensor):
+                state["step"] = torch.tensor(float(state["step"]), dtype=_scalar_dtype())
+
     @torch.no_grad()
-    def step(self) -> None:
+    def step(self, closure=None):
+        """One update of every parameter that has a gradient; returns closure()'s loss if given."""
+        loss = None
+        if closure is not None:
+            with torch.enable_grad():
+                loss = closure()
         for group in self.param_groups:
             b1, b2 = group["betas"]
             for p in group["params"]:
                 if p.grad is None:
                     continue
-                state, step_size, bc2_sqrt = adam_prepare(self, p)
+                state, step_size, bc2_sqrt = adam_prepare(self, p, group)
                 state["exp_avg"].lerp_(p.grad, 1 - b1)
                 state["exp_avg_sq"].mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
                 denom = (state["exp_avg_sq"].sqrt() / bc2_sqrt).add_(group["eps"])
                 p.addcdiv_(state["exp_avg"], denom, value=-step_size)
+        return loss
 
 
-def adam_prepare(optim: Adam, p: torch.Tensor) -> tuple[dict, float, float]:
+def _scalar_dtype() -> torch.dtype:
+    """The dtype of Adam's step count, as torch.optim chooses it."""
+    return torch.float64 if torch.get_default_dtype() == torch.float64 else torch.float32
+
+
+def adam_prepare(
+    optim: Adam, p: torch.Tensor, group: dict | None = None
+) -> tuple[dict, float, float]:
     """Count one more Adam step for `p` (creating its state as torch does on the first); returns
     (state, lr/(1 − b1^t), √(1 − b2^t)) as torch.optim.Adam computes them."""
-    group = optim.param_groups[0]
+    group = optim.param_groups[0] if group is None else group  # (p's group: the agents have one)
     if group["weight_decay"] or group["amsgrad"] or group["maximize"]:
         raise ValueError("the captured Adam step has no weight decay, amsgrad or maximize")
     state = optim.state[p]
     if not state:
-        state["step"] = torch.tensor(0.0)
+        state["step"] = torch.tensor(0.0, dtype=_scalar_dtype())
         state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
         state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
     state["step"] += 1

@@ -20,6 +20,9 @@ import torch
 
 
 class Optimizer:
+    """A subclass sets `defaults` (its hyperparameters) and implements `step`; parameters and
+    their state live in `param_groups` and `state`, as in torch.optim."""
+
     def __init__(self, params: Iterable[Any], defaults: dict[str, Any]) -> None:
         self.defaults = defaults
         self.state: defaultdict[torch.Tensor, dict[str, Any]] = defaultdict(dict)
@@ -92,6 +95,8 @@ class Optimizer:
                 state[p] = {k: _cast(p, k, v) for k, v in value.items()}
         for s, g in pairs:
             s["params"] = g["params"]
+            for key, value in self.defaults.items():  # a key an older file lacks: the default
+                s.setdefault(key, value)
         self.state, self.param_groups = state, saved
 
 

@@ -62,6 +62,34 @@ def test_adam_is_torch_adam_bit_for_bit():
     assert sa["param_groups"] == sb["param_groups"] and sa["state"].keys() == sb["state"].keys()
 
 
+def test_each_group_its_own_settings_and_a_closure_as_torch():
+    def groups(ps):
+        return [{"params": ps[:2]}, {"params": ps[2:], "lr": 0.5, "betas": (0.5, 0.9)}]
+
+    ours, theirs = params(), params()
+    a, b = Adam(groups(ours), lr=1e-3), torch.optim.Adam(groups(theirs), lr=1e-3)
+    for row in grads(6):
+        for opt, ps in ((a, ours), (b, theirs)):
+            for p, g in zip(ps, row, strict=True):
+                p.grad = None if g is None else g.clone()
+            assert opt.step(lambda: torch.tensor(2.0)) == 2.0
+        same(a, ours, b, theirs)
+
+
+def test_a_step_count_saved_as_a_number_becomes_a_tensor_as_in_torch():
+    p = torch.zeros(2, requires_grad=True)
+    old = Adam([p]).state_dict()
+    old["state"] = {0: {"step": 3, "exp_avg": torch.ones(2), "exp_avg_sq": torch.ones(2)}}
+    del old["param_groups"][0]["decoupled_weight_decay"]  # a key an older torch did not write
+    opt = Adam([p])
+    opt.load_state_dict(old)
+    assert torch.equal(opt.state[p]["step"], torch.tensor(3.0))
+    assert opt.param_groups[0]["decoupled_weight_decay"] is False
+    p.grad = torch.ones(2)
+    opt.step()
+    assert opt.state[p]["step"].item() == 4.0
+
+
 def saved(opt) -> dict:
     buf = io.BytesIO()
     torch.save(opt.state_dict(), buf)
