@@ -66,15 +66,14 @@ def _scan_loop(
     return flags
 
 
-_compiled: list[Any] = []
-
-
 def _scan(*args: Any) -> int:
-    if not _compiled:
-        import numba
+    """The first scan: import numba, compile the loop, and put the compiled loop in this name's
+    place (no wrapper left on the ≥ 10 000 scans/s that follow)."""
+    global _scan
+    import numba
 
-        _compiled.append(numba.njit(cache=True, nogil=True)(_scan_loop))
-    return _compiled[0](*args)
+    _scan = numba.njit(cache=True, nogil=True)(_scan_loop)
+    return _scan(*args)
 
 
 class Lidar:
