@@ -8,13 +8,14 @@ The services' learners and supervisor and the in-process trainers all write it.
 
 A file holds {"format": FORMAT, "version": VERSION, "kind": kind, "state": state}. A state with
 tensors in it (a learner's, a trainer's) is written by `torch.save` and read by
-`torch.load(weights_only=True)`: only tensors, numbers, strings, lists, tuples and dicts come back
-(no class is ever constructed from the file); numpy arrays in it travel as tensors tagged
+`torch.load(weights_only=True)`: only tensors, numbers, strings, lists, tuples and dicts come
+back (no class is ever constructed from the file); numpy arrays in it travel as tensors tagged
 {"__ndarray__": tensor} and come back as arrays. A state without tensors (the supervisor's) is
-written as msgpack (packed.py: the same values come back, arrays as arrays), so that its process
-never imports torch; `load` tells the two apart by the file's first bytes. A crash or `kill -9`
-while writing leaves the previous file whole: the new one is complete on disk before it replaces
-it. A full disk fails the write (OSError) and leaves the previous file too.
+written as msgpack (packed.py: numbers, strings, bytes, lists, tuples, arrays and dicts with
+string or integer keys come back as they went in; anything else is refused when written), so
+that its process never imports torch; `load` tells the two apart by the file's first bytes. A
+crash or `kill -9` while writing leaves the previous file whole: the new one is complete on disk
+before it replaces it. A full disk fails the write (OSError) and leaves the previous file too.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ from .run_folder import RunFolder
 def inspect_role(run: Path, role: str, robot: str, fleet: bool = False) -> dict[str, Any] | None:
     """One robot's transitions of `role`: its outbox (a fleet's: RUN/robots/<robot>/outbox)
     against the role's learner checkpoint (RUN/checkpoints: the fleet's one learner)."""
-    from . import checkpoint  # torch: not at import (`srrl --help` stays fast)
+    from . import checkpoint  # (torch, for a learner's checkpoint: only when one is read)
 
     folder = RunFolder(run)
     sent = read_index((folder.robot(robot) if fleet else folder).outbox_index(role))

@@ -28,6 +28,42 @@ def eval_records(path: Path) -> Iterator[tuple[str, dict[str, Any]]]:
             yield text, line
 
 
+class Scalars:
+    """TensorBoard scalars through the `tensorboard` package's own event writer: the events
+    torch's `SummaryWriter.add_scalar` writes (the same protobufs and file name), without
+    importing torch (~1.7 s of CPU at every start of the supervisor, which has no tensor to log).
+    `purge_step`: a resumed run's first step (TensorBoard drops the older files' events after
+    it)."""
+
+    def __init__(self, log_dir: Path | str, purge_step: int | None = None):
+        # tensorboard's protobufs (~0.15 s): imported where a run is written, not by every reader
+        from tensorboard.compat.proto.event_pb2 import Event, SessionLog
+        from tensorboard.compat.proto.summary_pb2 import Summary
+        from tensorboard.summary.writer.event_file_writer import EventFileWriter
+
+        self._event, self._summary = Event, Summary
+        # (queue and flush interval: SummaryWriter's defaults)
+        self._writer = EventFileWriter(str(log_dir), max_queue_size=10, flush_secs=120)
+        if purge_step is not None:
+            now, start = time.time(), SessionLog(status=SessionLog.START)
+            self._writer.add_event(
+                Event(step=purge_step, wall_time=now, file_version="brain.Event:2")
+            )
+            self._writer.add_event(Event(step=purge_step, wall_time=now, session_log=start))
+
+    def add_scalar(self, tag: str, value: float, step: int) -> None:
+        value = self._summary.Value(tag=tag, simple_value=float(value))
+        event = self._event(summary=self._summary(value=[value]), step=int(step))
+        event.wall_time = time.time()
+        self._writer.add_event(event)
+
+    def flush(self) -> None:
+        self._writer.flush()
+
+    def close(self) -> None:
+        self._writer.close()
+
+
 class MetricsWriter:
     """metrics.jsonl and TensorBoard, written together. Everything in the JSON lines is a function
     of the seed alone (no wall-clock values), so a resumed run writes the very same file; speeds go
@@ -45,8 +81,6 @@ class MetricsWriter:
             with self.path.open("r+b") as f:
                 f.truncate(resume_offset)
         self._file = self.path.open("a", encoding="utf-8")
-        from .scalars import Scalars  # (tensorboard's protobufs: only where a run is written)
-
         # purge_step drops TensorBoard events after the checkpoint for the same reason.
         purge_step = None if resume_offset is None else step + 1
         self._tb = Scalars(folder.tensorboard, purge_step)

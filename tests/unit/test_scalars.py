@@ -1,6 +1,6 @@
-"""shared/storage/scalars.py writes the events torch's SummaryWriter writes for `add_scalar`
-(compared event for event, the wall time aside), with and without a resumed run's purge_step,
-and TensorBoard's own reader reads them."""
+"""metrics.py's Scalars writes the events torch's SummaryWriter writes for `add_scalar` (compared
+event for event, the wall time aside), with and without a resumed run's purge_step, and
+TensorBoard's own reader reads them."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from tensorboard.backend.event_processing.event_file_loader import RawEventFileL
 from tensorboard.compat.proto.event_pb2 import Event
 from torch.utils.tensorboard import SummaryWriter
 
-from shared.storage.scalars import Scalars
+from shared.storage.metrics import Scalars
 
 
 def events(folder: Path) -> list[Event]:
