@@ -92,7 +92,7 @@ class Snapshots:
                 return True  # an older one that waited behind save_now: never overwrite newer
             try:
                 checkpoint.save(self.path, KIND, state)
-            except OSError as err:
+            except (OSError, TypeError) as err:  # TypeError: a value no checkpoint holds (a bug)
                 self.failures += 1
                 log.error("supervisor checkpoint at step %d failed: %s", state["steps"], err)
                 return False

@@ -1,8 +1,9 @@
 """The charging-bay simulator; importing this package registers `srrl/ChargingBay-v0`.
 
-The simulator itself (`ChargingBayEnv`: pymunk, and numba for the lidar, ~0.4 s to import) loads
-on first use, so that a process that only reads configurations (a learner, an actor, the
-supervisor, most `srrl` commands) does not import what only the simulator needs."""
+`ChargingBayEnv` (pymunk) loads on first use, and the lidar imports numba (with scipy, ~0.4 s of
+CPU) at its first scan: a process that only reads configurations (most `srrl` commands) loads
+neither, and one that builds the env for its spaces only (a learner, an actor, the supervisor)
+loads pymunk but not numba."""
 
 from typing import Any
 
