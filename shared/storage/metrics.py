@@ -52,8 +52,8 @@ class Scalars:
             self._writer.add_event(Event(step=purge_step, wall_time=now, session_log=start))
 
     def add_scalar(self, tag: str, value: float, step: int) -> None:
-        value = self._summary.Value(tag=tag, simple_value=float(value))
-        event = self._event(summary=self._summary(value=[value]), step=int(step))
+        scalar = self._summary.Value(tag=tag, simple_value=float(value))
+        event = self._event(summary=self._summary(value=[scalar]), step=int(step))
         event.wall_time = time.time()
         self._writer.add_event(event)
 
