@@ -50,17 +50,6 @@ class AdaBelief(Optimizer):
         )
         super().__init__(params, defaults)
 
-    @torch.no_grad()
-    def step(self, closure=None):
-        """One update of every parameter that has a gradient; returns closure()'s loss if given."""
-        loss = None
-        if closure is not None:
-            with torch.enable_grad():
-                loss = closure()
-        for group in self.param_groups:
-            self._step_group(group)
-        return loss
-
     def prepare(self, group: dict[str, Any]) -> tuple[list, list, list, list, list[int]]:
         """Count one more step for every parameter of `group` that has a gradient (creating its
         state on the first); returns (params, grads, mus, nus, counts)."""
@@ -185,24 +174,16 @@ class Adam(Optimizer):
             if "step" in state and not isinstance(state["step"], torch.Tensor):
                 state["step"] = torch.tensor(float(state["step"]), dtype=_scalar_dtype())
 
-    @torch.no_grad()
-    def step(self, closure=None):
-        """One update of every parameter that has a gradient; returns closure()'s loss if given."""
-        loss = None
-        if closure is not None:
-            with torch.enable_grad():
-                loss = closure()
-        for group in self.param_groups:
-            b1, b2 = group["betas"]
-            for p in group["params"]:
-                if p.grad is None:
-                    continue
-                state, step_size, bc2_sqrt = adam_prepare(self, p, group)
-                state["exp_avg"].lerp_(p.grad, 1 - b1)
-                state["exp_avg_sq"].mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
-                denom = (state["exp_avg_sq"].sqrt() / bc2_sqrt).add_(group["eps"])
-                p.addcdiv_(state["exp_avg"], denom, value=-step_size)
-        return loss
+    def _step_group(self, group: dict[str, Any]) -> None:
+        b1, b2 = group["betas"]
+        for p in group["params"]:
+            if p.grad is None:
+                continue
+            state, step_size, bc2_sqrt = adam_prepare(self, p, group)
+            state["exp_avg"].lerp_(p.grad, 1 - b1)
+            state["exp_avg_sq"].mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
+            denom = (state["exp_avg_sq"].sqrt() / bc2_sqrt).add_(group["eps"])
+            p.addcdiv_(state["exp_avg"], denom, value=-step_size)
 
 
 def _scalar_dtype() -> torch.dtype:

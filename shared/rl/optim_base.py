@@ -20,8 +20,8 @@ import torch
 
 
 class Optimizer:
-    """A subclass sets `defaults` (its hyperparameters) and implements `step`; parameters and
-    their state live in `param_groups` and `state`, as in torch.optim."""
+    """A subclass sets `defaults` (its hyperparameters) and implements `_step_group` (one group's
+    update); parameters and their state live in `param_groups` and `state`, as in torch.optim."""
 
     def __init__(self, params: Iterable[Any], defaults: dict[str, Any]) -> None:
         self.defaults = defaults
@@ -45,6 +45,20 @@ class Optimizer:
         for key, value in self.defaults.items():
             group.setdefault(key, value)
         self.param_groups.append(group)
+
+    @torch.no_grad()
+    def step(self, closure: Any = None) -> Any:
+        """One update of every parameter that has a gradient; returns closure()'s loss if given."""
+        loss = None
+        if closure is not None:
+            with torch.enable_grad():
+                loss = closure()
+        for group in self.param_groups:
+            self._step_group(group)
+        return loss
+
+    def _step_group(self, group: dict[str, Any]) -> None:
+        raise NotImplementedError
 
     def zero_grad(self, set_to_none: bool = True) -> None:
         for group in self.param_groups:
