@@ -54,7 +54,7 @@ def _unpack(payload: bytes) -> Any:
 
 def _ext(value: Any) -> Any:
     kind = type(value)
-    if kind is int and not -(2**63) <= value < 2**64:
+    if kind is int and not _fits(value):
         return msgpack.ExtType(_BIGINT, str(value).encode())
     if kind in _PLAIN:
         return value
@@ -78,8 +78,13 @@ def _ext(value: Any) -> Any:
     )
 
 
+def _fits(n: int) -> bool:
+    """Is `n` one of msgpack's integers (int64 or uint64)?"""
+    return -(2**63) <= n < 2**64
+
+
 def _key(key: Any) -> Any:
-    if type(key) is str or (type(key) is int and -(2**63) <= key < 2**64):
+    if type(key) is str or (type(key) is int and _fits(key)):
         return key
     raise TypeError(f"a checkpoint's dicts have string or integer keys, not {key!r}")
 
