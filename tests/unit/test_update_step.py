@@ -188,3 +188,28 @@ def test_tf32_off_cuda_is_fp32_and_says_so(caplog):
 def test_configurations_the_captured_update_does_not_cover_are_refused():
     with pytest.raises(ValueError, match="adabelief"):
         agent_config("sac", "small", compile=True, optimizer="adam")
+
+
+@pytest.mark.timeout(300)
+def test_agents_of_other_configurations_compile_in_one_process(monkeypatch):
+    """Dynamo keeps its graphs per code object: without isolation every agent's captured update
+    shared one cache, and the agent after `recompile_limit` (8) others of another configuration in
+    one process (a test worker, a sweep) failed to compile. Here the limit is 2 and three SAC
+    agents, each with its own τ (a constant of its graph), compile and update in one process, each
+    equal to its eager twin. Dynamo's own "eager" backend runs the graphs: the cache is Dynamo's,
+    Inductor's kernels do not matter here (~1.5 s an agent instead of ~20)."""
+    import torch._dynamo
+
+    real = torch.compile
+
+    def traced_only(fn, **kw):
+        return real(fn, **{**kw, "backend": "eager", "options": None})
+
+    monkeypatch.setattr(torch, "compile", traced_only)
+    monkeypatch.setattr(torch._dynamo.config, "recompile_limit", 2)
+    for i in range(3):
+        tau = 0.005 + 1e-3 * i
+        captured, eager = agent("sac", compile=True, tau=tau), agent("sac", tau=tau)
+        for got, want in zip(run(captured, "sac", 0, 2), run(eager, "sac", 0, 2), strict=True):
+            close(got, want, rtol=1e-4)
+        close(sums(captured), sums(eager), rtol=1e-4)

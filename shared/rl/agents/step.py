@@ -130,8 +130,16 @@ class Update:
             # update's compilation by a third on 2 cores; the kernels, so the numbers, are
             # the same.
             options = {"cpp_wrapper": True} if agent.device.type == "cpu" else None
+            # Dynamo keeps its graphs per code object, so every Update's `graph` would share one
+            # cache and its limit of 8 (`recompile_limit`): the 9th agent of another
+            # configuration in one process (a test worker, a sweep) failed to compile
+            # (fullgraph). Isolated, each Update counts only its own recompilations.
             self.captured = torch.compile(
-                self.graph, fullgraph=True, dynamic=False, options=options
+                self.graph,
+                fullgraph=True,
+                dynamic=False,
+                options=options,
+                isolate_recompiles=True,
             )
             # Plain-tensor aliases of the parameters (same storage, updated in place).
             names = ("actor", *self.groups, *(f"{g}_target" for g in self.groups))
