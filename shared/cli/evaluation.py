@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from .figures import written
-from .train import non_negative_int, positive_int
+from .train import non_negative_int, positive_int, resolve, train_parser
 
 log = logging.getLogger("srrl")
 
@@ -19,12 +19,12 @@ EXECUTORS = ("processes", "submitit-local", "slurm")
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     from shared.eval import experiment
-    from shared.eval.plan import check_runs, jobs, load_plan
+    from shared.eval.plan import jobs, load_plan
 
     try:
         plan = load_plan(args.plan)
         todo = jobs(plan, args.out, args.only or None)
-        check_runs(plan, todo)
+        check_runs(todo)
         if not args.dry_run:  # a listing starts nothing: it needs no SLURM or submitit
             _check_executor(args.executor)
     except ValueError as err:
@@ -70,6 +70,19 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 1
     log.info("all %d runs done in %s; next: srrl report %s", len(todo), args.out, args.out)
     return 0
+
+
+def check_runs(todo) -> None:
+    """Each configuration of `todo` (its first seed) resolved from its own `srrl train` command
+    line as that run will resolve it, before any starts: a bad agent name or `set` key is a
+    ValueError naming the run."""
+    parser = train_parser()
+    for name in dict.fromkeys(job.name for job in todo):
+        job = next(j for j in todo if j.name == name)
+        try:
+            resolve(parser.parse_args(job.argv))
+        except ValueError as err:
+            raise ValueError(f"run {name}: {err}") from None
 
 
 def _check_executor(executor: str) -> None:

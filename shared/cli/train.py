@@ -43,7 +43,6 @@ def request_of(args: argparse.Namespace):
 
     return dataclasses.replace(
         run_request(args, args.steps),
-        framework=args.framework or "standalone",
         agent=args.agent,
         env_kwargs=args.env_kwargs,
         config=args.config,
@@ -52,25 +51,41 @@ def request_of(args: argparse.Namespace):
     )
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    """Train one agent (classic resets) into --out, or an SRRL pairing (--framework srrl or
-    external), or continue the run in --resume DIR."""
+def resolve(args: argparse.Namespace):
+    """The `srrl train` flags resolved as the run resolves them: (an SRRL run?, `Resolved`);
+    a ConfigError (a ValueError) says what is wrong. `srrl experiment` checks its plan's
+    command lines through it before it starts any."""
     from shared.config import ConfigError, resolve_srrl, resolve_train
     from shared.config.files import is_srrl_run
-    from shared.config.settings import check_resume_flags
 
-    if args.resume is not None:
+    if args.resume is not None:  # the folder's own kind (the resolvers refuse other flags)
         srrl = is_srrl_run(args.resume)
     else:
         srrl = args.framework not in (None, "standalone")
-    try:
-        if args.resume is not None:
-            check_resume_flags(request_of(args), framework_given=args.framework is not None)
         if not srrl and (args.forward is not None or args.reset is not None):
             raise ConfigError("--forward/--reset need --framework srrl or external")
-        if srrl and args.resume is None and args.out is None:
+        if srrl and args.out is None:
             raise ConfigError("train --framework srrl|external needs --steps N and --out DIR")
-        resolved = (resolve_srrl if srrl else resolve_train)(request_of(args))
+    return srrl, (resolve_srrl if srrl else resolve_train)(request_of(args))
+
+
+class _Refusing(argparse.ArgumentParser):
+    def error(self, message: str):
+        raise ValueError(message)
+
+
+def train_parser() -> argparse.ArgumentParser:
+    """`srrl train`'s flags alone, a bad one a ValueError instead of an exit (a plan's runs)."""
+    parser = _Refusing(prog="srrl")
+    add_train(parser.add_subparsers(parser_class=_Refusing, required=True))
+    return parser
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train one agent (classic resets) into --out, or an SRRL pairing (--framework srrl or
+    external), or continue the run in --resume DIR."""
+    try:
+        srrl, resolved = resolve(args)
     except ValueError as err:  # ConfigError, or an unreadable config.yaml of --resume
         log.error("%s", err)
         return 2

@@ -25,7 +25,8 @@ class ConfigError(ValueError):
 class RunRequest:
     """What a user asked for, as plain values (the flags of `srrl train` / `srrl up`)."""
 
-    framework: str = "standalone"  # standalone (one agent, classic resets) | srrl | external
+    # standalone (one agent, classic resets) | srrl | external; None: not given (standalone)
+    framework: str | None = None
     agent: str | None = None  # standalone
     forward: str | None = None  # srrl: dredq; external: sac
     reset: str | None = None  # srrl: ebsac or lnt
@@ -56,11 +57,11 @@ def profile_of(req: RunRequest) -> str:
     return req.profile or "paper"
 
 
-def check_resume_flags(req: RunRequest, framework_given: bool = False) -> None:
+def check_resume_flags(req: RunRequest) -> None:
     """`--resume DIR` continues the folder's own configuration: every flag but --steps and
-    --set would be ignored, so it is refused (`framework_given`: the command line named one)."""
+    --set would be ignored, so it is refused."""
     given = {
-        "--framework": framework_given or None,
+        "--framework": req.framework,
         "--agent": req.agent,
         "--forward": req.forward,
         "--reset": req.reset,

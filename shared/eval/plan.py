@@ -170,29 +170,3 @@ def jobs(plan: Plan, out: Path, only: list[str] | None = None) -> list[Job]:
             folder = Path(out) / name / f"seed-{seed}"
             out_jobs.append(Job(name, seed, folder, steps, train_argv(spec, steps, seed, folder)))
     return out_jobs
-
-
-def check_runs(plan: Plan, todo: list[Job]) -> None:
-    """Resolve each configuration of `todo` (its first seed) as `srrl train` will, before
-    anything starts: a bad agent name or `set` key is a ValueError naming the run."""
-    from ..config import RunRequest, resolve_srrl, resolve_train
-
-    for name in dict.fromkeys(j.name for j in todo):
-        job, spec = next(j for j in todo if j.name == name), plan.runs[name]
-        req = RunRequest(
-            framework=spec.framework,
-            agent=spec.agent,
-            forward=spec.forward,
-            reset=spec.reset,
-            profile=spec.profile,
-            env=spec.env,
-            env_set=tuple(_key_values(spec.env_set)),
-            settings=tuple(_key_values(spec.set)),
-            steps=job.steps,
-            seed=job.seed,
-            out=job.folder,
-        )
-        try:
-            (resolve_train if spec.framework == "standalone" else resolve_srrl)(req)
-        except ValueError as err:
-            raise ValueError(f"run {name}: {err}") from None

@@ -100,7 +100,8 @@ def plan_file(tmp_path: Path, runs: str, name: str = "plan.yaml") -> Path:
 @pytest.mark.parametrize(
     ("runs", "message"),
     [
-        ("{a: {agent: bogus}}", "run a: unknown agent 'bogus'"),
+        # each run's own `srrl train` command line, refused as `srrl train` refuses it
+        ("{a: {agent: bogus}}", "run a: argument --agent: invalid choice: 'bogus'"),
         ("{b: {agent: sac, set: {utdd: 2}}}", "run b: --set: unknown key(s) ['utdd']"),
         ("{c: {framework: srrl, set: {forward.utdd: 2}}}", "run c: forward agent"),
     ],
@@ -109,6 +110,8 @@ def test_dry_run_resolves_every_run(tmp_path, caplog, capsys, runs, message):
     path = plan_file(tmp_path, runs)
     assert cli.main(["experiment", str(path), "--out", str(tmp_path / "d"), "--dry-run"]) == 2
     assert message in caplog.text and capsys.readouterr().out == ""
+    assert cli.main(["experiment", str(path), "--out", str(tmp_path / "d")]) == 2
+    assert not (tmp_path / "d").exists()  # nothing started
 
 
 def test_plan_errors_are_one_line(tmp_path, caplog):
