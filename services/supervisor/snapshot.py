@@ -107,7 +107,11 @@ class Snapshots:
                 if self._due is None:
                     return
                 state, self._due = self._due, None
-            self._write(state)
+            try:
+                self._write(state)
+            except Exception:  # a bug: logged and counted; the next snapshot is tried all the same
+                self.failures += 1
+                log.exception("supervisor checkpoint at step %s failed", state.get("steps"))
 
     def close(self) -> None:
         with self._cond:

@@ -3,14 +3,15 @@ process that never touches a tensor need not import torch (~1.7 s of CPU at ever
 write or read its checkpoint. checkpoint.py chooses it by content and tells the two containers
 apart by their first bytes; the body ({"format", "version", "kind", "state"}) is the same.
 
-    data = encode(body)          # HasTensor: a torch.Tensor is inside; TypeError: a class
+    data = encode(body)          # HasTensor: a torch.Tensor is inside; TypeError: anything
+                                 # else it cannot hold (a class, a lone surrogate, a cycle)
     body = decode(data)          # ValueError: not this container, truncated, damaged
 
 A file is MAGIC, the CRC-32 of the payload (4 bytes, big-endian) and the payload: msgpack with
 three extension types, so that what comes back equals what went in — a tuple stays a tuple, an
 array keeps its dtype and shape, an integer beyond 64 bits (a PCG64 generator's state) stays
-exact. Nothing is ever constructed from the file but numbers, strings, bytes, lists, tuples,
-dicts and arrays.
+exact (its two's-complement bytes). Nothing is ever constructed from the file but numbers,
+strings, bytes, lists, tuples, dicts and arrays.
 """
 
 from __future__ import annotations
@@ -32,6 +33,15 @@ class HasTensor(Exception):
 
 
 def encode(body: dict[str, Any]) -> bytes:
+    try:
+        return _encode(body)
+    except (ValueError, OverflowError, RecursionError) as err:  # UnicodeEncodeError among them
+        raise TypeError(
+            f"a checkpoint cannot hold this state: {type(err).__name__}: {err}"
+        ) from None
+
+
+def _encode(body: dict[str, Any]) -> bytes:
     torch = sys.modules.get("torch")  # no tensor exists where torch was never imported
     if torch is not None and _holds(body, torch.Tensor):  # looked for first: a learner's
         raise HasTensor  # replay (arrays, ~0.7 GB at the paper's sizes) is not copied here
@@ -55,7 +65,9 @@ def _unpack(payload: bytes) -> Any:
 def _ext(value: Any) -> Any:
     kind = type(value)
     if kind is int and not _fits(value):
-        return msgpack.ExtType(_BIGINT, str(value).encode())
+        return msgpack.ExtType(
+            _BIGINT, value.to_bytes(value.bit_length() // 8 + 1, "big", signed=True)
+        )
     if kind in _PLAIN:
         return value
     if isinstance(value, dict):
@@ -71,7 +83,10 @@ def _ext(value: Any) -> Any:
         raw = np.ascontiguousarray(value).tobytes()
         return msgpack.ExtType(_ARRAY, msgpack.packb([*head, raw], use_bin_type=True))
     if isinstance(value, np.generic):
-        return _ext(value.item())
+        item = value.item()  # a Python number; np.longdouble's stays itself
+        if isinstance(item, np.generic):
+            raise TypeError(f"a checkpoint holds numbers Python has, not a {value.dtype}")
+        return _ext(item)
     raise TypeError(
         f"a checkpoint holds numbers, strings, arrays, tensors, lists, tuples and dicts; "
         f"got a {kind.__module__}.{kind.__qualname__}"
@@ -104,5 +119,5 @@ def _from_ext(code: int, data: bytes) -> Any:
         dtype, shape, raw = _unpack(data)
         return np.frombuffer(raw, dtype=np.dtype(dtype)).reshape(shape).copy()
     if code == _BIGINT:
-        return int(data.decode())
+        return int.from_bytes(data, "big", signed=True)
     raise ValueError(f"unknown extension type {code}")

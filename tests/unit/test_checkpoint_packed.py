@@ -89,14 +89,26 @@ def test_what_msgpack_could_not_give_back_is_refused_when_written(tmp_path):
         (np.array([object()]), "not of object"),
         (np.zeros(2, dtype=[("a", "f4")]), "not of"),
         ({1: {2**70: 1}}, "string or integer keys"),
+        ("\udc80", "UnicodeEncodeError"),  # a lone surrogate: no UTF-8 for it
+        (_nested(2000), "RecursionError"),
+        *[(np.longdouble(1.5), "numbers Python has")] * _LONG,  # its .item() is itself
     ]:
         with pytest.raises(TypeError, match=words):
             checkpoint.save(tmp_path / "s.ckpt", "supervisor", {"x": bad})
     assert not list(tmp_path.iterdir())
-    assert checkpoint.load(
-        checkpoint.save(tmp_path / "s.ckpt", "supervisor", {"big": -(2**90), "small": 2**64 - 1}),
-        "supervisor",
-    ) == {"big": -(2**90), "small": 2**64 - 1}
+    ints = {"big": -(2**90), "small": 2**64 - 1, "edge": -(2**63) - 1, "huge": 7**9000}
+    back = checkpoint.load(checkpoint.save(tmp_path / "s.ckpt", "supervisor", ints), "supervisor")
+    assert back == ints  # 7**9000: 7 600 digits, beyond int()'s 4 300 from a string
+
+
+_LONG = np.finfo(np.longdouble).bits > 64  # x86's 80-bit long double (elsewhere a float64)
+
+
+def _nested(depth: int) -> list:
+    out: list = []
+    for _ in range(depth):
+        out = [out]
+    return out
 
 
 def test_a_full_disk_keeps_the_previous_msgpack_checkpoint(tmp_path, monkeypatch):

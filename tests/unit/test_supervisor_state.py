@@ -4,6 +4,8 @@ pending."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from test_loop import Scripted  # tests/unit is on sys.path (no package)
 
@@ -79,6 +81,40 @@ def test_periodic_snapshots_are_written_in_the_background(tmp_path):
         snaps.tick()
     snaps.close()
     assert snaps.saved_step == 30 and snaps.load()["steps"] == 30
+
+
+def test_a_snapshot_that_cannot_be_written_is_counted_and_the_next_one_is(tmp_path, monkeypatch):
+    """A value no checkpoint holds (here a lone surrogate in the backend's state), or any other
+    error in the background writer: logged and counted, and the writer goes on."""
+    import services.supervisor.snapshot as snapshot
+
+    loop = make(Posed(set()))
+    loop.start(np.zeros(3, np.float32), {"in_reset_set": False})
+    snaps = Snapshots(tmp_path, "r0")
+    backend = NoBackend()
+    snaps.bind(loop, backend, dict, every=1)
+    bad = {"cmd_seq": "\udc80"}
+    monkeypatch.setattr(backend, "state_dict", lambda: bad)
+    assert not snaps.now() and snaps.failures == 1  # TypeError: refused, counted
+    real = snapshot.checkpoint.save
+
+    def once(*args):  # an error nobody foresaw, in the writer thread
+        monkeypatch.setattr(snapshot.checkpoint, "save", real)
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(snapshot.checkpoint, "save", once)
+    bad["cmd_seq"] = 7
+    loop.step()
+    snaps.tick()  # → the writer thread: RuntimeError
+    for _ in range(200):
+        if snaps.failures == 2:
+            break
+        time.sleep(0.01)
+    assert snaps.failures == 2 and snaps._writer.is_alive()
+    loop.step()
+    snaps.tick()
+    snaps.close()
+    assert snaps.load()["steps"] == loop.steps == snaps.saved_step
 
 
 def operator(path, auto_ack=False):
