@@ -168,6 +168,11 @@ class Adam(Optimizer):
         )
         super().__init__(params, defaults)
 
+    def _check_group(self, group: dict[str, Any]) -> None:
+        unsupported = [k for k in ("weight_decay", "amsgrad", "maximize") if group.get(k)]
+        if unsupported:
+            raise ValueError(f"Adam here has no {', '.join(unsupported)} (torch.optim.Adam has)")
+
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         super().load_state_dict(state_dict)
         for state in self.state.values():  # an older torch's step count, a number: as torch does

@@ -29,6 +29,7 @@ class Optimizer:
         self.param_groups: list[dict[str, Any]] = []
         if isinstance(params, torch.Tensor):
             raise TypeError("an optimizer takes an iterable of tensors or of dicts, not a tensor")
+        _ordered(params)
         groups = list(params)
         if not groups:
             raise ValueError("optimizer got an empty parameter list")
@@ -36,15 +37,30 @@ class Optimizer:
             self.add_param_group(group)
 
     def add_param_group(self, group: dict[str, Any]) -> None:
+        """`group` with this optimiser's defaults for the keys it lacks; refused, as torch.optim
+        refuses it, where a parameter is not a leaf tensor (it would never move), the params are
+        a set (their order, by which a checkpoint's state is matched, changes between runs), or
+        a parameter is in another group — and where the subclass's update has not a setting."""
         group = dict(group)
         params = group["params"]
+        _ordered(params)
         group["params"] = [params] if isinstance(params, torch.Tensor) else list(params)
+        for p in group["params"]:
+            if not isinstance(p, torch.Tensor):
+                raise TypeError(f"an optimizer optimizes tensors, got a {type(p).__name__}")
+            if not p.is_leaf:
+                raise ValueError("can't optimize a non-leaf tensor (it has a grad_fn)")
         seen = {id(p) for g in self.param_groups for p in g["params"]}
         if any(id(p) in seen for p in group["params"]):
             raise ValueError("some parameters appear in more than one parameter group")
         for key, value in self.defaults.items():
             group.setdefault(key, value)
+        self._check_group(group)
         self.param_groups.append(group)
+
+    def _check_group(self, group: dict[str, Any]) -> None:
+        """Refuse a group's setting that `_step_group` does not implement (a subclass's), before
+        any parameter moves: when the group is added and when a state_dict brings it."""
 
     @torch.no_grad()
     def step(self, closure: Any = None) -> Any:
@@ -111,7 +127,16 @@ class Optimizer:
             s["params"] = g["params"]
             for key, value in self.defaults.items():  # a key an older file lacks: the default
                 s.setdefault(key, value)
+            self._check_group(s)
         self.state, self.param_groups = state, saved
+
+
+def _ordered(params: Any) -> None:
+    if isinstance(params, set | frozenset):
+        raise TypeError(
+            "optimizer parameters must be an ordered collection (a list), not a set: a "
+            "checkpoint's state is matched to them by position"
+        )
 
 
 def _cast(p: torch.Tensor, key: str, value: Any) -> Any:

@@ -125,6 +125,24 @@ def test_the_base_keeps_torch_optims_refusals():
         Adam([{"params": [p]}, {"params": [q]}]).load_state_dict(Adam([p]).state_dict())
     with pytest.raises(ValueError, match="doesn't match the size"):
         Adam([p, q]).load_state_dict(Adam([p]).state_dict())
+    for optimizer in (Adam, AdaBelief):
+        with pytest.raises(ValueError, match="non-leaf"):
+            optimizer([p * 1.0])  # it would never move
+        with pytest.raises(TypeError, match="not a set"):
+            optimizer([{"params": {p, q}}])  # its order, which a checkpoint's state follows
+        with pytest.raises(TypeError, match="not a set"):
+            optimizer({p, q})
+        with pytest.raises(TypeError, match="optimizes tensors"):
+            optimizer([p, 1.0])
+    # settings of torch.optim.Adam that this one has not: refused before any parameter moves
+    for setting in ({"weight_decay": 0.1}, {"amsgrad": True}, {"maximize": True}):
+        with pytest.raises(ValueError, match=f"no {next(iter(setting))}"):
+            Adam([{"params": [p]}, {"params": [q], **setting}])
+        theirs = torch.optim.Adam([p], **setting).state_dict()
+        ours = Adam([p])
+        with pytest.raises(ValueError, match=f"no {next(iter(setting))}"):
+            ours.load_state_dict(theirs)
+        assert ours.param_groups[0]["weight_decay"] == 0 and not ours.param_groups[0]["amsgrad"]
     opt = Adam([p])
     p.grad = torch.ones(2)
     opt.zero_grad(set_to_none=False)
