@@ -192,12 +192,17 @@ def test_configurations_the_captured_update_does_not_cover_are_refused():
 
 @pytest.mark.timeout(300)
 def test_agents_of_other_configurations_compile_in_one_process(monkeypatch):
-    """Dynamo keeps its graphs per code object: without isolation every agent's captured update
-    shared one cache, and the agent after `recompile_limit` (8) others of another configuration in
-    one process (a test worker, a sweep) failed to compile. Here the limit is 2 and three SAC
-    agents, each with its own τ (a constant of its graph), compile and update in one process, each
-    equal to its eager twin. Dynamo's own "eager" backend runs the graphs: the cache is Dynamo's,
-    Inductor's kernels do not matter here (~1.5 s an agent instead of ~20)."""
+    """Dynamo keeps compiled graphs on the code object: on one shared `graph` every agent's
+    captured update shared one cache, and the agent after `recompile_limit` (8) others of another
+    configuration in one process (a test worker, a sweep) failed to compile; isolated, after
+    `accumulated_recompile_limit` (256); and their graphs outlived the agents. Here both limits
+    are 2 and three SAC agents, each with its own τ (a constant of its graph), compile and update
+    in one process, each equal to its eager twin, and each one's graph goes with it. Dynamo's own
+    "eager" backend runs the graphs: the cache is Dynamo's, Inductor's kernels do not matter here
+    (~1.5 s an agent instead of ~20)."""
+    import gc
+    import weakref
+
     import torch._dynamo
 
     real = torch.compile
@@ -207,9 +212,15 @@ def test_agents_of_other_configurations_compile_in_one_process(monkeypatch):
 
     monkeypatch.setattr(torch, "compile", traced_only)
     monkeypatch.setattr(torch._dynamo.config, "recompile_limit", 2)
+    monkeypatch.setattr(torch._dynamo.config, "accumulated_recompile_limit", 2)
+    graphs = []
     for i in range(3):
         tau = 0.005 + 1e-3 * i
         captured, eager = agent("sac", compile=True, tau=tau), agent("sac", tau=tau)
         for got, want in zip(run(captured, "sac", 0, 2), run(eager, "sac", 0, 2), strict=True):
             close(got, want, rtol=1e-4)
         close(sums(captured), sums(eager), rtol=1e-4)
+        graphs.append(weakref.ref(captured._update.captured._torchdynamo_orig_callable.__func__))
+        del captured
+        gc.collect()
+        assert graphs[-1]() is None  # the agent's graph function, and its cache, are gone

@@ -31,6 +31,7 @@ first update pays the compilation (tens of seconds on a CPU; its host code is C+
 from __future__ import annotations
 
 import logging
+import types
 from functools import partial
 from typing import Any
 
@@ -111,6 +112,18 @@ class ParamNets(ModuleNets):
         return self.call(name, *args)  # the parameters given are plain tensors: no gradient
 
 
+def own_code(method):
+    """`method` on a copy of its function's code object. Dynamo keeps compiled graphs on the code
+    object, so every Update's `graph` would share one cache, its limits (8 graphs a function,
+    256 with `isolate_recompiles`) and its memory: in one process (a test worker, a sweep) the
+    9th agent of another configuration failed to compile (fullgraph), and an agent's graphs
+    outlived it. On its own code each Update's cache is its own, freed with it."""
+    f = method.__func__
+    code = f.__code__.replace()  # equal, not the same object
+    fn = types.FunctionType(code, f.__globals__, f.__name__, f.__defaults__, f.__closure__)
+    return types.MethodType(fn, method.__self__)
+
+
 class Update:
     """Runs `agent`'s update, eagerly or through the captured graph (`agent.config.compile`)."""
 
@@ -130,16 +143,8 @@ class Update:
             # update's compilation by a third on 2 cores; the kernels, so the numbers, are
             # the same.
             options = {"cpp_wrapper": True} if agent.device.type == "cpu" else None
-            # Dynamo keeps its graphs per code object, so every Update's `graph` would share one
-            # cache and its limit of 8 (`recompile_limit`): the 9th agent of another
-            # configuration in one process (a test worker, a sweep) failed to compile
-            # (fullgraph). Isolated, each Update counts only its own recompilations.
             self.captured = torch.compile(
-                self.graph,
-                fullgraph=True,
-                dynamic=False,
-                options=options,
-                isolate_recompiles=True,
+                own_code(self.graph), fullgraph=True, dynamic=False, options=options
             )
             # Plain-tensor aliases of the parameters (same storage, updated in place).
             names = ("actor", *self.groups, *(f"{g}_target" for g in self.groups))
