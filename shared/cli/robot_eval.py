@@ -77,14 +77,14 @@ def run_env_pairs(run_dir: Path) -> tuple[str, list[str], str]:
 def cmd_eval(args: argparse.Namespace) -> int:
     from shared.config.operators import operator_tokens
     from shared.config.site import load_site
-    from shared.runtime.net import port_free
+    from shared.runtime.net import page_port
 
     try:
         operator_tokens(args.token_file, args.auto_ack)  # before anything starts
-        if args.http_port == 0:
+        if not args.auto_ack:  # the page's host and port, checked as uvicorn will bind them
+            args.http_port = page_port(args.http_host, args.http_port)
+        elif args.http_port == 0:
             args.http_port = free_port()
-        elif not args.auto_ack and not port_free(args.http_host, args.http_port):
-            raise ValueError(f"port {args.http_port} is in use: pass --http-port N (0: any)")
         check_run_folder(args.run)
         env_id, pairs, robot = run_env_pairs(args.run)
         site = None

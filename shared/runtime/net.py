@@ -1,10 +1,13 @@
 """Small network helpers of the processes on one host, the tests and the benchmarks: a free
-loopback port, whether a port can be bound, one JSON GET (`GET /api/status`), and the argparse
-types of the endpoint and port flags (a bad one is a usage error, not a process that dies)."""
+loopback port, a page's port checked on every address of its host, one JSON GET (`GET
+/api/status`), and the argparse types of the endpoint and port flags (a bad one is a usage
+error, not a process that dies)."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import json
 import re
 import socket
@@ -19,26 +22,59 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def page_port(host: str, port: int) -> int:
+    """The port a page will serve on at `host`, checked as its server will bind it: `port`, or
+    for 0 one that is free on every address of `host`. ValueError when `host` is no name or
+    address of this machine (named as such, not taken for a port in use) or the port is in use."""
+    for _ in range(10 if port == 0 else 1):  # 0: another address may hold the first one's pick
+        bound = _bind_all(host, port)
+        if bound is not None:
+            return bound
+    if port == 0:
+        raise ValueError(f"--http-host {host}: no port is free on every one of its addresses")
+    raise ValueError(f"port {port} is in use: pass --http-port N (0: any free port)")
+
+
 def port_free(host: str, port: int) -> bool:
-    """Can `port` be bound on `host` (a name, an IPv4 or an IPv6 address: `::` is every IPv6
-    one)? A host that is no address of this machine is an error (ValueError naming it), not a
-    port in use. Bound as the server binds (uvicorn: SO_REUSEADDR), so that the last run's
-    connections in TIME_WAIT do not make its port look taken for a minute."""
+    """Can `port` be bound on every address of `host` (see `page_port`)?"""
+    return _bind_all(host, port) is not None
+
+
+def _bind_all(host: str, port: int) -> int | None:
+    """Bind `port` on every address of `host` (a name, an IPv4 or IPv6 address; "" every
+    address) as asyncio's `create_server`, so uvicorn, binds them: a socket an address, with
+    SO_REUSEADDR (the last run's connections in TIME_WAIT do not make its port look taken),
+    IPv6 ones IPv6-only (`::` and `0.0.0.0` are two sockets), families this machine lacks
+    skipped. Returns the port bound (for 0 the kernel's pick on the first address, the same on
+    the others), None where an address has it in use."""
     try:
-        family, kind, proto, _, address = socket.getaddrinfo(  # "": every address, as uvicorn
+        infos = socket.getaddrinfo(
             host or None, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
-        )[0]
+        )
     except socket.gaierror as err:
         raise ValueError(f"--http-host {host}: not a host name or address ({err})") from None
-    with socket.socket(family, kind, proto) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(address)
-            return True
-        except OSError as err:
-            if err.errno == 99:  # EADDRNOTAVAIL: the address is not one of this machine's
-                raise ValueError(f"--http-host {host}: not an address of this machine") from None
-            return False
+    bound = None
+    with contextlib.ExitStack() as sockets:
+        for family, kind, proto, address in dict.fromkeys((i[0], i[1], i[2], i[4]) for i in infos):
+            try:
+                s = sockets.enter_context(socket.socket(family, kind, proto))
+            except OSError:
+                continue  # (asyncio skips a family it cannot open too)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            if family == socket.AF_INET6:
+                s.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 1)
+            try:
+                s.bind((address[0], bound or port, *address[2:]))
+            except OSError as err:
+                if err.errno == errno.EADDRNOTAVAIL:
+                    raise ValueError(
+                        f"--http-host {host}: not an address of this machine"
+                    ) from None
+                return None
+            bound = s.getsockname()[1]
+    if bound is None:
+        raise ValueError(f"--http-host {host}: none of its addresses can be opened here")
+    return bound
 
 
 def page_url(host: str, port: int, path: str = "") -> str:

@@ -12,7 +12,7 @@ import pytest
 
 from shared import cli
 from shared.runtime.flags import name_arg
-from shared.runtime.net import endpoint_arg, page_url, port_arg, port_free
+from shared.runtime.net import endpoint_arg, page_port, page_url, port_arg, port_free
 
 
 @pytest.mark.parametrize(
@@ -60,6 +60,40 @@ def test_a_bad_http_host_is_named_not_taken_for_a_port_in_use():
         port_free("999.1.1.1", 18091)
     with pytest.raises(ValueError, match="not an address of this machine"):
         port_free("192.0.2.1", 18091)  # TEST-NET-1: routable nowhere, never this machine's
+
+
+@pytest.mark.parametrize("port", [0, 18091])
+def test_a_bad_http_host_is_refused_whatever_the_port(tmp_path, caplog, port):
+    """--http-port 0 (any free port) skipped the host check: the supervisor then failed after
+    every process had started, with "is the port in use?"."""
+    for host, said in [("nosuch.invalid", "not a host name"), ("192.0.2.1", "not an address")]:
+        with pytest.raises(ValueError, match=f"--http-host {host}: {said}"):
+            page_port(host, port)
+    caplog.clear()
+    argv = ["up", "--auto-ack", "--http-host", "nosuch.invalid", "--http-port", str(port)]
+    argv += ["--max-steps", "9", "--profile", "small"]
+    assert cli.main([*argv, "--out", str(tmp_path / "up")]) == 2
+    assert "--http-host nosuch.invalid: not a host name" in caplog.text
+    assert not (tmp_path / "up").exists()  # nothing started
+
+
+def test_a_page_port_is_checked_on_every_address_of_its_host():
+    """As uvicorn binds (asyncio's create_server): "" is 0.0.0.0 and, where there is IPv6, ::
+    (IPv6-only); a port held on either is in use for "", and one held on 127.0.0.1 is free on
+    ::. Port 0 gives a port free on every address."""
+    port = page_port("", 0)
+    assert port > 0 and port_free("", port)
+    with socket.create_server(("0.0.0.0", 0)) as server:
+        assert not port_free("", server.getsockname()[1])
+    if _ipv6():
+        with socket.create_server(("::", 0), family=socket.AF_INET6, dualstack_ipv6=False) as v6:
+            assert not port_free("", v6.getsockname()[1])
+        with socket.create_server(("127.0.0.1", 0)) as v4:
+            assert port_free("::", v4.getsockname()[1])
+    with socket.create_server(("127.0.0.1", 0)) as held:
+        port = held.getsockname()[1]
+        with pytest.raises(ValueError, match=f"port {port} is in use"):
+            page_port("127.0.0.1", port)
 
 
 def test_a_port_whose_last_server_left_connections_in_time_wait_is_free():
