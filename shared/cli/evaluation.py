@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from .figures import written
-from .train import non_negative_int, positive_int, resolve, train_parser
+from .train import make_run_env, non_negative_int, positive_int, resolve, train_parser
 
 log = logging.getLogger("srrl")
 
@@ -74,13 +74,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 def check_runs(todo) -> None:
     """Each configuration of `todo` (its first seed) resolved from its own `srrl train` command
-    line as that run will resolve it, before any starts: a bad agent name or `set` key is a
-    ValueError naming the run."""
+    line as that run will resolve it, and its env made, before any starts: a bad agent name,
+    `set` key, env id or `env_set` key is a ValueError naming the run."""
     parser = train_parser()
     for name in dict.fromkeys(job.name for job in todo):
         job = next(j for j in todo if j.name == name)
         try:
-            resolve(parser.parse_args(job.argv))
+            srrl, resolved = resolve(parser.parse_args(job.argv))
+            make_run_env(srrl, resolved.run)
         except ValueError as err:
             raise ValueError(f"run {name}: {err}") from None
 

@@ -69,6 +69,17 @@ def resolve(args: argparse.Namespace):
     return srrl, (resolve_srrl if srrl else resolve_train)(request_of(args))
 
 
+def make_run_env(srrl: bool, run: Any) -> None:
+    """Make and close the run's env as the run makes it: a bad id or keyword ends here (an
+    SRRL run's env takes step_limit=None: its state machine ends the episodes)."""
+    from shared.rl.envs import SRRL_STEP_LIMIT, make_env
+
+    if srrl:
+        make_env(run.env_id, {**run.env_kwargs, "step_limit": None}, SRRL_STEP_LIMIT).close()
+    else:
+        make_env(run.env_id, run.env_kwargs).close()
+
+
 class _Refusing(argparse.ArgumentParser):
     def error(self, message: str):
         raise ValueError(message)
@@ -91,11 +102,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         return 2
     try:
         if srrl:
-            from shared.rl.envs import SRRL_STEP_LIMIT, make_env
             from shared.train.srrl_run import train_srrl
 
-            kwargs = {**resolved.run.env_kwargs, "step_limit": None}
-            make_env(resolved.run.env_id, kwargs, SRRL_STEP_LIMIT).close()  # before the run folder
+            make_run_env(srrl, resolved.run)  # before the run folder
             summary = train_srrl(
                 resolved.run, resolved.agent, resolved.reset, resolved.folder, resolved.resume
             )

@@ -104,6 +104,9 @@ def plan_file(tmp_path: Path, runs: str, name: str = "plan.yaml") -> Path:
         ("{a: {agent: bogus}}", "run a: argument --agent: invalid choice: 'bogus'"),
         ("{b: {agent: sac, set: {utdd: 2}}}", "run b: --set: unknown key(s) ['utdd']"),
         ("{c: {framework: srrl, set: {forward.utdd: 2}}}", "run c: forward agent"),
+        ("{d: {agent: sac, env_set: {nosuch: 1}}}", "run d: invalid charging-bay configuration"),
+        ("{e: {framework: srrl, env: Pendulum-v1}}", "run e: env 'Pendulum-v1' takes no keyword"),
+        ("{f: {agent: sac, env: NoSuchEnv-v0}}", "run f: cannot make env 'NoSuchEnv-v0'"),
     ],
 )
 def test_dry_run_resolves_every_run(tmp_path, caplog, capsys, runs, message):
