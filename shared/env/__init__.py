@@ -25,3 +25,7 @@ def __getattr__(name: str) -> Any:
 
         return ChargingBayEnv
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), "ChargingBayEnv"})

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import shared.env  # noqa: F401  (registers srrl/ChargingBay-v0)
+import shared.env  # (importing it registers srrl/ChargingBay-v0)
 from shared.env import ENV_ID, ChargingBayEnv
 
 ZERO = np.zeros(2, np.float32)
@@ -17,6 +17,12 @@ def placed(pose, bay_x=-10.0, v=0.0, beta=0.0, **overrides):
     env = ChargingBayEnv(lidar_noise_std=0.0, **overrides)
     obs, info = env.reset(options={"bay_x": bay_x, "pose": pose, "v": v, "beta": beta})
     return env, obs, info
+
+
+def test_the_package_lists_the_env_it_loads_on_first_use():
+    assert set(shared.env.__all__) <= set(dir(shared.env))  # ChargingBayEnv too (__getattr__)
+    with pytest.raises(AttributeError, match="no attribute 'Nope'"):
+        shared.env.Nope  # noqa: B018
 
 
 @pytest.mark.parametrize("preset", ["paper", "carenv"])
