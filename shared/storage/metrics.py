@@ -75,15 +75,17 @@ class MetricsWriter:
         """A fresh file, or with `resume_offset` the file of a run resumed at `step`."""
         folder = RunFolder(out_dir)
         self.path = folder.metrics
+        # TensorBoard first: where it cannot be written (its package missing) no metrics.jsonl
+        # is begun, which would make the folder look like a run. purge_step drops the events
+        # after the checkpoint, as the truncation below drops the lines.
+        purge_step = None if resume_offset is None else step + 1
+        self._tb = Scalars(folder.tensorboard, purge_step)
         if resume_offset is not None:
             # Drop whatever the stopped run wrote after its last checkpoint: the resumed run
             # writes those lines again, identically.
             with self.path.open("r+b") as f:
                 f.truncate(resume_offset)
         self._file = self.path.open("a", encoding="utf-8")
-        # purge_step drops TensorBoard events after the checkpoint for the same reason.
-        purge_step = None if resume_offset is None else step + 1
-        self._tb = Scalars(folder.tensorboard, purge_step)
         self._clock = (time.perf_counter(), step, updates)  # for the speeds in `progress`
 
     def write(self, kind: str, step: int, **values: Any) -> None:
