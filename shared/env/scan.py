@@ -5,9 +5,10 @@ sector — the safe side (an obstacle between two rays is seen). Pure numpy.
 The scan's origin and zero direction are where the lidar is mounted on the platform (`mount`:
 x, y forward/left of the platform's pose in metres, yaw in rad); every echo is moved into the
 platform frame first, so its distance and direction are as the env's lidar (at the pose) would
-measure them. A bin whose range is NaN, ±inf, 0, below `range_min` or above `range_max` is no echo
-(ROS: nothing in range, or not measured). Negative angle increments and partial scans (a field of
-view under 360°) are fine; a sector no bin falls in has no echo.
+measure them. A bin whose range is NaN, +inf, 0, below `range_min` or above `range_max` is no echo
+(ROS: nothing in range, or not measured); −inf is an echo at `range_min` (REP 117: a detection too
+close to the sensor to quantify — the nearest obstacle there is). Negative angle increments and
+partial scans (a field of view under 360°) are fine; a sector no bin falls in has no echo.
 """
 
 from __future__ import annotations
@@ -38,7 +39,9 @@ def resample(
     out = np.full(n_rays, NO_ECHO)
     if r.size == 0 or n_rays == 0:
         return out
-    valid = np.isfinite(r) & (r >= range_min) & (r <= range_max) & (r > 0.0)
+    too_close = np.isneginf(r)  # REP 117: −inf is an obstacle closer than range_min
+    r = np.where(too_close, max(float(range_min), 0.0), r)
+    valid = too_close | (np.isfinite(r) & (r >= range_min) & (r <= range_max) & (r > 0.0))
     if not valid.any():
         return out
     first = float(ray_angles[0])  # the rays' own spacing (the carenv preset's is 0.01 rad)

@@ -40,11 +40,18 @@ def test_a_fine_scan_of_the_same_world_gives_the_envs_rays_on_the_safe_side():
     assert np.mean(close) > 0.9  # within the angular resolution, but at grazing walls
 
 
-def test_invalid_bins_are_no_echo():
+def test_invalid_bins_are_no_echo_and_too_close_ones_the_nearest():
+    """NaN, +inf (nothing in range), 0 and readings outside [range_min, range_max]: no echo.
+    −inf is REP 117's "too close to the sensor to quantify": an obstacle at range_min, never free
+    space (it was dropped as no echo, so the policy saw nothing where the obstacle was nearest)."""
     rays = np.linspace(-math.pi, math.pi, 8, endpoint=False)
-    ranges = [np.nan, np.inf, -np.inf, 0.01, 50.0, 2.0, 2.0, 2.0]
+    ranges = [np.nan, np.inf, -np.inf, 0.01, 50.0, 2.0, 0.0, 2.0]
     got = resample(ranges, -math.pi, 2 * math.pi / 8, 0.1, 30.0, rays, 10.0)
-    assert got.tolist() == [NO_ECHO] * 5 + [2.0, 2.0, 2.0]
+    assert got.tolist() == [NO_ECHO, NO_ECHO, 0.1, NO_ECHO, NO_ECHO, 2.0, NO_ECHO, 2.0]
+    only_close = np.full(360, np.inf)
+    only_close[180] = -np.inf
+    got = resample(only_close, -math.pi, 2 * math.pi / 360, 0.0, 30.0, rays, 10.0)
+    assert sorted(got.tolist()) == [NO_ECHO] * 7 + [0.0]  # range_min 0: at the lidar itself
     assert resample([], 0.0, 0.1, 0.1, 10.0, rays, 10.0).tolist() == [NO_ECHO] * 8
     beyond = resample([12.0] * 8, -math.pi, 2 * math.pi / 8, 0.1, 30.0, rays, 10.0)
     assert beyond.tolist() == [NO_ECHO] * 8  # past the env's lidar range
