@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from shared.config.site import AUTO, Site
+from shared.config.site import AUTO, Site, full_type
 from shared.env.scan import resample
 from shared.transport import ros2
 from shared.transport.ros2_types import (
@@ -35,14 +35,6 @@ from shared.transport.ros2_types import (
 from .robot import Frame, Sensors, yaw_of
 
 log = logging.getLogger("srrl.ros2")
-
-
-def full_type(name: str, choices: tuple[str, ...]) -> str:
-    """`Twist` or `geometry_msgs/msg/Twist` → the full name, one of `choices`."""
-    for choice in choices:
-        if name in (choice, choice.rsplit("/", 1)[-1]):
-            return choice
-    raise ValueError(f"type {name!r} is none of {', '.join(choices)}")
 
 
 class RosLink:

@@ -27,6 +27,25 @@ from .settings import ConfigError, read_yaml
 
 Triple = tuple[float, float, float]
 AUTO = "auto"
+# The pose and command messages the driver speaks (shared/transport/ros2_types.py encodes them).
+POSE_TYPES = (
+    "nav_msgs/msg/Odometry",
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+)
+COMMAND_TYPES = (
+    "geometry_msgs/msg/Twist",
+    "geometry_msgs/msg/TwistStamped",
+    "ackermann_msgs/msg/AckermannDriveStamped",
+)
+
+
+def full_type(name: str, choices: tuple[str, ...]) -> str:
+    """`Twist` or `geometry_msgs/msg/Twist` → the full name, one of `choices`."""
+    for choice in choices:
+        if name in (choice, choice.rsplit("/", 1)[-1]):
+            return choice
+    raise ValueError(f"type {name!r} is none of {', '.join(choices)}")
 
 
 class _Section(BaseModel):
@@ -55,6 +74,22 @@ class Ros2Section(_Section):
         if "/" not in v or ":" not in v:
             raise ValueError(f"an endpoint like tcp/HOST:7447, got {v!r}")
         return v
+
+    @field_validator("scan", "pose", "speed", "cmd_vel", "bumper")
+    @classmethod
+    def _topic(cls, v: str | None) -> str | None:
+        # the robot's graph and rmw_zenoh's keys name topics in full: `cmd_vel` matched nothing
+        # there, so the driver fell back to the default types and published where nobody listens
+        if v is not None and not (v.startswith("/") and len(v) > 1 and "//" not in v):
+            raise ValueError("a topic's full name, starting with / (e.g. /cmd_vel)")
+        return v
+
+    @field_validator("pose_type", "cmd_type")
+    @classmethod
+    def _message_type(cls, v: str, info: Any) -> str:
+        if v == AUTO:
+            return v
+        return full_type(v, POSE_TYPES if info.field_name == "pose_type" else COMMAND_TYPES)
 
 
 class BaySection(_Section):

@@ -13,19 +13,14 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..config.site import COMMAND_TYPES, POSE_TYPES  # what a site file may name
 from .ros2 import NO_TYPE_HASH
 
 DISTROS = ("humble", "jazzy", "kilted")
-TWIST = "geometry_msgs/msg/Twist"
-TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
-ACKERMANN = "ackermann_msgs/msg/AckermannDriveStamped"
+TWIST, TWIST_STAMPED, ACKERMANN = COMMAND_TYPES
+ODOMETRY, POSE_STAMPED, POSE_COVARIANCE = POSE_TYPES
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
-ODOMETRY = "nav_msgs/msg/Odometry"
-POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
-POSE_COVARIANCE = "geometry_msgs/msg/PoseWithCovarianceStamped"
 BOOL = "std_msgs/msg/Bool"
-POSE_TYPES = (ODOMETRY, POSE_STAMPED, POSE_COVARIANCE)
-COMMAND_TYPES = (TWIST, TWIST_STAMPED, ACKERMANN)
 
 _ACKERMANN_MSGS = {
     "ackermann_msgs/msg/AckermannDrive": (

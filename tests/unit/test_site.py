@@ -31,6 +31,8 @@ def test_the_issues_example_loads_with_the_papers_defaults(tmp_path):
     assert site.bay.bay_x == -10.0 and site.safety.stale_s == 0.25
     assert site.platform.kind == "differential" and site.env == {}
     assert Site().ros2.cmd_type == "auto" and Site().robot == "r0"
+    stamped = Site(ros2={"cmd_type": "TwistStamped", "pose_type": "nav_msgs/msg/Odometry"})
+    assert stamped.ros2.cmd_type == "geometry_msgs/msg/TwistStamped"  # the full name
 
 
 @pytest.mark.parametrize(
@@ -44,6 +46,14 @@ def test_the_issues_example_loads_with_the_papers_defaults(tmp_path):
         ("env:\n  lidar_rays: 0\n", "lidar_rays"),
         ("ros2:\n  connect: robot.local\n", "tcp/HOST:7447"),
         ("- just\n- a list\n", "mapping"),
+        # a relative topic matched nothing in the robot's graph (the driver then fell back to
+        # Twist and Odometry, and a TwistStamped base never moved)
+        ("ros2:\n  cmd_vel: cmd_vel\n", "ros2.cmd_vel: a topic's full name, starting with /"),
+        ("ros2:\n  scan: /\n", "ros2.scan"),
+        ("ros2:\n  speed: odom\n", "ros2.speed"),
+        # a bad type was found only when the driver had connected (`srrl ros2 check`: a traceback)
+        ("ros2:\n  cmd_type: Twst\n", "ros2.cmd_type: type 'Twst' is none of"),
+        ("ros2:\n  pose_type: Twist\n", "ros2.pose_type"),
     ],
 )
 def test_bad_keys_and_values_are_named(tmp_path, text, named):
