@@ -27,7 +27,7 @@ from shared.env.charging_bay import ChargingBayEnv
 from shared.env.config import make_config
 from shared.transport import ros2
 from shared.transport.bus import Bus, session_config
-from shared.transport.ros2_types import COMMAND_TYPES, LASER_SCAN, POSE_TYPES, Ros2Types
+from shared.transport.ros2_types import COMMAND_TYPES, LASER_SCAN, ODOMETRY, POSE_TYPES, Ros2Types
 
 from .link import RosLink
 from .robot import Sensors
@@ -84,7 +84,7 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
             t = report["topics"].setdefault(topic, {"type": None, "hash": None, "publishers": 0,
                                                     "subscriptions": 0})  # fmt: skip
             t["hz"] = round(n / seconds, 1)
-        sensors = Sensors()  # the newest scan and pose, decoded once: judged, then observed
+        sensors = Sensors.of(site)  # the newest scan and pose, decoded once: judged, then observed
         _judge_topics(site, link, report, newest, sensors)
         if not problems:
             report["observation"] = _observation(env, sensors)
@@ -97,7 +97,9 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
                   sensors: Sensors) -> None:  # fmt: skip
     r, topics, problems = site.ros2, report["topics"], report["problems"]
     rmw = r.backend == "rmw_zenoh"
-    for what, topic, types in (("scan", r.scan, (LASER_SCAN,)), ("pose", r.pose, POSE_TYPES)):
+    read = [("scan", r.scan, (LASER_SCAN,)), ("pose", r.pose, POSE_TYPES)]
+    read += [("speed", r.speed, (ODOMETRY,))] if r.speed else []  # watched as the others
+    for what, topic, types in read:
         t = topics.get(topic)
         if t is None or (t["publishers"] == 0 and topic not in newest):
             problems.append(f"{what}: no publisher of {topic} (ros2 topic list on the robot)")
@@ -110,8 +112,8 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
             continue
         link.take(what, newest[topic], sensors, 0.0)
         if sensors.refused[what]:
-            problems.append(f"{what}: {topic}'s samples do not decode as "
-                            f"{LASER_SCAN if what == 'scan' else link.pose_type}")  # fmt: skip
+            wanted = {"scan": LASER_SCAN, "pose": link.pose_type}.get(what, ODOMETRY)
+            problems.append(f"{what}: {topic}'s samples do not decode as {wanted}")
         elif t["hz"] * site.safety.stale_s < 1.0:
             limit = site.safety.stale_s
             problems.append(f"{what}: {topic} at {t['hz']} Hz is too slow for safety.stale_s "

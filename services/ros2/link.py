@@ -134,7 +134,7 @@ class RosLink:
                 if not self.r.speed:
                     sensors.speed = speed
             elif kind == "speed":
-                sensors.speed = self._pose(raw, ODOMETRY)[1] or 0.0
+                sensors.speed, sensors.speed_at = self._pose(raw, ODOMETRY)[1] or 0.0, now
             elif kind == "bumper":
                 sensors.bumper = bool(self.types.decode(raw, BOOL).data)
             sensors.received[kind] += 1

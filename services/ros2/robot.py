@@ -75,6 +75,8 @@ class Sensors:
     pose: tuple[float, float, float] | None = None  # corridor frame
     pose_at: float = -math.inf
     speed: float = 0.0
+    # when the speed's own topic (`ros2.speed`) last came; None: the speed comes with the pose
+    speed_at: float | None = None
     bumper: bool = False
     received: Counter = dataclasses.field(default_factory=Counter)  # by topic kind
     refused: Counter = dataclasses.field(default_factory=Counter)  # undecodable, NaN, empty
@@ -87,7 +89,16 @@ class Sensors:
             return f"the scan is {now - self.scan_at:.2f} s old"
         if now - self.pose_at > limit:
             return f"the pose is {now - self.pose_at:.2f} s old"
+        if self.speed_at is not None and now - self.speed_at > limit:
+            if math.isinf(self.speed_at):
+                return "no speed yet"
+            return f"the speed is {now - self.speed_at:.2f} s old"
         return None
+
+    @classmethod
+    def of(cls, site: Site) -> Sensors:
+        """No readings yet, for `site`: its speed topic, if it names one, is watched as well."""
+        return cls(speed_at=-math.inf if site.ros2.speed else None)
 
 
 class Ros2Robot:

@@ -116,7 +116,7 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
     link.open(inbox)
     svc.bus.subscribe(svc.keys.cmd(), inbox, tag="cmd", control=True)
     pub = svc.bus.publisher(svc.keys.obs(), "control")
-    sensors = Sensors()
+    sensors = Sensors.of(site)
     robot = Ros2Robot(svc.keys.robot, env, Drive(env.cfg, site), site.safety.stale_s)
     pacer = Pacer(True, dt, args.deadline_periods * dt)
     latency, rates, ticks = Latencies(), Rates(), {"sent": 0, "zeros": 0}

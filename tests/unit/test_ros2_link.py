@@ -176,3 +176,11 @@ def test_a_pose_without_a_twist_gets_its_speed_from_differenced_poses():
         link.take("pose", link.types.encode(t[POSE_STAMPED](header=hdr, pose=pose),
                                             POSE_STAMPED), s, float(i))  # fmt: skip
     assert s.pose[0] == pytest.approx(1.10) and s.speed == pytest.approx(0.5)
+
+
+def test_a_speed_sample_says_when_it_came():
+    link = link_for(Site(ros2={"speed": "/wheel_odom"}), StubBus())
+    link.resolve_types({})
+    s = Sensors.of(link.site)
+    link.take("speed", odom_bytes(link.types, 0.0, 0.0, 0.0, 0.3), s, 5.0)
+    assert s.speed == pytest.approx(0.3) and s.speed_at == 5.0

@@ -84,3 +84,18 @@ def test_a_stale_reading_answers_nothing():
     robot = Ros2Robot("r0", env, Drive(env.cfg, Site()), stale_s=0.25)
     assert robot.handle(cmd("start", 1), Sensors(), 0.0) is None  # no scan yet: no guess
     assert robot.why_stale == "no scan yet" and not robot.started
+
+
+def test_a_speed_topic_of_its_own_is_watched_as_the_scan_and_the_pose():
+    """With `ros2.speed`, a minute-old speed was used as fresh, and one that never came was 0:
+    the readings are stale (zeros to the base, no observation) until it comes and once it ages."""
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    s = Sensors.of(Site(ros2={"speed": "/wheel_odom"}))
+    s.distances, s.scan_at, s.pose, s.pose_at = fresh(env, 0.0).distances, 0.0, (-2.0, 0, 0), 0.0
+    assert s.stale(0.1, 0.25) == "no speed yet"
+    s.speed, s.speed_at = 0.45, 0.0
+    assert s.stale(0.1, 0.25) is None
+    s.scan_at = s.pose_at = 60.0
+    assert s.stale(60.1, 0.25) == "the speed is 60.10 s old"
+    assert Sensors.of(Site()).speed_at is None  # the speed comes with the pose: no third clock
