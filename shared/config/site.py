@@ -109,7 +109,7 @@ class PlatformSection(_Section):
 
 
 class SafetySection(_Section):
-    stale_s: float = Field(0.25, gt=0, description="a scan or pose older than this: zeros")
+    stale_s: float = Field(0.25, gt=0, description="a scan, pose or speed older: zeros")
     zero_burst: int = Field(10, ge=1, description="zero commands sent on exit")
 
 
