@@ -53,7 +53,11 @@ class Control:
         self.prom, self.decoders, self.stop, self.snaps = prom, decoders, stop, snaps
         self._latency_seen = 0
         self._published_at = 0.0
-        self._hard_resets_seen = len(op.resets)  # entries created (after a restart: the audit's)
+        # Hard resets asked of the operator (after a restart: the audit's), at most as many as
+        # the machine counted: a request made after the checkpoint this run restarted from (its
+        # write failed) is waited for before anything moves (`run`), and the machine's next
+        # hard reset is asked anew, not taken for it.
+        self._hard_resets_seen = min(len(op.resets), loop.machine.counters.hard_resets)
         self.turns = turns  # a fleet in lockstep: the round-robin (turns.py); else None
 
     def run(self, max_steps: int) -> None:
@@ -62,14 +66,22 @@ class Control:
             stopped = self.op.stopped
             if stopped is not None:
                 log.info("stopped by %s: %s", stopped["by"], stopped["reason"])
-                held = self.robot.hold()
-                if not self.op.wait_released(None, self.stop, self.while_held):
+                if not self._held_until_released(None):
                     break
-                self.resume_from(held)
                 log.info("resumed")
                 continue
             if loop.machine.role is Role.HOLD and not self._hard_reset():
                 break
+            hr = self.op.last_request()
+            if loop.machine.role is not Role.HOLD and hr is not None and hr.state != "done":
+                log.warning(
+                    "hard reset %s was requested after the checkpoint this run went on from: "
+                    "the robot is held until an operator acknowledges it",
+                    hr.id,
+                )
+                if not self._held_until_released(hr):
+                    break
+                continue
             before = loop.steps
             try:
                 if self.turns is not None:
@@ -103,6 +115,17 @@ class Control:
             self._hard_reset_at_end()
         if self.turns is not None:
             self.turns.finish(loop.steps)  # the round goes on without it
+
+    def _held_until_released(self, hr: HardReset | None) -> bool:
+        """Hold the robot until the operator releases it (`hr` acknowledged, if given, and no
+        Stop), then go on from its state at that moment: someone may have moved it meanwhile.
+        False on shutdown."""
+        held = self.robot.hold()
+        if not self.op.wait_released(hr, self.stop, self.while_held):
+            return False
+        now = self.robot.hold()
+        self.resume_from(now if now is not None else held)
+        return True
 
     def _wait_back(self) -> bool:
         """After a failed request the robot is held: go on once every process is alive again

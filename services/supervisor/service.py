@@ -152,7 +152,8 @@ def serve(svc: Service) -> int:
     listen(svc.bus, keys, peers, pump_decoder, pump_stop)
     watch = PeriodWatch(1.6 * dt) if not lockstep else None  # 80 % of the robot's deadline
     wiring = Wiring(svc.bus, keys, peers, svc.decoder, stop, lockstep, fleet)
-    robot = RobotLink(wiring, dt, lambda: op.stopped is None, watch)
+    # the gate of every step command: not while stopped, nor while a hard reset is pending
+    robot = RobotLink(wiring, dt, lambda: op.stopped is None and not op.pending(), watch)
     actors = ActorClient(wiring, dt, svc.dims.act_dim)
     feed = LearnerFeed(wiring, folder.outbox)
     backend = RemoteBackend(robot, actors, feed, lockstep)

@@ -55,7 +55,7 @@ class Record:
 def make(tmp_path):
     feeds = []
 
-    def build(lockstep=False, auto_ack=False, violate_at=()):
+    def build(lockstep=False, auto_ack=False, violate_at=(), requested=0):
         bus, peers, stop, dec = FakeBus(), all_up(), threading.Event(), Decoder()
         robot, actors = FakeRobot(bus, violate_at=set(violate_at)), FakeActors(bus)
         learners = FakeLearners(bus)
@@ -70,6 +70,8 @@ def make(tmp_path):
         loop = SRRLLoop(run, 2, 0, False, backend)
         first = link.start(1, 0)
         loop.start(np.array(first.obs), first.info)
+        for _ in range(requested):  # in the audit log, after the checkpoint this run is at
+            op.request_hard_reset("forward_violation", 0)
         board, beat, prom, metrics, snaps = (Record() for _ in range(5))
         lines = StepLines(metrics, run, loop.machine.counters)
         control = Control(loop, backend, peers, board, op, beat, lines, prom, (dec,), stop, snaps)
@@ -116,10 +118,12 @@ def test_a_stop_holds_the_robot_and_nothing_steps_until_resume(make):
     held_still(w, ["start", "hold"])
     assert w.loop.steps == 0 and w.actors.requests == []  # not even an action is asked for
     assert len(w.beat.calls) >= 2  # the heartbeat goes on while held (every 50 ms)
+    w.robot.held_obs = np.array([5.0, 5.0, 5.0], np.float32)  # someone moved it meanwhile
     w.op.resume("alice")
     finish(w, thread)
-    assert w.robot.kinds == ["start", "hold", "step", "step", "step"] and w.loop.steps == 3
-    assert list(w.actors.requests[0].obs) == [9.0, 9.0, 9.0]  # on from the state it held in
+    assert w.robot.kinds == ["start", "hold", "hold", "step", "step", "step"]
+    assert w.loop.steps == 3
+    assert list(w.actors.requests[0].obs) == [5.0, 5.0, 5.0]  # on from its state at the resume
     assert [c[1] for c in w.board.names("record")] == [1, 2, 3]
     assert len(w.snaps.names("tick")) == 3
     shown = [c[1] for c in w.board.names("update_loop") if "steps" in c[1]]
@@ -256,7 +260,7 @@ def test_a_stop_between_the_action_request_and_the_step_drops_the_decision(make)
     assert w.loop.steps == 0 and w.feed.outbox["forward"].last == 0  # nothing stored
     w.op.resume("bob")
     finish(w, thread)
-    assert w.robot.kinds == ["start", "hold", "step"] and len(w.actors.requests) == 2
+    assert w.robot.kinds == ["start", "hold", "hold", "step"] and len(w.actors.requests) == 2
     assert w.loop.steps == 1 and w.feed.outbox["forward"].last == 1
 
 
@@ -278,3 +282,22 @@ def test_a_shutdown_ends_run_wherever_it_waits(make, where):
     if where != "driving":
         assert w.robot.kinds[-1] == "hold" and "reset" not in w.robot.kinds
         assert hard_reset_lines(w) == []
+
+
+def test_a_hard_reset_requested_after_the_checkpoint_is_waited_for_and_the_next_one_asked(make):
+    """The supervisor restarted from a checkpoint older than its last hard-reset request (that
+    request's checkpoint write had failed): the audit log has it pending while the machine drives
+    on. The robot is held until an operator acknowledges it, and the machine's next hard reset
+    is asked anew — it was taken for the old one (acknowledged: no human) before."""
+    w = make(violate_at={2}, requested=1)
+    assert w.loop.machine.role is not Role.HOLD and len(w.op.pending()) == 1
+    thread = start(w, 3)
+    held_still(w, ["start", "hold"])
+    w.robot.held_obs = np.array([5.0, 5.0, 5.0], np.float32)  # put back by hand
+    w.op.ack("r0-1", "alice")
+    wait_for(lambda: len(w.op.pending()) == 1 and w.op.pending()[0]["id"] == "r0-2")
+    assert list(w.actors.requests[0].obs) == [5.0, 5.0, 5.0]
+    assert w.robot.kinds == ["start", "hold", "hold", "step", "step", "hold"]  # held again
+    w.op.ack("r0-2", "bob")
+    finish(w, thread)
+    assert w.loop.steps == 3 and [h["id"] for h in w.op.listing()] == ["r0-1", "r0-2"]
