@@ -118,10 +118,11 @@ class Operator:
                     hr.state, hr.acked_at, hr.acked_by = "done", e["at"], e["by"]
                     hr.waited_s = float(e.get("waited_s") or 0.0)
                     self.held_s += hr.waited_s
-                elif event == "stop":
+                elif event == "stop" and self.stopped is None:  # (a 2nd Stop changes nothing)
                     self.stopped = {"reason": e.get("reason"), "by": e.get("by"), "at": e["at"]}
                     self._stopped_mono = now - max(0.0, wall - float(e["at"]))
-                elif event == "resume":
+                elif event == "resume" and self.stopped is not None:  # its time stopped too
+                    self.stopped_s += max(0.0, float(e["at"]) - float(self.stopped["at"]))
                     self.stopped = None
         return len(entries)
 

@@ -138,3 +138,19 @@ def test_the_operator_is_rebuilt_from_the_audit_log(tmp_path):
     assert again.last_request().id == second.id
     third = again.request_hard_reset("forward_violation", 80)
     assert third.id == "r0-3"  # numbering goes on
+
+
+def test_the_time_stopped_is_rebuilt_and_a_second_stop_changes_nothing(tmp_path):
+    path, t = tmp_path / "audit.jsonl", [1000.0]
+    op = Operator("r0", AuditLog(path), False, clock=lambda: t[0], wall=lambda: t[0])
+    op.stop("lunch", "bob")
+    t[0] += 30.0
+    op.stop("again", "carol")  # while stopped: the first Stop stands
+    t[0] += 15.0
+    op.resume("bob")
+    op.stop("tea", "bob")
+    t[0] += 5.0
+    again = Operator("r0", AuditLog(path), False, clock=lambda: t[0], wall=lambda: t[0])
+    again.restore()
+    assert op.stopped_s == again.stopped_s == 45.0
+    assert again.stopped["reason"] == "tea" and again.snapshot()["stopped_s"] == 50.0
