@@ -35,11 +35,6 @@ def page_port(host: str, port: int) -> int:
     raise ValueError(f"port {port} is in use: pass --http-port N (0: any free port)")
 
 
-def port_free(host: str, port: int) -> bool:
-    """Can `port` be bound on every address of `host` (see `page_port`)?"""
-    return _bind_all(host, port) is not None
-
-
 def _bind_all(host: str, port: int) -> int | None:
     """Bind `port` on every address of `host` (a name, an IPv4 or IPv6 address; "" every
     address) as asyncio's `create_server`, so uvicorn, binds them: a socket an address, with

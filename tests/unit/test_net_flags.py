@@ -12,7 +12,7 @@ import pytest
 
 from shared import cli
 from shared.runtime.flags import name_arg
-from shared.runtime.net import endpoint_arg, page_port, page_url, port_arg, port_free
+from shared.runtime.net import endpoint_arg, page_port, page_url, port_arg
 
 
 @pytest.mark.parametrize(
@@ -52,6 +52,16 @@ def test_ports_and_names():
     with pytest.raises(SystemExit) as exit_:
         cli.build_parser().parse_args(["up", "--listen", "bogus"])
     assert exit_.value.code == 2
+
+
+def port_free(host: str, port: int) -> bool:
+    """Does `page_port` take `port` on `host` (False: in use; a bad host raises)?"""
+    try:
+        return page_port(host, port) > 0
+    except ValueError as err:
+        if "is in use" in str(err):
+            return False
+        raise
 
 
 def test_a_bad_http_host_is_named_not_taken_for_a_port_in_use():
