@@ -202,8 +202,7 @@ def adam_prepare(
     """Count one more Adam step for `p` (creating its state as torch does on the first); returns
     (state, lr/(1 − b1^t), √(1 − b2^t)) as torch.optim.Adam computes them."""
     group = optim.param_groups[0] if group is None else group  # (p's group: the agents have one)
-    if group["weight_decay"] or group["amsgrad"] or group["maximize"]:
-        raise ValueError("the captured Adam step has no weight decay, amsgrad or maximize")
+    optim._check_group(group)  # (a group edited since it was added)
     state = optim.state[p]
     if not state:
         state["step"] = torch.tensor(0.0, dtype=_scalar_dtype())
