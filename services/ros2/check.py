@@ -84,7 +84,7 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
             t = report["topics"].setdefault(topic, {"type": None, "hash": None, "publishers": 0,
                                                     "subscriptions": 0})  # fmt: skip
             t["hz"] = round(n / seconds, 1)
-        sensors = Sensors.of(site)  # the newest scan and pose, decoded once: judged, then observed
+        sensors = Sensors.of(site)  # the newest of each reading, decoded once: judged, observed
         _judge_topics(site, link, report, newest, sensors)
         if not problems:
             report["observation"] = _observation(env, sensors)
@@ -112,7 +112,7 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
             continue
         link.take(what, newest[topic], sensors, 0.0)
         if sensors.refused[what]:
-            wanted = {"scan": LASER_SCAN, "pose": link.pose_type}.get(what, ODOMETRY)
+            wanted = link.pose_type if what == "pose" else types[0]  # as `take` decodes it
             problems.append(f"{what}: {topic}'s samples do not decode as {wanted}")
         elif t["hz"] * site.safety.stale_s < 1.0:
             limit = site.safety.stale_s
