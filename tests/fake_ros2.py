@@ -12,9 +12,10 @@ differential base that
 - drives (v, ω) through the corridor and sticks where its box touches a wall.
 
 The test steers it with files: `--control FILE` (JSON: `{"scan": "ok"|"off"|"garbage",
-"odom": …, "teleport": [x, y, yaw] (corridor frame), "n": k}`, read when it changes; a teleport
-is what the operator does at a hard reset) and `--stats FILE`, written every 0.2 s: counters,
-and the newest commands the base received (time, v, ω, the sender's GID).
+"odom": …, "graph": "on"|"off" (its tokens), "teleport": [x, y, yaw] (corridor frame), "n": k}`,
+read when it changes; a teleport is what the operator does at a hard reset) and `--stats FILE`,
+written every 0.2 s: counters, and the newest commands the base received (time, v, ω, the
+sender's GID).
 """
 
 from __future__ import annotations
@@ -115,13 +116,14 @@ def messages(types: Ros2Types, env: ChargingBayEnv, site: Site, base: Base, stam
     return types.encode(scan, LASER_SCAN), types.encode(odom, ODOMETRY)
 
 
-def declare_graph(bus: Bus, types: Ros2Types, d: int, zid: str, graph: list) -> None:
-    """rmw_zenoh's graph: the node and its entities' liveliness tokens."""
-    bus.declare_alive(ros2.Entity(d, zid, 0, 0, "NN", "/", "/", "fake_base").token())
+def declare_graph(bus: Bus, types: Ros2Types, d: int, zid: str, graph: list) -> list:
+    """rmw_zenoh's graph: the node and its entities' liveliness tokens (undeclared again by
+    the control file's `"graph": "off"`: the robot's nodes not up yet, or gone)."""
+    tokens = [ros2.Entity(d, zid, 0, 0, "NN", "/", "/", "fake_base").token()]
     for i, (kind, topic, name, qos) in enumerate(graph, start=1):
-        entity = ros2.Entity(d, zid, 0, i, kind, "/", "/", "fake_base", topic, name,
-                             types.type_hash(name), qos)  # fmt: skip
-        bus.declare_alive(entity.token())
+        tokens.append(ros2.Entity(d, zid, 0, i, kind, "/", "/", "fake_base", topic, name,
+                                  types.type_hash(name), qos).token())  # fmt: skip
+    return [bus.session.liveliness().declare_token(t) for t in tokens]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -147,14 +149,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     graph = [("MP", r.scan, LASER_SCAN, ros2.QOS_SENSOR), ("MP", r.pose, ODOMETRY, ros2.QOS_SENSOR),
              ("MS", r.cmd_vel, TWIST, ros2.QOS_RELIABLE)]  # fmt: skip
-    if not bridge:
-        declare_graph(bus, types, d, zid, graph)
+    declared: list = []  # the graph's tokens, declared at the first tick unless "graph": "off"
     scan_pub = bus.publisher(key(r.scan, LASER_SCAN))
     odom_pub = bus.publisher(key(r.pose, ODOMETRY))
     inbox: queue.Queue = queue.Queue()
     bus.subscribe_samples(key(r.cmd_vel, TWIST), inbox, "cmd")
     gid, seq = os.urandom(16), 0
-    faults: dict = {"scan": "ok", "odom": "ok"}
+    faults: dict = {"scan": "ok", "odom": "ok", "graph": "on"}
     control_n = -1
     stats = {"received": 0, "dropped_no_attachment": 0, "undecodable": 0, "published": 0}
     recent: list = []
@@ -192,10 +193,17 @@ def main(argv: list[str] | None = None) -> int:
                     control = {}
                 if control.get("n", -1) != control_n:
                     control_n = control.get("n", -1)
-                    faults.update({k: control[k] for k in ("scan", "odom") if k in control})
+                    faults.update({k: control[k] for k in faults if k in control})
                     if "teleport" in control:
                         base.pose, base.stuck = tuple(control["teleport"]), False
                     stats["control_n"], stats["control_at"] = control_n, time.time()
+            if not bridge and (faults["graph"] == "on") != bool(declared):
+                if declared:
+                    for t in declared:
+                        t.undeclare()
+                    declared = []
+                else:
+                    declared = declare_graph(bus, types, d, zid, graph)
             base.tick(dt, now)
             raw_scan, raw_odom = messages(types, env, site, base, time.time_ns())
             for fault, raw, pub in (("scan", raw_scan, scan_pub), ("odom", raw_odom, odom_pub)):

@@ -37,6 +37,19 @@ from .robot import Frame, Sensors, yaw_of
 log = logging.getLogger("srrl.ros2")
 
 
+def _robots_type(what: str, topic: str, type_name: str, choices: tuple[str, ...]) -> str:
+    """The full name of a type the driver can read (the pose) or send (cmd_vel); a ValueError
+    that names the topic (exit 2: a restart would find the same) for any other."""
+    try:
+        return full_type(type_name, choices)
+    except ValueError:
+        raise ValueError(
+            f"{what}: the robot's {topic} is {type_name}, which the driver cannot "
+            f"{'read' if what == 'pose' else 'send'}: it takes {', '.join(choices)} "
+            f"(set ros2.{what} to a topic of one of them)"
+        ) from None
+
+
 class RosLink:
     def __init__(self, site: Site, types: Ros2Types, bus: Any, lidar: Any):
         self.site, self.r, self.types, self.bus, self.lidar = site, site.ros2, types, bus, lidar
@@ -62,18 +75,37 @@ class RosLink:
                 found[f"{entity.kind} {entity.topic}"] = entity
         return found
 
+    def missing(self, graph: dict[str, ros2.Entity]) -> list[str]:
+        """What the robot's graph (rmw_zenoh) must show before the driver may open: the robot's
+        subscription of cmd_vel, whose type and hash are the key its commands must go out on (a
+        guess, e.g. Twist to a Jazzy base that takes TwistStamped, would send every command where
+        nothing listens: the robot would never move and the training would not know), and, with
+        `pose_type: auto`, the publisher of the pose, for its type. Empty through the bridge,
+        whose graph is not read (the site file names the types there)."""
+        if self.r.backend != "rmw_zenoh":
+            return []
+        wanted = [("MS", self.r.cmd_vel, "subscription")]
+        wanted += [("MP", self.r.pose, "publisher")] if self.r.pose_type == AUTO else []
+        return [f"a {what} of {topic}" for kind, topic, what in wanted
+                if f"{kind} {topic}" not in graph]  # fmt: skip
+
     def resolve_types(self, graph: dict[str, ros2.Entity]) -> None:
         """The pose's and the command's types: the site's, else the robot's (its publisher of
         the pose, its subscription of cmd_vel), else Odometry and Twist."""
         r = self.r
         pose = graph.get(f"MP {r.pose}")
         cmd = graph.get(f"MS {r.cmd_vel}")
-        self.pose_type = full_type(
+        self.pose_type = _robots_type(
+            "pose",
+            r.pose,
             r.pose_type if r.pose_type != AUTO else (pose.type_name if pose else ODOMETRY),
             POSE_TYPES,
         )
-        self.cmd_type = full_type(
-            r.cmd_type if r.cmd_type != AUTO else (cmd.type_name if cmd else TWIST), COMMAND_TYPES
+        self.cmd_type = _robots_type(
+            "cmd_vel",
+            r.cmd_vel,
+            r.cmd_type if r.cmd_type != AUTO else (cmd.type_name if cmd else TWIST),
+            COMMAND_TYPES,
         )
         if self.site.platform.kind == "ackermann" and r.cmd_type == AUTO and cmd is None:
             self.cmd_type = ACKERMANN

@@ -36,6 +36,8 @@ from .robot import ZERO, Drive, Ros2Robot, Sensors
 log = logging.getLogger("srrl.ros2")
 
 RATE_WINDOW_S = 2.0  # the scan and pose rates in the heartbeat: over this window
+GRAPH_POLL_S = 1.0  # waiting for the robot's graph: asked again after this
+GRAPH_WARN_S = 10.0  # … and a warning in the log this often
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -107,10 +109,39 @@ def serve(svc: Service) -> int:
         env.close()
 
 
+def wait_for_graph(svc: Service, link: RosLink) -> dict | None:
+    """The robot's graph once it shows what the driver needs (`RosLink.missing`: the robot's
+    subscription of cmd_vel, the pose's publisher), asked again every GRAPH_POLL_S, with a
+    warning every GRAPH_WARN_S and the heartbeat going on meanwhile (`waiting_graph` 1 in its
+    stats), so that a driver started before the robot's nodes waits for them instead of guessing
+    where commands go. None if stopped while waiting."""
+    warned_at = None
+    while not svc.stop.is_set():
+        graph = link.discover()
+        missing = link.missing(graph)
+        if not missing:
+            if warned_at is not None:
+                log.info("the robot's graph now shows %s's subscription", link.r.cmd_vel)
+            return graph
+        now = time.monotonic()
+        if warned_at is None or now - warned_at >= GRAPH_WARN_S:
+            warned_at = now
+            log.warning(
+                "waiting for the robot's graph to show %s (is its base driver up? `ros2 topic "
+                "info -v %s` on the robot); nothing is sent to the robot until it does",
+                " and ".join(missing), link.r.cmd_vel,
+            )  # fmt: skip
+        svc.beat.tick({"ros2": 1, "waiting_graph": 1, "steps": 0})
+        svc.stop.wait(GRAPH_POLL_S)
+    return None
+
+
 def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, dt: float) -> int:
     args = svc.args
     link = RosLink(site, types, robot_bus, env.lidar)
-    graph = link.discover()
+    graph = wait_for_graph(svc, link)
+    if graph is None:  # stopped while waiting: nothing was opened, nothing commanded
+        return 0
     link.resolve_types(graph)
     inbox: queue.Queue = queue.Queue()
     link.open(inbox)

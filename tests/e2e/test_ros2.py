@@ -60,15 +60,23 @@ def driving(fake: FakeRobot, port: int, what: str) -> None:
 @pytest.mark.slow
 @pytest.mark.timeout(400)
 def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
-    """One run, as a lab's first week: a missing /scan (only zeros), training with the operator
+    """One run, as a lab's first week: the robot's nodes not up yet (the driver waits for
+    its graph, sending nothing), a missing /scan (only zeros), training with the operator
     resetting the robot, a stale scan and garbage CDR (zeros), a SIGKILLed driver (the base's own
     timeout; the restarted driver sends zeros until start), then `srrl eval` on the robot and in
     simulation."""
-    fake = FakeRobot(tmp_path, control={"scan": "off"})  # no /scan: a missing topic
+    fake = FakeRobot(tmp_path, control={"scan": "off", "graph": "off"})  # no /scan, no graph
     port, stale_s, margin = free_port(), 0.25, 0.15
     proc = up(tmp_path, fake.site, port, 100_000)
     acked = 0
     try:
+        # --- the robot's router is up, its nodes are not: the driver waits, sends nothing -----
+        log = tmp_path / "run" / "logs" / "ros2-r0.log"
+        wait_for(lambda: log.exists() and "waiting for the robot's graph" in log.read_text(), 90,
+                 "the driver waiting for the robot's graph")  # fmt: skip
+        time.sleep(1.0)
+        assert fake.stats().get("received", 0) == 0 and status(port).get("steps", 0) == 0
+        fake.set(graph="on")
         # --- a missing topic: the driver runs and publishes; the base gets zeros only ---------
         wait_for(lambda: len(fake.stats().get("commands", [])) > 40, 90, "the driver's commands")
         assert only_zeros(fake.stats()["commands"]) and status(port).get("steps", 0) == 0
@@ -114,8 +122,8 @@ def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
         first = new()
         moving = next(i for i, c in enumerate(first) if c[1] != 0.0)
         assert moving >= 1 and only_zeros(first[:moving]), first[: moving + 1]
-        log = (tmp_path / "run" / "logs" / "ros2-r0.log").read_text()
-        assert log.count("the robot may move") >= 2  # a start before each driver's first move
+        starts = log.read_text().count("the robot may move")
+        assert starts >= 2  # a start before each driver's first move
         assert stop(proc) == 0
     finally:
         kill_group(proc)

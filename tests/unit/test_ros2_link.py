@@ -5,10 +5,13 @@ samples counted and dropped (never a guessed reading)."""
 from __future__ import annotations
 
 import math
+import threading
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from services.ros2 import service
 from services.ros2.link import RosLink
 from services.ros2.robot import Sensors
 from shared.config.site import Site
@@ -94,6 +97,45 @@ def test_defaults_without_a_graph_and_the_bridges_plain_keys():
     assert bus.alive == []  # the bridge's graph has another form: none of rmw_zenoh's tokens
     link.send(0.0, 0.0, 0.0)
     assert bus.pubs[0].sent[0][1] is None  # no attachment through the bridge
+
+
+def test_the_driver_waits_for_the_robots_cmd_vel_subscription_and_pose_publisher(monkeypatch):
+    """Started before the robot's nodes, the driver would guess Twist on our hash, where a Jazzy
+    base taking TwistStamped never listens: it waits for them instead (`RosLink.missing`)."""
+    types = Ros2Types("jazzy")
+    cmd = token("MS", "/cmd_vel", TWIST_STAMPED, types.type_hash(TWIST_STAMPED))
+    odom = token("MP", "/odom", ODOMETRY, types.type_hash(ODOMETRY))
+    bus = StubBus([token("MP", "/scan", LASER_SCAN, types.type_hash(LASER_SCAN))])
+    link = link_for(Site(), bus)
+    assert link.missing(link.discover()) == ["a subscription of /cmd_vel", "a publisher of /odom"]
+    given = link_for(Site(ros2={"pose_type": "Odometry"}), bus)  # the pose's type is the site's
+    assert given.missing(given.discover()) == ["a subscription of /cmd_vel"]
+    bridge = link_for(Site(ros2={"backend": "ros2dds"}), bus)  # its graph is not read
+    assert bridge.missing(bridge.discover()) == []
+
+    beats: list[dict] = []
+    calls = {"n": 0}
+
+    def tokens(key: str, timeout: float) -> list[str]:  # the robot's nodes come up at the 3rd ask
+        calls["n"] += 1
+        return bus._tokens + ([cmd, odom] if calls["n"] >= 3 else [])
+
+    bus.tokens = tokens
+    stop = threading.Event()
+    svc = SimpleNamespace(stop=stop, beat=SimpleNamespace(tick=beats.append))
+    monkeypatch.setattr(service, "GRAPH_POLL_S", 0.0)
+    link.resolve_types(service.wait_for_graph(svc, link))
+    assert calls["n"] == 3 and link.cmd_type == TWIST_STAMPED and len(beats) == 2
+    assert all(b["waiting_graph"] == 1 for b in beats) and bus.pubs == []  # nothing sent
+    stop.set()  # stopped while waiting: None, nothing opened
+    assert service.wait_for_graph(svc, link_for(Site(), StubBus())) is None
+
+
+def test_a_robot_type_the_driver_cannot_use_is_one_line_naming_the_topic():
+    bus = StubBus([token("MS", "/cmd_vel", "my_msgs/msg/Drive", "RIHS01_" + "cd" * 32)])
+    link = link_for(Site(), bus)
+    with pytest.raises(ValueError, match=r"cmd_vel: the robot's /cmd_vel is my_msgs/msg/Drive"):
+        link.resolve_types(link.discover())
 
 
 def test_humble_has_no_type_hashes():
