@@ -200,12 +200,16 @@ class Operator:
         log.info("hard reset %s acknowledged by %s after %.1f s", hr.id, who, hr.waited_s)
 
     def stop(self, reason: str, who: str) -> dict[str, Any]:
+        """Hold the robot; the Stop that holds it is recorded (fsync'ed). Another Stop while it is
+        held changes nothing and is not recorded: Stop needs no token, so a client pressing it in
+        a loop must not grow the audit log by an fsync'ed line a press."""
         with self._cond:
             if self.stopped is None:
                 self.stopped = {"reason": reason, "by": who, "at": self.wall()}
                 self._stopped_mono = self.clock()
-            self.audit.append(event="stop", robot=self.robot, by=who, reason=reason, at=self.wall())
-            self._cond.notify_all()
+                self.audit.append(event="stop", robot=self.robot, by=who, reason=reason,
+                                  at=self.stopped["at"])  # fmt: skip
+                self._cond.notify_all()
             return dict(self.stopped)
 
     def resume(self, who: str) -> None:
@@ -213,9 +217,10 @@ class Operator:
             pending = [h.id for h in self.resets.values() if h.state == "pending"]
             if pending:
                 raise Conflict(f"hard reset {', '.join(pending)} pending: acknowledge it first")
-            if self.stopped is not None:
-                self.stopped_s += self.clock() - self._stopped_mono
-                self.stopped = None
+            if self.stopped is None:
+                return  # nothing held: nothing changes, nothing recorded (as a repeated Stop)
+            self.stopped_s += self.clock() - self._stopped_mono
+            self.stopped = None
             self.audit.append(event="resume", robot=self.robot, by=who, at=self.wall())
             self._cond.notify_all()
 

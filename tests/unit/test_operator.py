@@ -106,6 +106,21 @@ def test_resume_refused_while_a_hard_reset_is_pending(tmp_path):
     assert events == ["stop", "hard_reset_requested", "hard_reset_acked", "resume"]
 
 
+def test_a_stop_pressed_again_while_held_is_not_recorded(tmp_path):
+    """Stop needs no token: a client pressing it in a loop must not grow the fsync'ed audit log
+    (nor a Resume with nothing held)."""
+    op = operator(tmp_path)
+    first = op.stop("cable loose", "alice")
+    for i in range(50):
+        assert op.stop(f"again {i}", "anonymous") == first  # still alice's Stop
+    op.resume("alice")
+    op.resume("alice")
+    op.stop("lunch", "bob")
+    events = [(e["event"], e["by"]) for e in op.audit.entries()]
+    assert events == [("stop", "alice"), ("resume", "alice"), ("stop", "bob")]
+    assert op.stopped["reason"] == "lunch"
+
+
 def test_the_loop_waits_for_the_ack_and_for_resume(tmp_path):
     op = operator(tmp_path)
     stop = threading.Event()
