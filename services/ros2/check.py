@@ -58,13 +58,14 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
         env = ChargingBayEnv(config=make_config("paper", **site.env_settings()))
         env.reset(options={"bay_x": site.bay.bay_x})
         link = RosLink(site, Ros2Types(r.distro), bus, env.lidar)
-        graph = link.discover(timeout=min(seconds, 2.0))
-        for entity in graph.values():
-            t = report["topics"].setdefault(entity.topic, {"type": entity.type_name,
-                                            "hash": entity.type_hash, "publishers": 0,
-                                            "subscriptions": 0, "hz": 0.0})  # fmt: skip
-            t["publishers" if entity.kind == "MP" else "subscriptions"] += 1
-        link.resolve_types(graph)
+        entities = link.entities(timeout=min(seconds, 2.0))
+        graph = {f"{e.kind} {e.topic}": e for e in entities}
+        _list_entities(report, entities, r.cmd_vel)
+        try:
+            link.resolve_types(graph)
+        except ValueError as err:  # a type the driver cannot read or send: the driver refuses
+            problems.append(str(err))
+            return report
         report["types"] = {"pose": link.pose_type, "cmd_vel": link.cmd_type}
         inbox: queue.Queue = queue.Queue()
         bus.subscribe_samples(f"{r.domain_id}/**" if r.backend == "rmw_zenoh" else "**", inbox)
@@ -87,10 +88,38 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
         sensors = Sensors.of(site)  # the newest of each reading, decoded once: judged, observed
         _judge_topics(site, link, report, newest, sensors)
         if not problems:
-            report["observation"] = _observation(env, sensors)
+            report["observation"] = o = _observation(env, sensors)
+            if o["terminated"]:  # the env's own verdict: training would hard-reset at once
+                where = "in collision" if o["collision"] else "out of the world's bounds"
+                problems.append(
+                    f"the pose in the corridor frame ({o['pose_corridor'][0]:.2f}, "
+                    f"{o['pose_corridor'][1]:.2f}) is {where}: check bay.frame_origin (and that "
+                    f"the robot stands in the corridor)"
+                )
     finally:
         bus.close()
     return report
+
+
+def _list_entities(report: dict, entities: list, cmd_vel: str) -> None:
+    """A row per topic: its publishers and subscriptions, and the type the driver goes by — the
+    subscription's for cmd_vel (what the base takes), the publisher's for the readings. A topic
+    whose entities disagree on the type (a teleop sending Twist to a base that takes
+    TwistStamped) is a warning: rmw_zenoh delivers only between equal types."""
+    topics = report["topics"]
+    for e in sorted(entities, key=lambda e: e.kind != ("MS" if e.topic == cmd_vel else "MP")):
+        t = topics.setdefault(e.topic, {"type": e.type_name, "hash": e.type_hash,
+                                        "publishers": 0, "subscriptions": 0, "hz": 0.0,
+                                        "types": []})  # fmt: skip
+        t["publishers" if e.kind == "MP" else "subscriptions"] += 1
+        if e.type_name not in t["types"]:
+            t["types"].append(e.type_name)
+    for name, t in sorted(topics.items()):
+        if len(t["types"]) > 1:
+            report["warnings"].append(
+                f"{name}: its publishers and subscriptions have different types "
+                f"({', '.join(t['types'])}): messages pass only between equal types"
+            )
 
 
 def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, bytes],
@@ -114,10 +143,11 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
         if sensors.refused[what]:
             wanted = link.pose_type if what == "pose" else types[0]  # as `take` decodes it
             problems.append(f"{what}: {topic}'s samples do not decode as {wanted}")
-        elif t["hz"] * site.safety.stale_s < 1.0:
+        elif t["hz"] * site.safety.stale_s < 2.0:  # one a window: any jitter goes stale
             limit = site.safety.stale_s
             problems.append(f"{what}: {topic} at {t['hz']} Hz is too slow for safety.stale_s "
-                            f"{limit} s (most ticks would be stale)")  # fmt: skip
+                            f"{limit} s (fewer than 2 samples a window: the driver would stop "
+                            f"whenever one comes late)")  # fmt: skip
     cmd = topics.get(r.cmd_vel)
     if not rmw:
         report["warnings"].append(

@@ -63,17 +63,21 @@ class RosLink:
         self._last_speed = 0.0
 
     # --- the robot's graph ------------------------------------------------------------------------
-    def discover(self, timeout: float = 2.0) -> dict[str, ros2.Entity]:
-        """The robot's publishers and subscriptions by topic (rmw_zenoh; the bridge's graph has
-        another form: the site file names the types there). Ours are left out."""
+    def entities(self, timeout: float = 2.0) -> list[ros2.Entity]:
+        """Every publisher and subscription in the robot's graph (rmw_zenoh; the bridge's graph
+        has another form: the site file names the types there), ours left out."""
         if self.r.backend != "rmw_zenoh":
-            return {}
-        found: dict[str, ros2.Entity] = {}
+            return []
+        found = []
         for key in self.bus.tokens(ros2.graph_key(self.r.domain_id), timeout):
             entity = ros2.parse_token(key)
             if entity is not None and entity.kind in ("MP", "MS") and entity.zid != self.bus.zid:
-                found[f"{entity.kind} {entity.topic}"] = entity
+                found.append(entity)
         return found
+
+    def discover(self, timeout: float = 2.0) -> dict[str, ros2.Entity]:
+        """The robot's publishers and subscriptions by kind and topic ("MS /cmd_vel")."""
+        return {f"{e.kind} {e.topic}": e for e in self.entities(timeout)}
 
     def missing(self, graph: dict[str, ros2.Entity]) -> list[str]:
         """What the robot's graph (rmw_zenoh) must show before the driver may open: the robot's
@@ -162,6 +166,9 @@ class RosLink:
                 pose, speed, stamp = self._pose(raw, self.pose_type)
                 if speed is None:  # a pose without a twist (AMCL, motion capture): differenced
                     speed = self._differenced(pose, stamp if stamp > 0 else now)
+                    if speed is None:  # its stamp again: a repeat, not a new measurement (a
+                        sensors.received["pose_repeat"] += 1  # relay's): it freshens nothing
+                        return
                 sensors.pose, sensors.pose_at = pose, now
                 if not self.r.speed:
                     sensors.speed = speed
@@ -185,15 +192,17 @@ class RosLink:
         return resample(ranges, m.angle_min, m.angle_increment, m.range_min, m.range_max,
                         lidar.angles, lidar.range_max, self.site.lidar.mount)  # fmt: skip
 
-    def _differenced(self, pose: tuple[float, float, float], t: float) -> float:
+    def _differenced(self, pose: tuple[float, float, float], t: float) -> float | None:
         """The speed along the heading between this pose and the last (0 for the first, or
-        when the two are too close in time to tell)."""
-        last, self._last_pose = self._last_pose, (pose, t)
-        if last is None or t - last[1] >= 1.0:  # the first, or after a gap: unknown
+        after a gap); None for a pose of the last one's instant (a repeat: kept as stale as the
+        last, else a relay republishing a frozen estimate would hold its speed for ever)."""
+        last = self._last_pose
+        if last is not None and abs(t - last[1]) <= 1e-3:  # the same instant again
+            return None
+        self._last_pose = (pose, t)
+        if last is None or not 0.0 < t - last[1] < 1.0:  # the first, a gap, a stamp stepped back
             self._last_speed = 0.0
             return 0.0
-        if t - last[1] <= 1e-3:  # the same instant again
-            return self._last_speed
         (x0, y0, _), (x, y, th) = last[0], pose
         self._last_speed = ((x - x0) * math.cos(th) + (y - y0) * math.sin(th)) / (t - last[1])
         return self._last_speed

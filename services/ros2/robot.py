@@ -107,10 +107,18 @@ class Ros2Robot:
     the readings one control period later. No answer (None) when the readings are stale or a
     command is refused: the supervisor resends, or holds the robot; the base gets zeros."""
 
-    def __init__(self, robot: str, env: Any, drive: Drive, stale_s: float):
+    def __init__(
+        self, robot: str, env: Any, drive: Drive, stale_s: float, outage_s: float | None = None
+    ):
         self.robot, self.env, self.drive, self.stale_s = robot, env, drive, stale_s
+        self.outage_s = outage_s  # stale this long while started: `start` is needed again
         self.replies = Replies()
         self.started = False  # zeros until the supervisor's `start` (after any reconnect)
+        # +1 at each outage: the heartbeat says it, and the supervisor starts the robot again
+        # as after a restart of its driver (a step chosen before the outage is never run after)
+        self.epoch = 0
+        self.stale_since: float | None = None
+        self.news: list[tuple[str, str]] = []  # (level, line) to log: staleness, an outage
         self.driving = ZERO  # the command the base gets each tick while it may move
         self.pending: Command | None = None  # a step waiting for its observation
         self.steps = 0
@@ -127,6 +135,8 @@ class Ros2Robot:
         if resent is not None:
             return resent
         if cmd.kind == "step":
+            if not self.started and self.epoch > 0:
+                raise ValueError("step after an outage of the readings: a new start is needed")
             if not self.started or cmd.action is None:
                 raise ValueError("step before start, or without an action")
             if cmd.action.shape != (2,) or np.abs(cmd.action).max() > 1.0 + 1e-6:
@@ -175,9 +185,24 @@ class Ros2Robot:
         return self.driving
 
     def stale_now(self, sensors: Sensors, now: float) -> bool:
+        """Are the readings stale now? Their staleness beginning and ending is news; stale for
+        `outage_s` while started is an outage: the robot needs `start` again (a new epoch)."""
         why = sensors.stale(now, self.stale_s)
-        if why is not None and self.why_stale is None and self.driving != ZERO:
-            self.stale_stops += 1  # a stop for staleness, counted once per episode of it
+        if why is not None and self.why_stale is None:  # staleness begins
+            self.stale_since = now
+            if self.driving != ZERO:
+                self.stale_stops += 1  # a stop for staleness, counted once per episode of it
+            if self.started:
+                self.news.append(("warning", f"readings stale ({why}): zero command"))
+        elif why is None and self.why_stale is not None and self.started:
+            self.news.append(("info", f"readings fresh after {now - self.stale_since:.2f} s"))
+        if (why is not None and self.started and self.outage_s is not None
+                and now - self.stale_since >= self.outage_s):  # fmt: skip
+            self.started, self.driving, self.pending = False, ZERO, None
+            self.epoch += 1
+            self.news.append(("warning", (
+                f"outage: readings stale for {now - self.stale_since:.2f} s ({why}): the "
+                f"supervisor must start the robot again (epoch {self.epoch})")))  # fmt: skip
         self.why_stale = why
         return why is not None
 

@@ -139,16 +139,20 @@ def wait_for_graph(svc: Service, link: RosLink) -> dict | None:
 def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, dt: float) -> int:
     args = svc.args
     link = RosLink(site, types, robot_bus, env.lidar)
+    inbox: queue.Queue = queue.Queue()
+    # The supervisor's commands first: the heartbeat while waiting for the graph says the driver
+    # is up, and a supervisor that found nobody on the command key would give up on it; the
+    # commands wait in the inbox, unanswered (it resends), until the robot's graph is there.
+    svc.bus.subscribe(svc.keys.cmd(), inbox, tag="cmd", control=True)
     graph = wait_for_graph(svc, link)
     if graph is None:  # stopped while waiting: nothing was opened, nothing commanded
         return 0
     link.resolve_types(graph)
-    inbox: queue.Queue = queue.Queue()
     link.open(inbox)
-    svc.bus.subscribe(svc.keys.cmd(), inbox, tag="cmd", control=True)
     pub = svc.bus.publisher(svc.keys.obs(), "control")
     sensors = Sensors.of(site)
-    robot = Ros2Robot(svc.keys.robot, env, Drive(env.cfg, site), site.safety.stale_s)
+    robot = Ros2Robot(svc.keys.robot, env, Drive(env.cfg, site), site.safety.stale_s,
+                      site.safety.outage_s)  # fmt: skip
     pacer = Pacer(True, dt, args.deadline_periods * dt)
     latency, rates, ticks = Latencies(), Rates(), {"sent": 0, "zeros": 0}
     work = {k: Latencies() for k in ("scan", "pose", "tick", "tick_cpu", "scan_to_cmd")}  # ms
@@ -166,6 +170,7 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
         "ros2": 1,  # a ROS 2 robot's driver (the heartbeat's stats: numbers only)
         **{f"{k}_hz": hz for k, hz in rates.update(sensors.received, time.monotonic()).items()},
         "stale_now": int(robot.why_stale is not None),
+        "epoch": robot.epoch,  # +1 at each outage: the supervisor starts the robot again
         "stale_stops": robot.stale_stops,
         "refused": sum(sensors.refused.values()),
         "zero_commands": ticks["zeros"],
@@ -233,10 +238,16 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
             if robot.pending is not None and applied_at is not None and now - applied_at >= dt / 2:
                 answer(robot.finish_step(sensors, now), "step")
             if pacer.missed(now):
-                robot.stop()
-                log.warning("deadman: no command within %.0f ms (#%d): zero command",
-                            pacer.deadline * 1e3, robot.deadman)  # fmt: skip
+                if robot.why_stale is None:
+                    robot.stop()
+                    log.warning("deadman: no command within %.0f ms (#%d): zero command",
+                                pacer.deadline * 1e3, robot.deadman)  # fmt: skip
+                else:  # unanswered because the readings are stale: zeros already, no deadman
+                    robot.driving, robot.pending = ZERO, None
             send(robot.command_now(sensors, now))
+            for level, line in robot.news:
+                getattr(log, level)("%s", line)
+            robot.news.clear()
             work["tick"].add((time.monotonic() - began) * 1e3)  # observation, encode, put
             work["tick_cpu"].add((time.thread_time() - began_cpu) * 1e3)  # its own CPU time
             next_tick += dt

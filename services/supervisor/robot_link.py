@@ -56,7 +56,10 @@ class RobotLink(Link):
         self.pub = bus.publisher(keys.cmd(), "control")
         self.name = service_name("sim", robot=keys.robot)
         self.seq = 0
-        self.pid: int | None = None  # the driver process that was started
+        # the driver that was started: its process and its epoch (a ROS 2 driver's heartbeat
+        # counts its outages: readings lost for `safety.outage_s`, after which it needs `start`)
+        self.pid: int | None = None
+        self.epoch = 0
         self.started = False
         self.start_args: tuple[int, int] = (0, 0)  # (seed, n_examples) of `start`
         self.missed = 0  # commands resent for want of an answer
@@ -145,19 +148,23 @@ class RobotLink(Link):
     def start(self, seed: int, n_examples: int) -> Observation:
         obs = self.command("start", seed=seed, n_examples=n_examples)
         self.started, self.start_args = True, (seed, n_examples)
-        self.pid = self.peers.pid(self.name)
+        self.pid, self.epoch = self._driver()
         return obs
 
+    def _driver(self) -> tuple[int | None, int]:
+        return self.peers.pid(self.name), int(self.peers.stats(self.name).get("epoch", 0))
+
     def restarted(self) -> bool:
-        """The robot's driver (the sim) is a new process since `start`: it must be started."""
-        return self.started and self.peers.pid(self.name) != self.pid
+        """The robot's driver (the sim) is a new process since `start`, or the same one after an
+        outage of its readings (a new epoch): it must be started again."""
+        return self.started and self._driver() != (self.pid, self.epoch)
 
     def restart(self) -> Observation | None:
         """Start a restarted driver again (a sim begins a new episode: as if the robot had been
         moved); its answer is the state to go on from."""
         with contextlib.suppress(NoReply, Stopped):
             obs = self.command("start", seed=self.start_args[0], n_examples=0)
-            self.pid = self.peers.pid(self.name)
+            self.pid, self.epoch = self._driver()
             return obs
         return None
 
@@ -182,7 +189,8 @@ class RobotLink(Link):
 
     # --- a supervisor's restart -----------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
-        return {"cmd_seq": self.seq, "start": list(self.start_args), "sim_pid": self.pid}
+        return {"cmd_seq": self.seq, "start": list(self.start_args), "sim_pid": self.pid,
+                "sim_epoch": self.epoch}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any], robot_seq: int) -> None:
         """Go on numbering where the snapshot (and the robot, `robot_seq`: the last command it
@@ -191,4 +199,5 @@ class RobotLink(Link):
         self.seq = max(int(state["cmd_seq"]), int(robot_seq))
         self.start_args = tuple(int(v) for v in state["start"])
         self.pid = state["sim_pid"]
+        self.epoch = int(state.get("sim_epoch", 0))  # (a snapshot of before epochs: none)
         self.started = True

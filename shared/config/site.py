@@ -17,10 +17,18 @@ YAML, validated once (unknown keys and bad values are named); defaults are the p
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from ..env.config import one_line
 from .settings import ConfigError, read_yaml
@@ -110,7 +118,15 @@ class PlatformSection(_Section):
 
 class SafetySection(_Section):
     stale_s: float = Field(0.25, gt=0, description="a scan, pose or speed older: zeros")
+    outage_s: float = Field(1.0, gt=0, description="stale this long: a new start is needed")
     zero_burst: int = Field(10, ge=1, description="zero commands sent on exit")
+
+    @model_validator(mode="after")
+    def _outage_after_stale(self) -> SafetySection:
+        if self.outage_s < self.stale_s:
+            raise ValueError(f"safety.outage_s ({self.outage_s}) must be ≥ stale_s "
+                             f"({self.stale_s})")  # fmt: skip
+        return self
 
 
 class Site(_Section):
@@ -121,6 +137,15 @@ class Site(_Section):
     platform: PlatformSection = Field(default_factory=PlatformSection)
     safety: SafetySection = Field(default_factory=SafetySection)
     env: dict[str, Any] = Field(default_factory=dict, description="EnvConfig fields (--env-set)")
+
+    @field_validator("robot", mode="after")
+    @classmethod
+    def _robot_id(cls, robot: str) -> str:
+        """A part of the bus's keys, as shared/transport/keys.py's check_name has it."""
+        if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", robot):
+            raise ValueError(f"must be 1–64 letters, digits, '_' or '-' (a part of the bus's "
+                             f"keys), got {robot!r}")  # fmt: skip
+        return robot
 
     @field_validator("bay", "lidar", mode="after")
     @classmethod

@@ -74,8 +74,9 @@ def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
         log = tmp_path / "run" / "logs" / "ros2-r0.log"
         wait_for(lambda: log.exists() and "waiting for the robot's graph" in log.read_text(), 90,
                  "the driver waiting for the robot's graph")  # fmt: skip
-        time.sleep(1.0)
+        time.sleep(3.0)  # (the supervisor, which sees the driver's heartbeat, waits with it)
         assert fake.stats().get("received", 0) == 0 and status(port).get("steps", 0) == 0
+        assert "exited" not in (tmp_path / "up.log").read_text()  # no process gave up meanwhile
         fake.set(graph="on")
         # --- a missing topic: the driver runs and publishes; the base gets zeros only ---------
         wait_for(lambda: len(fake.stats().get("commands", [])) > 40, 90, "the driver's commands")

@@ -36,6 +36,17 @@ def test_ros2_check_on_the_first_day(tmp_path):
         wrong.write_text(fake.site.read_text().replace("cmd_vel: /cmd_vel", "cmd_vel: /cmd_vel2"))
         res = check(wrong)
         assert res.returncode == 1 and "/cmd_vel2" in res.stdout, res.stdout
+        # a frame origin 100 m off: the pose is outside the world (training would hard-reset at
+        # its first step), and a pose topic of a type the driver cannot read: PROBLEMs, exit 1
+        far = tmp_path / "far.yaml"
+        far.write_text(fake.site.read_text().replace("[5.0, -2.0, 0.3]", "[105.0, -2.0, 0.3]"))
+        res = check(far)
+        assert res.returncode == 1 and "out of the world's bounds" in res.stdout, res.stdout
+        odd = tmp_path / "odd.yaml"
+        odd.write_text(fake.site.read_text().replace("pose: /odom", "pose: /scan"))
+        res = check(odd)
+        assert res.returncode == 1 and "PROBLEM: pose: the robot's /scan is" in res.stdout, (
+            res.stdout + res.stderr)  # fmt: skip
         fake.set(scan="off")
         res = check(fake.site)
         assert res.returncode == 1 and "PROBLEM: scan" in res.stdout and "/scan" in res.stdout

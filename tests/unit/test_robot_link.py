@@ -142,7 +142,7 @@ def test_a_restored_link_numbers_after_the_snapshot_and_the_robot():
     link.start(seed=7, n_examples=3)
     link.command("step", action=np.zeros(2, np.float32))
     state = link.state_dict()
-    assert state == {"cmd_seq": 2, "start": [7, 3], "sim_pid": 100}
+    assert state == {"cmd_seq": 2, "start": [7, 3], "sim_pid": 100, "sim_epoch": 0}
     for robot_seq, after in ((5, 6), (1, 3)):  # the robot executed more / less than the snapshot
         again, _, pub, peers, _ = make()
         again.load_state_dict(state, robot_seq)
@@ -151,6 +151,25 @@ def test_a_restored_link_numbers_after_the_snapshot_and_the_robot():
         assert not again.restarted()
         beat(peers, SIM, pid=101)
         assert again.restarted()
+    before_epochs = {k: v for k, v in state.items() if k != "sim_epoch"}  # an older snapshot
+    again, _, _, _, _ = make()
+    again.load_state_dict(before_epochs, 0)
+    assert again.epoch == 0 and not again.restarted()
+
+
+def test_a_driver_after_an_outage_of_its_readings_is_started_again():
+    """A ROS 2 driver whose readings were lost for `safety.outage_s` counts an epoch in its
+    heartbeat and refuses steps: the same process, started again as if restarted, so that a
+    step chosen before the outage never runs after it."""
+    link, robot, pub, peers, _ = make()
+    link.start(seed=7, n_examples=0)
+    beat(peers, SIM, pid=100, epoch=1)  # the same process, a new epoch
+    assert link.restarted()
+    robot.silent = 1
+    with pytest.raises(NoReply, match="restarted"):
+        link.command("step", action=np.zeros(2, np.float32))
+    assert link.restart() is not None and link.epoch == 1 and not link.restarted()
+    assert [c.kind for c in commands(pub)][-1] == "start"
 
 
 def test_latency_runs_from_an_observation_to_the_next_step_command(monkeypatch):

@@ -218,6 +218,13 @@ def test_a_pose_without_a_twist_gets_its_speed_from_differenced_poses():
         link.take("pose", link.types.encode(t[POSE_STAMPED](header=hdr, pose=pose),
                                             POSE_STAMPED), s, float(i))  # fmt: skip
     assert s.pose[0] == pytest.approx(1.10) and s.speed == pytest.approx(0.5)
+    # the robot stops; a relay republishes its last estimate with that estimate's stamp: a
+    # repeat is not a new measurement (no new freshness, the speed not held), so the pose goes
+    # stale as the estimate did, and the driver's zeros follow
+    for now in (3.0, 4.0, 5.0):
+        link.take("pose", link.types.encode(t[POSE_STAMPED](header=hdr, pose=pose), POSE_STAMPED),
+                  s, now)  # fmt: skip
+    assert s.pose_at == 2.0 and s.received["pose_repeat"] == 3 and s.stale(5.0, 0.25)
 
 
 def test_a_speed_sample_says_when_it_came():
@@ -226,3 +233,22 @@ def test_a_speed_sample_says_when_it_came():
     s = Sensors.of(link.site)
     link.take("speed", odom_bytes(link.types, 0.0, 0.0, 0.0, 0.3), s, 5.0)
     assert s.speed == pytest.approx(0.3) and s.speed_at == 5.0
+
+
+def test_the_check_lists_every_entity_and_warns_of_types_that_do_not_meet():
+    """`srrl ros2 check` judged cmd_vel by whichever entity came first: a teleop's Twist hid a
+    base that takes TwistStamped. The subscription's type is cmd_vel's; a mismatch warns."""
+    from services.ros2.check import _list_entities
+
+    types = Ros2Types("jazzy")
+    sub = token("MS", "/cmd_vel", TWIST_STAMPED, types.type_hash(TWIST_STAMPED))
+    pubs = [token("MP", "/cmd_vel", TWIST, types.type_hash(TWIST)),
+            token("MP", "/odom", ODOMETRY, types.type_hash(ODOMETRY))]  # fmt: skip
+    for order in ([*pubs, sub], [sub, *pubs]):
+        link = link_for(Site(), StubBus(order))
+        report = {"topics": {}, "warnings": []}
+        _list_entities(report, link.entities(), "/cmd_vel")
+        row = report["topics"]["/cmd_vel"]
+        assert row["type"] == TWIST_STAMPED and (row["publishers"], row["subscriptions"]) == (1, 1)
+        assert len(report["warnings"]) == 1 and "/cmd_vel" in report["warnings"][0]
+        assert report["topics"]["/odom"]["type"] == ODOMETRY

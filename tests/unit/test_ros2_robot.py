@@ -99,3 +99,31 @@ def test_a_speed_topic_of_its_own_is_watched_as_the_scan_and_the_pose():
     s.scan_at = s.pose_at = 60.0
     assert s.stale(60.1, 0.25) == "the speed is 60.10 s old"
     assert Sensors.of(Site()).speed_at is None  # the speed comes with the pose: no third clock
+
+
+def test_an_outage_of_the_readings_needs_a_new_start_and_a_step_chosen_before_never_runs():
+    """Readings stale for `outage_s` while started (the robot's router restarted, its Wi-Fi
+    gone): the driver counts an epoch (its heartbeat says it: the supervisor starts it again),
+    and the step resent since the outage began is refused, not run where the robot is now.
+    A shorter blip is only zeros, and its beginning and end are logged once each."""
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    robot = Ros2Robot("r0", env, Drive(env.cfg, Site()), stale_s=0.25, outage_s=1.0)
+    robot.handle(cmd("start", 1), fresh(env, 0.0), 0.0)
+    robot.handle(cmd("step", 2, [0.5, 1.0]), fresh(env, 0.0), 0.0)
+    decode(robot.finish_step(fresh(env, 0.05), 0.05), Observation)
+    old = fresh(env, 0.1)  # the last readings before a blip of 0.5 s
+    assert robot.command_now(old, 0.5) == ZERO and robot.epoch == 0
+    robot.command_now(fresh(env, 0.6), 0.6)  # fresh again (the deadman ends the old step)
+    assert [lvl for lvl, _ in robot.news] == ["warning", "info"] and robot.started
+    robot.news.clear()
+    assert robot.handle(cmd("step", 3, [0.5, 1.0]), old, 1.0) is None  # stale: unanswered
+    assert robot.command_now(old, 1.9) == ZERO and robot.epoch == 0  # (seen stale since 1.0)
+    assert robot.command_now(old, 2.0) == ZERO and robot.epoch == 1 and not robot.started
+    assert "outage" in robot.news[-1][1] and robot.pending is None
+    with pytest.raises(ValueError, match="outage"):  # the resend of step 3, fresh again
+        robot.handle(cmd("step", 3, [0.5, 1.0]), fresh(env, 8.0), 8.0)
+    assert robot.command_now(fresh(env, 8.0), 8.0) == ZERO
+    assert decode(robot.handle(cmd("start", 4), fresh(env, 8.1), 8.1), Observation).seq == 4
+    assert robot.handle(cmd("step", 5, [0.5, 1.0]), fresh(env, 8.2), 8.2) is None
+    assert robot.command_now(fresh(env, 8.2), 8.2) != ZERO  # driving again after the start

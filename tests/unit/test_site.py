@@ -54,6 +54,9 @@ def test_the_issues_example_loads_with_the_papers_defaults(tmp_path):
         # a bad type was found only when the driver had connected (`srrl ros2 check`: a traceback)
         ("ros2:\n  cmd_type: Twst\n", "ros2.cmd_type: type 'Twst' is none of"),
         ("ros2:\n  pose_type: Twist\n", "ros2.pose_type"),
+        # a robot id that is no key's part: `srrl up` failed later, with a traceback
+        ("robot: r 0\n", "robot: must be 1–64 letters"),
+        ("safety:\n  outage_s: 0.1\n", "safety.outage_s (0.1) must be ≥ stale_s"),
     ],
 )
 def test_bad_keys_and_values_are_named(tmp_path, text, named):
