@@ -110,6 +110,17 @@ def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
             assert len(after) > 12 and only_zeros(after), (fault, after[:5])
             fake.set(scan="ok")
         assert status(port)["sim"]["refused"] > 0  # the garbage: counted, not a crash
+        # --- an outage (no scan for 2 s > safety.outage_s): a new start before moving again ----
+        driving(fake, port, "the base driving before the outage")
+        starts, outages = (log.read_text().count(x) for x in ("the robot may move", "outage"))
+        fake.set(scan="off")
+        wait_for(lambda: log.read_text().count("outage") > outages, 10, "the driver's outage")
+        time.sleep(0.8)
+        fake.set(scan="ok")
+        driving(fake, port, "the base driving after the outage")
+        assert log.read_text().count("the robot may move") == starts + 1  # started anew
+        sup = (tmp_path / "run" / "logs" / "supervisor-r0.log").read_text()
+        assert "needs a new start" in sup
         # --- SIGKILL the driver: the base stops on its own timeout --------------------------
         driving(fake, port, "the base driving again")
         old_gid, timeouts = fake.stats()["commands"][-1][3], fake.stats()["timeouts"]
