@@ -28,6 +28,8 @@ log = logging.getLogger("srrl.fleet")
 
 POLL_S = 0.5
 TIMEOUT_S = 2.0
+ACTION_TIMEOUT_S = 5.0  # an operator's action waits longer for its answer than a status poll
+SENT = -1  # call(): the request went out, no answer came (it may have been carried out)
 STALE_S = 3.0  # no status for this long: the robot's supervisor counts as unreachable
 
 
@@ -39,15 +41,20 @@ def robot_of(reset_id: str) -> str:
 
 def call(url: str, method: str = "GET", headers: dict[str, str] | None = None,
          body: bytes | None = None, timeout: float = TIMEOUT_S) -> tuple[int, Any]:  # fmt: skip
-    """One HTTP request: (status code, decoded JSON or text). 0: not reached at all."""
+    """One HTTP request: (status code, decoded JSON or text). 0: not reached at all (no
+    connection, or the request could not be written: urllib's URLError); SENT: the request went
+    out and no answer came in time, or the connection broke before it (the server may be
+    carrying it out: an operator's action is then "delivery unknown", not "not delivered")."""
     req = urllib.request.Request(url, data=body, method=method, headers=headers or {})
     try:
         with urllib.request.urlopen(req, timeout=timeout) as r:
             code, raw, kind = r.status, r.read(), r.headers.get("content-type", "")
     except urllib.error.HTTPError as err:
         code, raw, kind = err.code, err.read(), err.headers.get("content-type", "")
-    except (OSError, ValueError, http.client.HTTPException) as err:  # (died mid-answer)
+    except (urllib.error.URLError, ValueError) as err:  # (before OSError: URLError is one)
         return 0, {"detail": str(err)}
+    except (OSError, http.client.HTTPException) as err:  # a read timeout, died mid-answer
+        return SENT, {"detail": str(err) or type(err).__name__}
     if "json" in kind:
         try:
             return code, json.loads(raw)
@@ -99,6 +106,13 @@ class FleetBoard:
             seen = self._seen.get(robot)
         return seen is not None and self.clock() - seen < STALE_S
 
+    def finished(self, robot: str) -> bool:
+        """Its run is over and its supervisor gone (an action has nobody to go to)."""
+        with self._lock:
+            s, error = self._status.get(robot), self._error.get(robot)
+        reachable = self.reachable(robot)
+        return not reachable and summary(robot, s, reachable, error)["mode"] == "finished"
+
     def robot_status(self, robot: str) -> dict[str, Any] | None:
         with self._lock:
             return self._status.get(robot)
@@ -116,11 +130,15 @@ class FleetBoard:
             r: summary(r, statuses.get(r), self.reachable(r), errors.get(r)) for r in self.pages
         }
         known = [statuses[r] for r in self.pages if r in statuses]
-        newest = max(known, key=lambda s: (bool(s.get("learner")), s.get("steps", 0)), default={})
+        # The shared parts (learners, actors, services) from the robots reachable now: a finished
+        # or unreachable robot's last status is frozen (its learner figures and services too).
+        live = [statuses[r] for r in self.pages if r in statuses and robots[r]["reachable"]]
+        newest = max(live or known, key=lambda s: (bool(s.get("learner")), s.get("steps", 0)),
+                     default={})  # fmt: skip
         pending = [h for s in known for h in s.get("pending_hard_resets", [])]
         pending.sort(key=lambda h: h.get("requested_at", 0))
         services: dict[str, Any] = {}
-        for s in known:
+        for s in [x for x in known if not any(x is y for y in live)] + live:  # live ones last
             services.update(s.get("services", {}))
         held = [f"{r}: {x['held_reason']}" for r, x in robots.items() if x["held_reason"]]
         dropped = sum(s.get("dropped_messages", {}).get("total", 0) for s in known)
@@ -150,13 +168,19 @@ class FleetBoard:
     def forward(self, robot: str, method: str, path: str, auth: str | None,
                 body: bytes | None = None) -> tuple[int, Any]:  # fmt: skip
         """The action to `robot`'s supervisor as the operator sent it; 503 when it is not
-        reached (the operator is told it was not delivered)."""
+        reached (the operator is told it was not delivered), 504 when it went out and no answer
+        came (it may have been carried out: the operator is told to look)."""
         headers = {"Content-Type": "application/json"}
         if auth:
             headers["Authorization"] = auth
-        code, answer = call(self.pages[robot] + path, method, headers, body or b"")
+        url = self.pages[robot] + path
+        code, answer = call(url, method, headers, body or b"", ACTION_TIMEOUT_S)
         if code == 0:
             return 503, {"detail": f"robot {robot}'s supervisor cannot be reached: NOT delivered"}
+        if code == SENT:
+            return 504, {"detail": f"robot {robot}'s supervisor got the request but did not "
+                                   f"answer within {ACTION_TIMEOUT_S:.0f} s: it may have been "
+                                   f"carried out, check the robot's state"}  # fmt: skip
         return code, answer
 
 

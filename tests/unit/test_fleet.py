@@ -272,3 +272,68 @@ def test_the_fleet_page_asks_a_token_for_resume_only_where_a_robot_would(fake_fl
     board.poll()
     s = client.get("/api/status").json()
     assert s["resume_needs_token"] is False and not s["robots"]["r0"]["resume_needs_token"]
+
+
+def test_an_action_that_went_out_unanswered_is_delivery_unknown_not_not_delivered():
+    """A supervisor slower than the timeout (stalled, busy) still reads the request and carries
+    it out: the page said 503 "NOT delivered" for a Resume after which the robot drove."""
+    import http.server
+    import socket
+    import threading
+    import time
+
+    class Slow(http.server.BaseHTTPRequestHandler):
+        def do_POST(self):
+            time.sleep(0.6)
+            self.send_response(200)
+            self.end_headers()
+
+        def log_message(self, *_):
+            pass
+
+    server = http.server.HTTPServer(("127.0.0.1", 0), Slow)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        closed = s.getsockname()[1]
+    try:
+        url = f"http://127.0.0.1:{server.server_port}/api/resume"
+        assert fleet_board.call(url, "POST", body=b"", timeout=0.2)[0] == fleet_board.SENT
+        assert fleet_board.call(f"http://127.0.0.1:{closed}/api/resume", "POST", body=b"")[0] == 0
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def test_a_finished_robot_is_passed_over_and_the_shared_parts_come_from_live_robots(
+    fake_fleet, monkeypatch
+):
+    """Once r2 has finished (its supervisor gone), Stop all is every live robot's 200, not 503;
+    and the fleet's learners, actors and services are the live robots' figures, not the frozen
+    last status of r2, which ran most steps."""
+    board, client, calls = fake_fleet
+    answer = {"r0": 0, "r1": fleet_board.SENT}
+
+    monkeypatch.setitem(board._status, "r2", {"steps": 500, "mode": "finished", "max_steps": 500,
+                                              "learner": {"forward": {"updates": 1}},
+                                              "services": {"sim-r0": {"alive": True}}})  # fmt: skip
+    s = client.get("/api/status").json()
+    assert s["robots"]["r2"]["mode"] == "finished" and s["learner"] == {"forward": {"updates": 9}}
+    calls.clear()
+    everyone = client.post("/api/stop", json={"reason": "all"})
+    assert everyone.status_code == 200 and everyone.json()["robots"]["r2"]["finished"] is True
+    assert {robot for robot, *_ in calls} == {"r0", "r1"}
+    real = fleet_board.call  # the fake of the fixture: now r0 is not reached, r1 does not answer
+    monkeypatch.setattr(
+        fleet_board,
+        "call",
+        lambda url, *a, **k: (
+            (answer[r], {})
+            if (r := url.split("//")[1].split(".")[0]) in answer
+            else real(url, *a, **k)
+        ),
+    )
+    assert client.post("/api/robots/r1/resume").status_code == 504
+    assert "may have been carried out" in client.post("/api/robots/r1/resume").json()["detail"]
+    assert client.post("/api/robots/r0/resume").status_code == 503
+    assert client.post("/api/resume").status_code == 503  # not delivered outranks unknown

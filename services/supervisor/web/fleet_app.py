@@ -112,18 +112,22 @@ def make_fleet_app(board: FleetBoard) -> FastAPI:
                      authorization: str | None = Header(None)):  # fmt: skip
         """Stop (or resume) every robot, all at once: each supervisor answers for its own, said
         per robot. 200 when every robot did it; 503 when one was not reached (not delivered);
-        else the first refusal's code (401, 403, 409)."""
+        504 when one got it and did not answer; else the first refusal's code (401, 403, 409).
+        A robot whose run has finished (its supervisor gone) is passed over: nothing to stop."""
         if action not in ("stop", "resume"):
             return JSONResponse({"detail": f"no action {action!r} (stop or resume)"}, 404)
 
         def one(robot: str) -> tuple[str, dict[str, Any]]:
+            if board.finished(robot):
+                return robot, {"code": 200, "finished": True}
             code, answer = board.forward(robot, "POST", f"/api/{action}", authorization, body)
             return robot, {"code": code, **(answer if isinstance(answer, dict) else {})}
 
         with ThreadPoolExecutor(max_workers=len(board.pages)) as pool:
             answers = dict(pool.map(one, board.pages))
         codes = [a["code"] for a in answers.values()]
-        code = 503 if 503 in codes else next((c for c in codes if c != 200), 200)
+        code = next((c for c in (503, 504) if c in codes), None)
+        code = code or next((c for c in codes if c != 200), 200)
         return JSONResponse({"robots": answers}, code)
 
     @app.get("/api/events", include_in_schema=False)
