@@ -121,6 +121,7 @@ class Ros2Robot:
         self.news: list[tuple[str, str]] = []  # (level, line) to log: staleness, an outage
         self.driving = ZERO  # the command the base gets each tick while it may move
         self.pending: Command | None = None  # a step waiting for its observation
+        self.applied_seq = -1  # the newest step whose command went to the base
         self.steps = 0
         self.deadman = 0
         self.stale_stops = 0
@@ -143,8 +144,11 @@ class Ros2Robot:
                 raise ValueError("action must be 2 numbers in [-1, 1]")
             if self._unusable(sensors, now):
                 return None
+            if cmd.seq == self.applied_seq:  # driven already, then stopped (stale, the deadman)
+                self.pending = cmd  # its observation from the readings now: never driven twice
+                return None
             self.driving = self.drive.command(cmd.action, sensors.speed)
-            self.pending = cmd
+            self.pending, self.applied_seq = cmd, cmd.seq
             return None
         if cmd.kind not in Command.KINDS:
             raise ValueError(f"unknown command kind {cmd.kind!r}")

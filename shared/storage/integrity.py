@@ -72,6 +72,12 @@ def roles_in(run: Path) -> list[str]:
 def inspect_run(run: Path, robot: str = "r0") -> dict[str, Any]:
     """One robot's accounting per role; a fleet's run (RUN/robots/…) adds `robots`: every
     robot's, per role, and `roles` sums them."""
+    fleet, name = Path(run).parent.parent, Path(run).name
+    if Path(run).parent.name == "robots" and name in RunFolder(fleet).robots():
+        # one robot's folder of a fleet (RUN/robots/r1): that robot, against the fleet's learners
+        roles = {r: v for r in roles_in(fleet)
+                 if (v := inspect_role(fleet, r, name, True)) is not None}  # fmt: skip
+        return {"run": str(run), "robot": name, "roles": roles}
     robots = RunFolder(run).robots()
     if not robots:
         roles = {r: v for r in roles_in(run) if (v := inspect_role(run, r, robot)) is not None}

@@ -61,6 +61,12 @@ def test_a_lockstep_fleet_loses_nothing_and_a_seeded_run_repeats_exactly(tmp_pat
     for robot in ROBOTS:
         for role, r in report["robots"][robot].items():
             assert r["missing"] == 0 and r["duplicates"] == 0 and r["executed"] > 0, (robot, role)
+    # one robot's folder: that robot, against the fleet's learners (it said all were missing)
+    one = subprocess.run([SRRL, "inspect", str(run / "robots" / "r1"), "--json"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert one.returncode == 0, one.stdout
+    assert json.loads(one.stdout)["robot"] == "r1"
+    assert json.loads(one.stdout)["roles"] == report["robots"]["r1"]
     for robot in ROBOTS:
         first, second = record(runs[0], robot), record(runs[1], robot)
         assert first and first == second, robot

@@ -127,3 +127,24 @@ def test_an_outage_of_the_readings_needs_a_new_start_and_a_step_chosen_before_ne
     assert decode(robot.handle(cmd("start", 4), fresh(env, 8.1), 8.1), Observation).seq == 4
     assert robot.handle(cmd("step", 5, [0.5, 1.0]), fresh(env, 8.2), 8.2) is None
     assert robot.command_now(fresh(env, 8.2), 8.2) != ZERO  # driving again after the start
+
+
+def test_a_step_resent_after_a_short_staleness_is_answered_not_driven_again():
+    """Each seq at most once: a step driven, then stopped by a stale scan (or the deadman), and
+    resent by the supervisor, is answered from the readings now — its steering not integrated
+    twice, the base not driven for it again."""
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    robot = Ros2Robot("r0", env, Drive(env.cfg, Site()), stale_s=0.25, outage_s=1.0)
+    robot.handle(cmd("start", 1), fresh(env, 0.0), 0.0)
+    robot.handle(cmd("step", 2, [1.0, 1.0]), fresh(env, 0.0), 0.05)
+    beta = robot.drive.beta
+    assert robot.command_now(fresh(env, 0.0), 0.1) != ZERO and beta != 0.0
+    assert robot.finish_step(fresh(env, 0.0), 0.3) is None  # stale: unanswered, stopped
+    robot.stop()  # the deadman meanwhile
+    assert robot.handle(cmd("step", 2, [1.0, 1.0]), fresh(env, 0.6), 0.6) is None  # the resend
+    assert robot.drive.beta == beta and robot.command_now(fresh(env, 0.6), 0.6) == ZERO
+    reply = decode(robot.finish_step(fresh(env, 0.65), 0.65), Observation)
+    assert reply.seq == 2 and robot.steps == 1
+    assert robot.handle(cmd("step", 3, [1.0, 1.0]), fresh(env, 0.7), 0.7) is None
+    assert robot.command_now(fresh(env, 0.7), 0.7) != ZERO  # the next step drives
