@@ -59,6 +59,7 @@ class RosLink:
         self.cmd_pub: Any = None
         self._seq = 0
         self._gid = os.urandom(ros2.GID_BYTES)
+        self._cmd_subs: dict[str, ros2.Entity] = {}  # the robot's subscriptions of cmd_vel
         self._last_pose: tuple[tuple[float, float, float], float] | None = None
         self._last_speed = 0.0
 
@@ -115,6 +116,40 @@ class RosLink:
             self.cmd_type = ACKERMANN
         # Publish on the key the robot's subscription listens to: its hash, else ours.
         self.cmd_hash = cmd.type_hash if cmd else self.types.type_hash(self.cmd_type)
+        self._cmd_subs = {cmd.token(): cmd} if cmd else {}
+
+    def graph_changed(self, key: str, alive: bool, sensors: Sensors) -> str | None:
+        """A token of the robot's graph came or went (rmw_zenoh, while driving): its
+        subscriptions of cmd_vel are followed. None gone: nothing hears the commands, so the
+        readings count as stale (`sensors.unheard`: zeros, no answers; long enough, an outage
+        and a new start). One back with another type or hash (a base restarted with another
+        controller): the commands go out on its key. Returns the line to log, if any."""
+        e = ros2.parse_token(key)
+        if e is None or e.kind != "MS" or e.topic != self.r.cmd_vel or e.zid == self.bus.zid:
+            return None
+        if alive:
+            self._cmd_subs[key] = e
+        else:
+            self._cmd_subs.pop(key, None)
+        topic = self.r.cmd_vel
+        if not self._cmd_subs:
+            if sensors.unheard is not None:
+                return None
+            sensors.unheard = f"the robot's subscription of {topic} is gone"
+            return f"{sensors.unheard}: nothing hears the commands (zeros, no answers)"
+        was, sensors.unheard = sensors.unheard, None
+        sub = next(iter(self._cmd_subs.values()))
+        wanted = self.cmd_type if self.r.cmd_type != AUTO else sub.type_name
+        try:
+            wanted = _robots_type("cmd_vel", topic, wanted, COMMAND_TYPES)
+        except ValueError as err:
+            sensors.unheard = str(err)
+            return f"{err}: nothing hears the commands (zeros, no answers)"
+        if (wanted, sub.type_hash) != (self.cmd_type, self.cmd_hash):
+            self.cmd_type, self.cmd_hash = wanted, sub.type_hash
+            self.cmd_pub = self.bus.publisher(self.key(topic, wanted, sub.type_hash), "control")
+            return f"the robot's {topic} now takes {wanted} ({sub.type_hash}): commands go there"
+        return None if was is None else f"the robot's subscription of {topic} is back"
 
     def key(self, topic: str, type_name: str, type_hash: str = "*") -> str:
         r = self.r

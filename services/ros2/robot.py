@@ -78,11 +78,14 @@ class Sensors:
     # when the speed's own topic (`ros2.speed`) last came; None: the speed comes with the pose
     speed_at: float | None = None
     bumper: bool = False
+    unheard: str | None = None  # why nothing hears the commands now (the robot's graph)
     received: Counter = dataclasses.field(default_factory=Counter)  # by topic kind
     refused: Counter = dataclasses.field(default_factory=Counter)  # undecodable, NaN, empty
 
     def stale(self, now: float, limit: float) -> str | None:
         """Why the readings cannot be used now (None: they can)."""
+        if self.unheard is not None:  # a step's command would go nowhere: as good as stale
+            return self.unheard
         if self.distances is None or self.pose is None:
             return "no scan yet" if self.distances is None else "no pose yet"
         if now - self.scan_at > limit:

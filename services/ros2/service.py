@@ -26,6 +26,7 @@ from shared.runtime.latency import Latencies
 from shared.runtime.process import quiet_gc
 from shared.runtime.service import TRY_AGAIN, Service, make_run_env, run_service, service_parser
 from shared.storage.run_folder import RunFolder, write_json_atomic
+from shared.transport import ros2
 from shared.transport.bus import Bus, session_config
 from shared.transport.messages import Command
 from shared.transport.ros2_types import Ros2Types
@@ -149,6 +150,9 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
         return 0
     link.resolve_types(graph)
     link.open(inbox)
+    if site.ros2.backend == "rmw_zenoh":  # its graph followed while driving (`graph_changed`)
+        robot_bus.watch_alive(ros2.graph_key(site.ros2.domain_id),
+                              lambda key, alive: inbox.put(("graph", key, alive)))  # fmt: skip
     pub = svc.bus.publisher(svc.keys.obs(), "control")
     sensors = Sensors.of(site)
     robot = Ros2Robot(svc.keys.robot, env, Drive(env.cfg, site), site.safety.stale_s,
@@ -205,6 +209,11 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                 except queue.Empty:
                     continue
                 now = time.monotonic()
+                if tag == "graph":
+                    line = link.graph_changed(key, raw, sensors)
+                    if line is not None:
+                        log.warning("%s", line)
+                    continue
                 if tag != "cmd":
                     link.take(tag, raw, sensors, now)
                     if tag in work:

@@ -121,6 +121,12 @@ def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
         assert log.read_text().count("the robot may move") == starts + 1  # started anew
         sup = (tmp_path / "run" / "logs" / "supervisor-r0.log").read_text()
         assert "needs a new start" in sup
+        # --- the base's node gone mid-run (its cmd_vel subscription): nobody hears, zeros ----
+        fake.set(graph="off")
+        wait_for(lambda: "subscription of /cmd_vel is gone" in log.read_text(), 10, "gone seen")
+        fake.set(graph="on")
+        wait_for(lambda: "subscription of /cmd_vel is back" in log.read_text(), 10, "back seen")
+        driving(fake, port, "the base driving with its node back")
         # --- SIGKILL the driver: the base stops on its own timeout --------------------------
         driving(fake, port, "the base driving again")
         old_gid, timeouts = fake.stats()["commands"][-1][3], fake.stats()["timeouts"]

@@ -252,3 +252,30 @@ def test_the_check_lists_every_entity_and_warns_of_types_that_do_not_meet():
         assert row["type"] == TWIST_STAMPED and (row["publishers"], row["subscriptions"]) == (1, 1)
         assert len(report["warnings"]) == 1 and "/cmd_vel" in report["warnings"][0]
         assert report["topics"]["/odom"]["type"] == ODOMETRY
+
+
+def test_the_robots_cmd_vel_subscription_is_followed_while_driving():
+    """Read once at start, the graph missed a base restarted with another controller: the driver
+    published Twist where a TwistStamped base listened, and trained on a robot that never moved.
+    Now a subscription gone makes the readings stale (nobody hears), and one back with another
+    type or hash gets the commands on its key."""
+    types = Ros2Types("jazzy")
+    twist = token("MS", "/cmd_vel", TWIST, types.type_hash(TWIST))
+    stamped = token("MS", "/cmd_vel", TWIST_STAMPED, "RIHS01_" + "ef" * 32)
+    bus = StubBus([twist, token("MP", "/odom", ODOMETRY, types.type_hash(ODOMETRY))])
+    link = link_for(Site(), bus)
+    link.resolve_types(link.discover())
+    link.open(None)
+    s = Sensors()
+    assert link.graph_changed(token("MP", "/scan", LASER_SCAN, "x"), False, s) is None
+    assert link.graph_changed(twist, True, s) is None and s.unheard is None  # (the history)
+    assert "is gone" in link.graph_changed(twist, False, s)
+    assert s.stale(0.0, 0.25) == "the robot's subscription of /cmd_vel is gone"
+    assert "now takes geometry_msgs/msg/TwistStamped" in link.graph_changed(stamped, True, s)
+    assert s.unheard is None and link.cmd_type == TWIST_STAMPED
+    assert bus.pubs[-1].key.endswith("TwistStamped_/RIHS01_" + "ef" * 32)
+    link.send(0.2, 0.0, 0.0)
+    assert types.decode(bus.pubs[-1].sent[0][0], TWIST_STAMPED).twist.linear.x == 0.2
+    odd = token("MS", "/cmd_vel", "my_msgs/msg/Drive", "RIHS01_" + "cd" * 32)
+    link.graph_changed(stamped, False, s)
+    assert "cannot send" in link.graph_changed(odd, True, s) and s.unheard is not None
