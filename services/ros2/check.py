@@ -89,13 +89,12 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
         _judge_topics(site, link, report, newest, sensors)
         if not problems:
             report["observation"] = o = _observation(env, sensors)
-            if o["terminated"]:  # the env's own verdict: training would hard-reset at once
-                where = "in collision" if o["collision"] else "out of the world's bounds"
-                problems.append(
-                    f"the pose in the corridor frame ({o['pose_corridor'][0]:.2f}, "
-                    f"{o['pose_corridor'][1]:.2f}) is {where}: check bay.frame_origin (and that "
-                    f"the robot stands in the corridor)"
-                )
+            where = _misplaced(o, env.cfg.corridor_half_width)
+            if where is not None:  # training would hard-reset at its first step, or never see it
+                x, y = o["pose_corridor"][:2]
+                problems.append(f"the pose in the corridor frame ({x:.2f}, {y:.2f}) is {where}: "
+                                f"check bay.frame_origin (and that the robot stands in the "
+                                f"corridor)")  # fmt: skip
     finally:
         bus.close()
     return report
@@ -163,6 +162,18 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
             f"cmd_vel: the robot's {cmd['type']} hash {cmd['hash']} is not {r.distro}'s: "
             f"set ros2.distro to the robot's ROS 2 distribution"
         )
+
+
+def _misplaced(o: dict, half_width: float) -> str | None:
+    """Where the observed pose cannot be: the env's violations, and beyond the side walls (the
+    env has no wall there to collide with: a frame origin off sideways passes as free)."""
+    if o["collision"]:
+        return "in collision"
+    if o["terminated"]:
+        return "out of the world's bounds"
+    if abs(o["pose_corridor"][1]) > half_width:
+        return f"beyond the corridor's walls (|y| > {half_width} m)"
+    return None
 
 
 def _observation(env: ChargingBayEnv, sensors: Sensors) -> dict:

@@ -42,6 +42,10 @@ def test_ros2_check_on_the_first_day(tmp_path):
         far.write_text(fake.site.read_text().replace("[5.0, -2.0, 0.3]", "[105.0, -2.0, 0.3]"))
         res = check(far)
         assert res.returncode == 1 and "out of the world's bounds" in res.stdout, res.stdout
+        turned = tmp_path / "turned.yaml"  # an origin 6 m off sideways: the pose beside the walls
+        turned.write_text(fake.site.read_text().replace("[5.0, -2.0, 0.3]", "[5.0, 4.0, 0.3]"))
+        res = check(turned)
+        assert res.returncode == 1 and "beyond the corridor's walls" in res.stdout, res.stdout
         odd = tmp_path / "odd.yaml"
         odd.write_text(fake.site.read_text().replace("pose: /odom", "pose: /scan"))
         res = check(odd)
