@@ -137,6 +137,8 @@ def with_site(args: argparse.Namespace) -> None:
         raise ValueError("--robot-driver ros2 needs --site FILE (the robot's site file)")
     if not paths:
         return
+    if len(paths) > MAX_ROBOTS:  # as --robots: the learner's heartbeat holds them all
+        raise ValueError(f"--site: {len(paths)} site files; a fleet has 1 to {MAX_ROBOTS} robots")
     sites = [load_site(p) for p in paths]
     site = sites[0]
     if args.robot_driver == "ros2" and args.pacing != "realtime" and args.side != "learner":

@@ -161,6 +161,9 @@ def test_a_fleet_of_site_files_needs_one_corridor_and_distinct_robots(tmp_path):
         with_site(parsed(site("c.yaml", "lab-a"), site("d.yaml", "lab-a")))
     with pytest.raises(ValueError, match="same corridor"):
         with_site(parsed(site("e.yaml", "lab-a"), site("f.yaml", "lab-b", lidar=8.0)))
+    many = [site(f"s{i}.yaml", f"lab-{i}") for i in range(33)]  # the learner's heartbeat: ≤ 32
+    with pytest.raises(ValueError, match="33 site files; a fleet has 1 to 32"):
+        with_site(parsed(*many))
 
 
 # --- the fleet page -------------------------------------------------------------------------------
