@@ -30,12 +30,41 @@ class LockstepAcks:
         return self.bus.ask(self.keys.transitions(role), raw, LOCKSTEP_TIMEOUT_S)
 
     def settle(self) -> None:
-        """Lockstep: wait for the acks of what was sent (resent until acknowledged)."""
+        """Lockstep: wait for the acks of what was sent (resent until acknowledged), and catch
+        up a learner that restarted after acknowledging them (`_catch_up`)."""
         while self._inflight:
             role, seq, raw, pending = self._inflight[0]
             ack = self._acked(role, seq, raw, pending)
             self._inflight.pop(0)
             self._note(role, ack)
+        for role in list(self.acked_by):
+            self._catch_up(role)
+
+    def _catch_up(self, role: str) -> None:
+        """A learner restarted since it acknowledged our last message lost what its checkpoint
+        did not hold, and nothing of ours in flight tells it so (in a fleet another robot was
+        stepping when it died). The versions it acked are gone with it: the next action would
+        wait for weights it cannot make without our messages, which we send only after that
+        action — and the round waits for us. So resend from its last seq of ours (its heartbeat)
+        before asking: its acks are then the versions to expect."""
+        name = service_name("learner", role)
+        pid = self.peers.pid(name)
+        if pid is None or pid == self.acked_by[role]:
+            return
+        held = self.learner_stats(role).get("last_seq")
+        if held is None:  # its first heartbeat is not here yet: the next request looks again
+            return
+        try:
+            missing = list(self.outbox[role].since(held))
+        except LookupError as err:
+            raise RuntimeError(f"{role} learner cannot be caught up: {err}") from None
+        if missing:
+            log.warning("%s learner restarted at seq %d: resending %d messages before acting",
+                        role, held, len(missing))  # fmt: skip
+        for s, r in missing:
+            self.resent += 1
+            self._note(role, self._acked(role, s, r, self._ask(role, r)))
+        self.acked_by[role] = pid
 
     def _acked(self, role: str, seq: int, raw: bytes, pending: Any) -> LearnerAck:
         while True:
@@ -81,6 +110,7 @@ class LockstepAcks:
 
     def _note(self, role: str, ack: LearnerAck) -> None:
         self.expected[role] = ack.weights_version
+        self.acked_by[role] = self.peers.pid(service_name("learner", role))  # whose versions
         self.peers.learner_ack(role, ack)
         if ack.checkpoint_seq is not None:
             self.outbox[role].confirm(ack.checkpoint_seq)

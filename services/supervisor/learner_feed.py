@@ -54,6 +54,7 @@ class LearnerFeed(LockstepAcks, RealtimePublishing, Link):
             raise
         self.seq = {r: 0 for r in ROLES}
         self.expected = {r: 0 for r in ROLES}  # weights versions the actors must hold (lockstep)
+        self.acked_by: dict[str, int | None] = {}  # the learner process whose acks gave them
         self.missed = 0  # acks that did not come, resends
         self.resent = 0  # messages resent after a learner restart
         self.next_out = {r: 1 for r in ROLES}  # realtime: the next seq to publish
@@ -142,7 +143,8 @@ class LearnerFeed(LockstepAcks, RealtimePublishing, Link):
         return sum(box.executed for box in self.outbox.values())
 
     def state_dict(self) -> dict[str, Any]:
-        return {"seq": dict(self.seq), "expected": dict(self.expected)}
+        return {"seq": dict(self.seq), "expected": dict(self.expected),
+                "acked_by": dict(self.acked_by)}  # fmt: skip
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """A restarted supervisor: number on from the outbox (it may hold messages sent after
@@ -154,6 +156,8 @@ class LearnerFeed(LockstepAcks, RealtimePublishing, Link):
             self.expected[r] = int(state["expected"][r])
             self.next_out[r] = next(iter(box.pending), box.last + 1)
             self._published[r] = box.last  # (the previous supervisor may have sent them all)
+        # (a learner restarted while this supervisor was down: caught up before the next action)
+        self.acked_by = dict(state.get("acked_by", {}))
 
     def close(self) -> None:
         for box in self.outbox.values():

@@ -134,6 +134,32 @@ def test_lockstep_a_gap_resends_the_missing_seqs_in_order_then_the_message(make)
     assert feed.resent == 2 and feed.expected["forward"] == 40 and feed.unsent() == 0
 
 
+def test_lockstep_a_learner_restarted_after_acking_everything_is_caught_up_before_acting(make):
+    """A fleet's robot whose messages were all acked when its learner died (another robot was
+    stepping): nothing in flight tells the new learner what it lost, and the next action asked
+    for the dead learner's version — which the new one could make only from the messages sent
+    after that action. The lockstep fleet waited for good. Before acting, the feed resends
+    from the new learner's last seq, and expects what its acks say."""
+    bus = FakeBus()
+    bus.answer[FWD] = lambda raw: ack_bytes("forward", (q := decode(raw, Transitions).seq),
+                                            100 + q, last_seq=q)  # fmt: skip
+    feed, _, peers = make(True, bus)
+    step(feed, 5)
+    feed.settle()
+    assert feed.expected["forward"] == 105 and bus.asked_seqs(FWD) == [1, 2, 3, 4, 5]
+    old_pid = peers.pid(LEARNER)
+    feed.settle()  # the same learner: nothing resent
+    assert bus.asked_seqs(FWD) == [1, 2, 3, 4, 5] and feed.acked_by["forward"] == old_pid
+    bus.answer[FWD] = lambda raw: ack_bytes("forward", (q := decode(raw, Transitions).seq),
+                                            10 + q, last_seq=q)  # fmt: skip
+    up(peers, LEARNER, pid=999, last_seq=2)  # restarted from a checkpoint holding seq 2
+    feed.settle()
+    assert bus.asked_seqs(FWD) == [1, 2, 3, 4, 5, 3, 4, 5] and feed.resent == 3
+    assert feed.expected["forward"] == 15 and feed.acked_by["forward"] == 999
+    feed.settle()
+    assert bus.asked_seqs(FWD)[-1] == 5 and len(bus.asked_seqs(FWD)) == 8  # once
+
+
 @pytest.mark.parametrize(
     ("error", "last_seq", "why"),
     [
@@ -172,11 +198,14 @@ def test_a_restarted_feed_numbers_on_from_the_outbox(make):
     step(feed, 2)
     state = feed.state_dict()
     step(feed)  # sent after the snapshot
-    assert state == {"seq": {"forward": 2, "reset": 0}, "expected": {"forward": 0, "reset": 0}}
+    assert state == {"seq": {"forward": 2, "reset": 0}, "expected": {"forward": 0, "reset": 0},
+                     "acked_by": {}}  # fmt: skip
     feed.close()
     again, bus, _ = make(False)
-    again.load_state_dict({**state, "expected": {"forward": 4, "reset": 1}})
+    again.load_state_dict({**state, "expected": {"forward": 4, "reset": 1},
+                           "acked_by": {"forward": 7}})  # fmt: skip
     assert again.seq == {"forward": 3, "reset": 0} and again.expected == {"forward": 4, "reset": 1}
+    assert again.acked_by == {"forward": 7}  # the learner that gave them: another one is caught up
     assert again.next_out == {"forward": 1, "reset": 1} and again.executed_steps() == 3
     step(again)
     again.publish_due()
