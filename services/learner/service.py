@@ -135,6 +135,9 @@ class Intake:
             "missing": learner.missing,
             "gaps": learner.gaps,
             "robots": len(learner.last_seq),
+            # this process's start (ns), as in its Weights: a supervisor tells a restarted
+            # learner by it (a pid repeats: a container's learner is pid 1 each time)
+            "incarnation": learner.incarnation,
             **self.robot_stats(),
             "checkpoints": self.ckpt.written,
             "checkpoint_failures": self.ckpt.failures,

@@ -89,7 +89,7 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
         _judge_topics(site, link, report, newest, sensors)
         if not problems:
             report["observation"] = o = _observation(env, sensors)
-            where = _misplaced(o, env.cfg.corridor_half_width)
+            where = _misplaced(o, env.cfg, site.bay.bay_x)
             if where is not None:  # training would hard-reset at its first step, or never see it
                 x, y = o["pose_corridor"][:2]
                 problems.append(f"the pose in the corridor frame ({x:.2f}, {y:.2f}) is {where}: "
@@ -164,15 +164,19 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
         )
 
 
-def _misplaced(o: dict, half_width: float) -> str | None:
-    """Where the observed pose cannot be: the env's violations, and beyond the side walls (the
-    env has no wall there to collide with: a frame origin off sideways passes as free)."""
+def _misplaced(o: dict, cfg: Any, bay_x: float) -> str | None:
+    """Where the observed pose cannot be: the env's violations, and beyond the walls — the
+    corridor's, or the bay's recess behind its +y wall (the env has no wall out there to
+    collide with: a frame origin off sideways passed as free)."""
     if o["collision"]:
         return "in collision"
     if o["terminated"]:
         return "out of the world's bounds"
-    if abs(o["pose_corridor"][1]) > half_width:
-        return f"beyond the corridor's walls (|y| > {half_width} m)"
+    x, y = o["pose_corridor"][:2]
+    w = cfg.corridor_half_width
+    in_bay = bay_x <= x <= bay_x + cfg.bay_width and w < y <= w + cfg.bay_depth
+    if abs(y) > w and not in_bay:
+        return f"beyond the corridor's walls (|y| > {w} m, outside the bay)"
     return None
 
 

@@ -59,7 +59,8 @@ class RosLink:
         self.cmd_pub: Any = None
         self._seq = 0
         self._gid = os.urandom(ros2.GID_BYTES)
-        self._cmd_subs: dict[str, ros2.Entity] = {}  # the robot's subscriptions of cmd_vel
+        self._cmd_subs: dict[str, ros2.Entity] = {}  # the base's subscriptions of cmd_vel
+        self._base: tuple[str, str] | None = None  # its (namespace, node)
         self._last_pose: tuple[tuple[float, float, float], float] | None = None
         self._last_speed = 0.0
 
@@ -114,18 +115,27 @@ class RosLink:
         )
         if self.site.platform.kind == "ackermann" and r.cmd_type == AUTO and cmd is None:
             self.cmd_type = ACKERMANN
+        if cmd is not None and r.cmd_type != AUTO and cmd.type_name != self.cmd_type:
+            raise ValueError(f"ros2.cmd_type is {self.cmd_type}, but the robot's {r.cmd_vel} "
+                             f"takes {cmd.type_name}: give that type, or auto")  # fmt: skip
         # Publish on the key the robot's subscription listens to: its hash, else ours.
         self.cmd_hash = cmd.type_hash if cmd else self.types.type_hash(self.cmd_type)
         self._cmd_subs = {cmd.token(): cmd} if cmd else {}
+        # the base: the node whose subscription the commands go to (not a recorder's or an
+        # echo's of the same topic), followed by its name across its restarts
+        self._base = (cmd.namespace, cmd.node) if cmd else None
 
     def graph_changed(self, key: str, alive: bool, sensors: Sensors) -> str | None:
-        """A token of the robot's graph came or went (rmw_zenoh, while driving): its
-        subscriptions of cmd_vel are followed. None gone: nothing hears the commands, so the
-        readings count as stale (`sensors.unheard`: zeros, no answers; long enough, an outage
-        and a new start). One back with another type or hash (a base restarted with another
-        controller): the commands go out on its key. Returns the line to log, if any."""
+        """A token of the robot's graph came or went (rmw_zenoh, while driving): the base's
+        subscriptions of cmd_vel are followed (the node the driver found at start). None left:
+        nothing hears the commands, so the readings count as stale (`sensors.unheard`: zeros,
+        no answers; long enough, an outage and a new start). One back with another type or hash
+        (a base restarted with another controller): the commands go out on its key. Returns
+        the line to log, if any."""
         e = ros2.parse_token(key)
         if e is None or e.kind != "MS" or e.topic != self.r.cmd_vel or e.zid == self.bus.zid:
+            return None
+        if (e.namespace, e.node) != self._base:  # another node's (`ros2 bag record`, an echo)
             return None
         if alive:
             self._cmd_subs[key] = e
@@ -139,9 +149,11 @@ class RosLink:
             return f"{sensors.unheard}: nothing hears the commands (zeros, no answers)"
         was, sensors.unheard = sensors.unheard, None
         sub = next(iter(self._cmd_subs.values()))
-        wanted = self.cmd_type if self.r.cmd_type != AUTO else sub.type_name
         try:
-            wanted = _robots_type("cmd_vel", topic, wanted, COMMAND_TYPES)
+            wanted = _robots_type("cmd_vel", topic, sub.type_name, COMMAND_TYPES)
+            if self.r.cmd_type != AUTO and wanted != self.cmd_type:
+                raise ValueError(f"the robot's {topic} now takes {wanted}, the site's cmd_type "
+                                 f"is {self.cmd_type}")  # fmt: skip
         except ValueError as err:
             sensors.unheard = str(err)
             return f"{err}: nothing hears the commands (zeros, no answers)"

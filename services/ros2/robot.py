@@ -164,7 +164,7 @@ class Ros2Robot:
         if cmd.kind in ("start", "reset"):  # a new episode: the wheels are straight
             self.drive.reset()
         if cmd.kind == "start":
-            self.started = True
+            self.started, self.applied_seq = True, -1  # (a new supervisor numbers anew)
             if cmd.n_examples > 0:  # S*: drawn from ρ0 of this site's world, in simulation
                 examples = np.asarray(
                     self.env.sample_success_examples(cmd.n_examples), np.float32

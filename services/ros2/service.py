@@ -145,14 +145,15 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
     # is up, and a supervisor that found nobody on the command key would give up on it; the
     # commands wait in the inbox, unanswered (it resends), until the robot's graph is there.
     svc.bus.subscribe(svc.keys.cmd(), inbox, tag="cmd", control=True)
+    if site.ros2.backend == "rmw_zenoh":  # its graph followed while driving (`graph_changed`),
+        # watched before it is read, so that no change between the two is missed
+        robot_bus.watch_alive(ros2.graph_key(site.ros2.domain_id),
+                              lambda key, alive: inbox.put(("graph", key, alive)))  # fmt: skip
     graph = wait_for_graph(svc, link)
     if graph is None:  # stopped while waiting: nothing was opened, nothing commanded
         return 0
     link.resolve_types(graph)
     link.open(inbox)
-    if site.ros2.backend == "rmw_zenoh":  # its graph followed while driving (`graph_changed`)
-        robot_bus.watch_alive(ros2.graph_key(site.ros2.domain_id),
-                              lambda key, alive: inbox.put(("graph", key, alive)))  # fmt: skip
     pub = svc.bus.publisher(svc.keys.obs(), "control")
     sensors = Sensors.of(site)
     robot = Ros2Robot(svc.keys.robot, env, Drive(env.cfg, site), site.safety.stale_s,

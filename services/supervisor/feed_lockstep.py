@@ -26,7 +26,8 @@ LOCKSTEP_TIMEOUT_S = 600.0  # one step's updates; a dead learner is noticed by l
 class LockstepAcks:
     """The query and its ack (`LearnerFeed`'s lockstep half)."""
 
-    def _ask(self, role: str, raw: bytes) -> Any:
+    def _ask(self, role: str, seq: int, raw: bytes) -> Any:
+        self.asked[role] = max(self.asked[role], seq)  # the newest sent (`_catch_up`)
         return self.bus.ask(self.keys.transitions(role), raw, LOCKSTEP_TIMEOUT_S)
 
     def settle(self) -> None:
@@ -47,24 +48,32 @@ class LockstepAcks:
         wait for weights it cannot make without our messages, which we send only after that
         action — and the round waits for us. So resend from its last seq of ours (its heartbeat)
         before asking: its acks are then the versions to expect."""
-        name = service_name("learner", role)
-        pid = self.peers.pid(name)
-        if pid is None or pid == self.acked_by[role]:
+        now = self._learner(role)
+        if now is None or now == self.acked_by[role]:
             return
         held = self.learner_stats(role).get("last_seq")
         if held is None:  # its first heartbeat is not here yet: the next request looks again
             return
-        try:
-            missing = list(self.outbox[role].since(held))
-        except LookupError as err:
-            raise RuntimeError(f"{role} learner cannot be caught up: {err}") from None
+        try:  # (only what was sent: a message being stored now goes out after this)
+            missing = [(s, r) for s, r in self.outbox[role].since(held) if s <= self.asked[role]]
+        except LookupError as err:  # its heartbeat older than its checkpoints: a message's ack
+            log.warning("%s learner: %s; its next ack says where it is", role, err)  # tells
+            self.acked_by[role] = now
+            return
         if missing:
             log.warning("%s learner restarted at seq %d: resending %d messages before acting",
                         role, held, len(missing))  # fmt: skip
         for s, r in missing:
             self.resent += 1
-            self._note(role, self._acked(role, s, r, self._ask(role, r)))
-        self.acked_by[role] = pid
+            self._note(role, self._acked(role, s, r, self._ask(role, s, r)))
+        self.acked_by[role] = now
+
+    def _learner(self, role: str) -> int | None:
+        """Which learner process of `role` its heartbeat names: its incarnation (start, ns),
+        else its pid (None before its first heartbeat)."""
+        name = service_name("learner", role)
+        stats = self.peers.stats(name)
+        return int(stats["incarnation"]) if "incarnation" in stats else self.peers.pid(name)
 
     def _acked(self, role: str, seq: int, raw: bytes, pending: Any) -> LearnerAck:
         while True:
@@ -84,8 +93,8 @@ class LockstepAcks:
             )
             for s, r in missing:
                 self.resent += 1
-                self._note(role, self._acked(role, s, r, self._ask(role, r)))
-            pending = self._ask(role, raw)
+                self._note(role, self._acked(role, s, r, self._ask(role, s, r)))
+            pending = self._ask(role, seq, raw)
 
     def _answer(self, role: str, seq: int, raw: bytes, pending: Any) -> LearnerAck:
         """The ack of `seq`; resent after the learner is back when none comes."""
@@ -106,11 +115,11 @@ class LockstepAcks:
                     raise Stopped()
                 if self.peers.alive(name):
                     break
-            pending = self._ask(role, raw)
+            pending = self._ask(role, seq, raw)
 
     def _note(self, role: str, ack: LearnerAck) -> None:
         self.expected[role] = ack.weights_version
-        self.acked_by[role] = self.peers.pid(service_name("learner", role))  # whose versions
+        self.acked_by[role] = self._learner(role)  # whose versions they are
         self.peers.learner_ack(role, ack)
         if ack.checkpoint_seq is not None:
             self.outbox[role].confirm(ack.checkpoint_seq)

@@ -87,7 +87,13 @@ class FleetBoard:
                     if isinstance(world, dict):
                         self._map[robot] = world
                 else:
-                    self._error[robot] = f"HTTP {code}" if code else "not reachable"
+                    self._error[robot] = (
+                        f"HTTP {code}"
+                        if code > 0
+                        else "no answer in time"
+                        if code == SENT
+                        else "not reachable"
+                    )
 
     def run(self, stop: threading.Event) -> None:
         """One thread per robot: a slow or dead supervisor never delays another's status."""

@@ -55,6 +55,7 @@ class LearnerFeed(LockstepAcks, RealtimePublishing, Link):
         self.seq = {r: 0 for r in ROLES}
         self.expected = {r: 0 for r in ROLES}  # weights versions the actors must hold (lockstep)
         self.acked_by: dict[str, int | None] = {}  # the learner process whose acks gave them
+        self.asked = {r: 0 for r in ROLES}  # lockstep: the newest seq sent to the learner
         self.missed = 0  # acks that did not come, resends
         self.resent = 0  # messages resent after a learner restart
         self.next_out = {r: 1 for r in ROLES}  # realtime: the next seq to publish
@@ -112,7 +113,7 @@ class LearnerFeed(LockstepAcks, RealtimePublishing, Link):
                 self.publish_due()
             return
         self.settle()  # the previous step's acks first: the learner takes them in order
-        self._inflight.append((role, msg.seq, raw, self._ask(role, raw)))  # we go on meanwhile
+        self._inflight.append((role, msg.seq, raw, self._ask(role, msg.seq, raw)))  # we go on
 
     def send_examples(self, observations: np.ndarray) -> None:
         """EBSAC's S* to the reset learner, once per run (again after a supervisor's restart:
@@ -158,6 +159,7 @@ class LearnerFeed(LockstepAcks, RealtimePublishing, Link):
             self._published[r] = box.last  # (the previous supervisor may have sent them all)
         # (a learner restarted while this supervisor was down: caught up before the next action)
         self.acked_by = dict(state.get("acked_by", {}))
+        self.asked = {r: self.outbox[r].last for r in ROLES}  # (the last one may have sent all)
 
     def close(self) -> None:
         for box in self.outbox.values():

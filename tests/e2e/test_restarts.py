@@ -95,7 +95,7 @@ def test_supervisor_and_sim_sigkill_nothing_lost_pending_reset_kept(tmp_path):
     assert "router exited with -9" in up_log
     sup = (out / "logs" / "supervisor-r0.log").read_text()
     assert sup.count("resuming") == 2 and "pending hard resets: " + first["id"] in sup
-    assert "the robot's driver was restarted" in sup
+    assert "the robot's driver needs a new start" in sup
     audit = [json.loads(line) for line in (out / "audit.jsonl").read_text().splitlines()]
     first_acks = [e for e in audit if e["event"] == "hard_reset_acked" and e["id"] == first["id"]]
     assert len(first_acks) == 1 and first_acks[0]["by"] == "operator"

@@ -158,6 +158,12 @@ def test_lockstep_a_learner_restarted_after_acking_everything_is_caught_up_befor
     assert feed.expected["forward"] == 15 and feed.acked_by["forward"] == 999
     feed.settle()
     assert bus.asked_seqs(FWD)[-1] == 5 and len(bus.asked_seqs(FWD)) == 8  # once
+    # restarted again (a container's learner: the same pid, another incarnation), noticed
+    # while the next step is stored: what was sent is resent, the new message goes once
+    up(peers, LEARNER, pid=999, last_seq=4, incarnation=2)
+    step(feed)
+    feed.settle()
+    assert bus.asked_seqs(FWD)[8:] == [5, 6] and feed.acked_by["forward"] == 2
 
 
 @pytest.mark.parametrize(

@@ -279,3 +279,44 @@ def test_the_robots_cmd_vel_subscription_is_followed_while_driving():
     odd = token("MS", "/cmd_vel", "my_msgs/msg/Drive", "RIHS01_" + "cd" * 32)
     link.graph_changed(stamped, False, s)
     assert "cannot send" in link.graph_changed(odd, True, s) and s.unheard is not None
+
+
+def test_the_base_is_followed_not_a_recorder_on_the_same_topic_nor_a_type_the_site_refuses():
+    """With a `ros2 bag record` also subscribed to /cmd_vel, the base going away was never
+    noticed (a subscriber was left), and its return on TwistStamped lost to the recorder's
+    Twist. The base is the node found at start; the site's own cmd_type is kept, not mixed
+    with another type's hash."""
+    types = Ros2Types("jazzy")
+    base = token("MS", "/cmd_vel", TWIST, types.type_hash(TWIST))
+    bag = ros2.Entity(0, "cc" * 16, 0, 1, "MS", "/", "/", "recorder", "/cmd_vel", TWIST,
+                      types.type_hash(TWIST), ros2.QOS_RELIABLE).token()  # fmt: skip
+    stamped = token("MS", "/cmd_vel", TWIST_STAMPED, "RIHS01_" + "ef" * 32)
+    link = link_for(Site(), StubBus([base, token("MP", "/odom", ODOMETRY, "x")]))
+    link.resolve_types(link.discover())
+    link.open(None)
+    s = Sensors()
+    assert link.graph_changed(bag, True, s) is None  # another node: not followed
+    assert "is gone" in link.graph_changed(base, False, s) and s.unheard is not None
+    assert "now takes" in link.graph_changed(stamped, True, s) and link.cmd_type == TWIST_STAMPED
+    fixed = link_for(Site(ros2={"cmd_type": "Twist"}), StubBus([base]))
+    fixed.resolve_types(fixed.discover())
+    fixed.open(None)
+    fixed.graph_changed(base, False, s)
+    assert "the site's cmd_type is geometry_msgs/msg/Twist" in fixed.graph_changed(stamped, True, s)
+    assert s.unheard is not None and fixed.cmd_type == TWIST  # nothing sent to a mixed key
+    wrong = link_for(Site(ros2={"cmd_type": "TwistStamped"}), StubBus([base]))
+    with pytest.raises(ValueError, match=r"ros2\.cmd_type is geometry_msgs/msg/TwistStamped"):
+        wrong.resolve_types(wrong.discover())
+
+
+def test_the_check_knows_the_bay_is_inside_the_walls():
+    """A robot parked in its bay (the recess behind the +y wall) is where it should be; the
+    check's side-wall test had called it beyond the walls."""
+    from services.ros2.check import _misplaced
+
+    cfg = ChargingBayEnv().cfg
+    o = {"collision": False, "terminated": False}
+    w = cfg.corridor_half_width
+    assert _misplaced({**o, "pose_corridor": [-6.0, w + 0.74, 0.0]}, cfg, -10.0) is None
+    assert "beyond" in _misplaced({**o, "pose_corridor": [5.0, w + 0.74, 0.0]}, cfg, -10.0)
+    assert "beyond" in _misplaced({**o, "pose_corridor": [-6.0, -w - 0.5, 0.0]}, cfg, -10.0)

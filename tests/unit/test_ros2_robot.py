@@ -148,3 +148,18 @@ def test_a_step_resent_after_a_short_staleness_is_answered_not_driven_again():
     assert reply.seq == 2 and robot.steps == 1
     assert robot.handle(cmd("step", 3, [1.0, 1.0]), fresh(env, 0.7), 0.7) is None
     assert robot.command_now(fresh(env, 0.7), 0.7) != ZERO  # the next step drives
+
+
+def test_a_new_start_numbers_anew_so_an_earlier_steps_number_is_driven():
+    """A driver that outlives its supervisor meets a later step with a number it applied
+    before: after `start` that is a new step, driven, not answered from the old one."""
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    robot = Ros2Robot("r0", env, Drive(env.cfg, Site()), stale_s=0.25)
+    robot.handle(cmd("start", 1), fresh(env, 0.0), 0.0)
+    robot.handle(cmd("step", 2, [1.0, 1.0]), fresh(env, 0.0), 0.0)
+    robot.finish_step(fresh(env, 0.05), 0.05)
+    robot.replies = type(robot.replies)()  # a new supervisor's numbering (its own seqs)
+    robot.handle(cmd("start", 1), fresh(env, 0.1), 0.1)
+    robot.handle(cmd("step", 2, [1.0, -1.0]), fresh(env, 0.1), 0.15)
+    assert robot.command_now(fresh(env, 0.15), 0.15) != ZERO and robot.pending.seq == 2
