@@ -32,25 +32,20 @@ def test_ros2_check_on_the_first_day(tmp_path):
         o = report["observation"]
         assert o["rays"] == fake.env.lidar.n_rays and o["pose_corridor"] == pytest.approx(
             [-2.0, 0.0, 0.0], abs=1e-3)  # the fake's start, through the site's frame  # fmt: skip
-        wrong = tmp_path / "wrong.yaml"
-        wrong.write_text(fake.site.read_text().replace("cmd_vel: /cmd_vel", "cmd_vel: /cmd_vel2"))
-        res = check(wrong)
-        assert res.returncode == 1 and "/cmd_vel2" in res.stdout, res.stdout
-        # a frame origin 100 m off: the pose is outside the world (training would hard-reset at
-        # its first step), and a pose topic of a type the driver cannot read: PROBLEMs, exit 1
-        far = tmp_path / "far.yaml"
-        far.write_text(fake.site.read_text().replace("[5.0, -2.0, 0.3]", "[105.0, -2.0, 0.3]"))
-        res = check(far)
-        assert res.returncode == 1 and "out of the world's bounds" in res.stdout, res.stdout
-        turned = tmp_path / "turned.yaml"  # an origin 6 m off sideways: the pose beside the walls
-        turned.write_text(fake.site.read_text().replace("[5.0, -2.0, 0.3]", "[5.0, 4.0, 0.3]"))
-        res = check(turned)
-        assert res.returncode == 1 and "beyond the corridor's walls" in res.stdout, res.stdout
-        odd = tmp_path / "odd.yaml"
-        odd.write_text(fake.site.read_text().replace("pose: /odom", "pose: /scan"))
-        res = check(odd)
-        assert res.returncode == 1 and "PROBLEM: pose: the robot's /scan is" in res.stdout, (
-            res.stdout + res.stderr)  # fmt: skip
+        # site files with one mistake each: PROBLEMs, exit 1 — a topic nobody has; a frame
+        # origin 100 m off (the pose outside the world: training would hard-reset at its first
+        # step) or 6 m off sideways (beside the walls); a pose topic the driver cannot read
+        mistakes = [
+            ("cmd_vel: /cmd_vel", "cmd_vel: /cmd_vel2", "/cmd_vel2"),
+            ("[5.0, -2.0, 0.3]", "[105.0, -2.0, 0.3]", "out of the world's bounds"),
+            ("[5.0, -2.0, 0.3]", "[5.0, 4.0, 0.3]", "beyond the corridor's walls"),
+            ("pose: /odom", "pose: /scan", "PROBLEM: pose: the robot's /scan is"),
+        ]
+        for i, (was, now, said) in enumerate(mistakes):
+            bad = tmp_path / f"mistake{i}.yaml"
+            bad.write_text(fake.site.read_text().replace(was, now))
+            res = check(bad)
+            assert res.returncode == 1 and said in res.stdout, res.stdout + res.stderr
         fake.set(scan="off")
         res = check(fake.site)
         assert res.returncode == 1 and "PROBLEM: scan" in res.stdout and "/scan" in res.stdout
