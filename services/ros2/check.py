@@ -25,6 +25,7 @@ from shared.config import ConfigError
 from shared.config.site import Site, load_site
 from shared.env.charging_bay import ChargingBayEnv
 from shared.env.config import make_config
+from shared.env.world import beyond_walls
 from shared.transport import ros2
 from shared.transport.bus import Bus, session_config
 from shared.transport.ros2_types import COMMAND_TYPES, LASER_SCAN, ODOMETRY, POSE_TYPES, Ros2Types
@@ -172,11 +173,8 @@ def _misplaced(o: dict, cfg: Any, bay_x: float) -> str | None:
         return "in collision"
     if o["terminated"]:
         return "out of the world's bounds"
-    x, y = o["pose_corridor"][:2]
-    w = cfg.corridor_half_width
-    in_bay = bay_x <= x <= bay_x + cfg.bay_width and w < y <= w + cfg.bay_depth
-    if abs(y) > w and not in_bay:
-        return f"beyond the corridor's walls (|y| > {w} m, outside the bay)"
+    if beyond_walls(cfg, bay_x, *o["pose_corridor"][:2]):
+        return f"beyond the walls (|y| > {cfg.corridor_half_width} m, outside the bay)"
     return None
 
 

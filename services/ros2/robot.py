@@ -17,6 +17,7 @@ import numpy as np
 
 from shared.config.site import Site
 from shared.env.kinematics import accelerate, steer, wrap_angle
+from shared.env.world import beyond_walls
 from shared.runtime.driver import Replies
 from shared.transport.messages import Command
 
@@ -194,7 +195,7 @@ class Ros2Robot:
     def stale_now(self, sensors: Sensors, now: float) -> bool:
         """Are the readings stale now? Their staleness beginning and ending is news; stale for
         `outage_s` while started is an outage: the robot needs `start` again (a new epoch)."""
-        why = sensors.stale(now, self.stale_s)
+        why = sensors.stale(now, self.stale_s) or self._beyond_walls(sensors)
         if why is not None and self.why_stale is None:  # staleness begins
             self.stale_since = now
             if self.driving != ZERO:
@@ -212,6 +213,14 @@ class Ros2Robot:
                 f"supervisor must start the robot again (epoch {self.epoch})")))  # fmt: skip
         self.why_stale = why
         return why is not None
+
+    def _beyond_walls(self, sensors: Sensors) -> str | None:
+        """A pose the whole robot beyond the walls is no robot's (a wrong `bay.frame_origin`, an
+        odometry that restarted): unusable as a stale one, never an observation."""
+        cfg, (x, y, _) = self.env.cfg, sensors.pose
+        if beyond_walls(cfg, self.env.bay_x, x, y, cfg.platform_width / 2):
+            return f"the pose ({x:.2f}, {y:.2f}) is beyond the walls: check bay.frame_origin"
+        return None
 
     def _unusable(self, sensors: Sensors, now: float) -> bool:
         if self.stale_now(sensors, now):

@@ -12,6 +12,16 @@ _PLATFORM = 0b01
 _WALLS = 0b10
 
 
+def beyond_walls(cfg: EnvConfig, bay_x: float, x: float, y: float, margin: float = 0.0) -> bool:
+    """Is a centre at (x, y) more than `margin` beyond the walls — the corridor's, or the back
+    of the bay's recess behind its +y wall? No robot can be there (its frame is wrong: a real
+    robot's odometry against `bay.frame_origin`); the env has no wall out there to collide
+    with, so it would not end an episode."""
+    w, back = cfg.corridor_half_width, cfg.corridor_half_width + cfg.bay_depth
+    in_bay = bay_x - margin <= x <= bay_x + cfg.bay_width + margin
+    return y < -w - margin or y > (back if in_bay else w) + margin
+
+
 def wall_segments(cfg: EnvConfig, bay_x: float) -> np.ndarray:
     """The six zero-thickness walls (x0, y0, x1, y1) for a bay whose left edge is at `bay_x`."""
     x0, x1, w = cfg.corridor_x_min, cfg.corridor_x_max, cfg.corridor_half_width

@@ -38,7 +38,7 @@ def test_ros2_check_on_the_first_day(tmp_path):
         mistakes = [
             ("cmd_vel: /cmd_vel", "cmd_vel: /cmd_vel2", "/cmd_vel2"),
             ("[5.0, -2.0, 0.3]", "[105.0, -2.0, 0.3]", "out of the world's bounds"),
-            ("[5.0, -2.0, 0.3]", "[5.0, 4.0, 0.3]", "beyond the corridor's walls"),
+            ("[5.0, -2.0, 0.3]", "[5.0, 4.0, 0.3]", "beyond the walls"),
             ("pose: /odom", "pose: /scan", "PROBLEM: pose: the robot's /scan is"),
         ]
         for i, (was, now, said) in enumerate(mistakes):

@@ -319,4 +319,6 @@ def test_the_check_knows_the_bay_is_inside_the_walls():
     w = cfg.corridor_half_width
     assert _misplaced({**o, "pose_corridor": [-6.0, w + 0.74, 0.0]}, cfg, -10.0) is None
     assert "beyond" in _misplaced({**o, "pose_corridor": [5.0, w + 0.74, 0.0]}, cfg, -10.0)
+    assert "beyond" in _misplaced({**o, "pose_corridor": [-6.0, w + cfg.bay_depth + 0.1, 0]}, cfg,
+                                  -10.0)  # fmt: skip
     assert "beyond" in _misplaced({**o, "pose_corridor": [-6.0, -w - 0.5, 0.0]}, cfg, -10.0)

@@ -163,3 +163,19 @@ def test_a_new_start_numbers_anew_so_an_earlier_steps_number_is_driven():
     robot.handle(cmd("start", 1), fresh(env, 0.1), 0.1)
     robot.handle(cmd("step", 2, [1.0, -1.0]), fresh(env, 0.1), 0.15)
     assert robot.command_now(fresh(env, 0.15), 0.15) != ZERO and robot.pending.seq == 2
+
+
+def test_a_pose_beyond_the_walls_is_never_an_observation():
+    """The env has no wall beside the corridor to collide with: a frame origin off sideways
+    trained 150 steps on poses 6 m outside it. Such a pose (the whole robot past a wall) is
+    unusable as a stale one; a robot in its bay's recess is where it may be."""
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    robot = Ros2Robot("r0", env, Drive(env.cfg, Site()), stale_s=0.25)
+    outside = fresh(env, 0.0)
+    outside.pose = (-2.0, -6.0, 0.0)
+    assert robot.handle(cmd("start", 1), outside, 0.0) is None and not robot.started
+    assert "beyond the walls" in robot.why_stale
+    parked = fresh(env, 0.1)
+    parked.pose = (-6.0, env.cfg.target_y, 0.0)  # the env's own target, in the recess
+    assert decode(robot.handle(cmd("start", 1), parked, 0.1), Observation).seq == 1
