@@ -181,10 +181,15 @@ class Ros2Robot:
         self.steps += 1
         return self._answer(cmd, sensors, examples=None, stepped=True)
 
-    def stop(self) -> None:
-        """The deadman: no command in time while driving. The base gets zeros until the next."""
+    def stop(self) -> bool:
+        """The deadman: no command in time while driving. The base gets zeros until the next.
+        Counted (True) only while the readings are fresh: stale, the step is unanswered because
+        of them, and the base has zeros already."""
         self.driving, self.pending = ZERO, None
+        if self.why_stale is not None:
+            return False
         self.deadman += 1
+        return True
 
     def command_now(self, sensors: Sensors, now: float) -> tuple[float, float, float]:
         """What the base gets this tick: the step's command while started and fresh, else 0."""

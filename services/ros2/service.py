@@ -247,13 +247,9 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
             began, began_cpu = time.monotonic(), time.thread_time()
             if robot.pending is not None and applied_at is not None and now - applied_at >= dt / 2:
                 answer(robot.finish_step(sensors, now), "step")
-            if pacer.missed(now):
-                if robot.why_stale is None:
-                    robot.stop()
-                    log.warning("deadman: no command within %.0f ms (#%d): zero command",
-                                pacer.deadline * 1e3, robot.deadman)  # fmt: skip
-                else:  # unanswered because the readings are stale: zeros already, no deadman
-                    robot.driving, robot.pending = ZERO, None
+            if pacer.missed(now) and robot.stop():  # (not counted while stale)
+                log.warning("deadman: no command within %.0f ms (#%d): zero command",
+                            pacer.deadline * 1e3, robot.deadman)  # fmt: skip
             send(robot.command_now(sensors, now))
             for level, line in robot.news:
                 getattr(log, level)("%s", line)
