@@ -30,7 +30,7 @@ from shared.transport import ros2
 from shared.transport.bus import Bus, session_config
 from shared.transport.ros2_types import COMMAND_TYPES, LASER_SCAN, ODOMETRY, POSE_TYPES, Ros2Types
 
-from .link import RosLink
+from .link import RosLink, by_kind_topic
 from .robot import Sensors
 
 
@@ -60,7 +60,7 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
         env.reset(options={"bay_x": site.bay.bay_x})
         link = RosLink(site, Ros2Types(r.distro), bus, env.lidar)
         entities = link.entities(timeout=min(seconds, 2.0))
-        graph = {f"{e.kind} {e.topic}": e for e in entities}
+        graph = by_kind_topic(entities)
         _list_entities(report, entities, r.cmd_vel)
         try:
             link.resolve_types(graph)

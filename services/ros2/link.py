@@ -35,6 +35,7 @@ from shared.transport.ros2_types import (
 from .robot import Frame, Sensors, yaw_of
 
 log = logging.getLogger("srrl.ros2")
+UNHEARD = "nothing hears the commands (zeros, no answers)"
 
 
 def _robots_type(what: str, topic: str, type_name: str, choices: tuple[str, ...]) -> str:
@@ -48,6 +49,11 @@ def _robots_type(what: str, topic: str, type_name: str, choices: tuple[str, ...]
             f"{'read' if what == 'pose' else 'send'}: it takes {', '.join(choices)} "
             f"(set ros2.{what} to a topic of one of them)"
         ) from None
+
+
+def by_kind_topic(entities: list[ros2.Entity]) -> dict[str, ros2.Entity]:
+    """A graph's entities by kind and topic ("MS /cmd_vel"), as `resolve_types` reads them."""
+    return {f"{e.kind} {e.topic}": e for e in entities}
 
 
 class RosLink:
@@ -78,8 +84,8 @@ class RosLink:
         return found
 
     def discover(self, timeout: float = 2.0) -> dict[str, ros2.Entity]:
-        """The robot's publishers and subscriptions by kind and topic ("MS /cmd_vel")."""
-        return {f"{e.kind} {e.topic}": e for e in self.entities(timeout)}
+        """The robot's publishers and subscriptions by kind and topic (`by_kind_topic`)."""
+        return by_kind_topic(self.entities(timeout))
 
     def missing(self, graph: dict[str, ros2.Entity]) -> list[str]:
         """What the robot's graph (rmw_zenoh) must show before the driver may open: the robot's
@@ -146,7 +152,7 @@ class RosLink:
             if sensors.unheard is not None:
                 return None
             sensors.unheard = f"the robot's subscription of {topic} is gone"
-            return f"{sensors.unheard}: nothing hears the commands (zeros, no answers)"
+            return f"{sensors.unheard}: {UNHEARD}"
         was, sensors.unheard = sensors.unheard, None
         sub = next(iter(self._cmd_subs.values()))
         try:
@@ -156,7 +162,7 @@ class RosLink:
                                  f"is {self.cmd_type}")  # fmt: skip
         except ValueError as err:
             sensors.unheard = str(err)
-            return f"{err}: nothing hears the commands (zeros, no answers)"
+            return f"{err}: {UNHEARD}"
         if (wanted, sub.type_hash) != (self.cmd_type, self.cmd_hash):
             self.cmd_type, self.cmd_hash = wanted, sub.type_hash
             self.cmd_pub = self.bus.publisher(self.key(topic, wanted, sub.type_hash), "control")
