@@ -87,13 +87,8 @@ class FleetBoard:
                     if isinstance(world, dict):
                         self._map[robot] = world
                 else:
-                    self._error[robot] = (
-                        f"HTTP {code}"
-                        if code > 0
-                        else "no answer in time"
-                        if code == SENT
-                        else "not reachable"
-                    )
+                    why = {0: "not reachable", SENT: "no answer in time"}
+                    self._error[robot] = why.get(code, f"HTTP {code}")
 
     def run(self, stop: threading.Event) -> None:
         """One thread per robot: a slow or dead supervisor never delays another's status."""
