@@ -77,14 +77,12 @@ def run_env_pairs(run_dir: Path) -> tuple[str, list[str], str]:
 def cmd_eval(args: argparse.Namespace) -> int:
     from shared.config.operators import operator_tokens
     from shared.config.site import load_site
-    from shared.runtime.net import page_port
+    from shared.runtime.net import http_port
 
     try:
         operator_tokens(args.token_file, args.auto_ack)  # before anything starts
-        if not args.auto_ack:  # the page's host and port, checked as uvicorn will bind them
-            args.http_port = page_port(args.http_host, args.http_port)
-        elif args.http_port == 0:
-            args.http_port = free_port()
+        # the page's host and port, checked as uvicorn will bind them (no page with --auto-ack)
+        args.http_port = http_port(args.http_host, args.http_port, page=not args.auto_ack)
         check_run_folder(args.run)
         env_id, pairs, robot = run_env_pairs(args.run)
         site = None

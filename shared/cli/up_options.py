@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from shared.runtime.flags import add_run_args, name_arg, run_request
-from shared.runtime.net import endpoint_arg, free_port, page_port, port_arg
+from shared.runtime.net import endpoint_arg, http_port, port_arg
 from shared.storage.run_folder import RunFolder
 
 _EVAL = (
@@ -56,10 +56,8 @@ def checked(args: argparse.Namespace) -> Path:
     env_dims(spec.run)  # the env as the sim and every child make it: bad env flags end here
     if args.side != "learner":
         operator_tokens(args.token_file, args.auto_ack)
-    if args.side != "learner":  # the page's host and port, checked as uvicorn will bind them
-        args.http_port = page_port(args.http_host, args.http_port)
-    elif args.http_port == 0:
-        args.http_port = free_port()
+    # the page's host and port, checked as uvicorn will bind them (a learner side has no page)
+    args.http_port = http_port(args.http_host, args.http_port, page=args.side != "learner")
     if args.resume and args.out is None:
         raise ValueError("--resume goes on with the run in --out DIR: give --out")
     out = args.out or Path("runs") / time.strftime(f"up-{args.side}-%Y%m%d-%H%M%S")

@@ -35,6 +35,14 @@ def page_port(host: str, port: int) -> int:
     raise ValueError(f"port {port} is in use: pass --http-port N (0: any free port)")
 
 
+def http_port(host: str, port: int, page: bool) -> int:
+    """The --http-port to use: the page's, checked (`page_port`), where a page serves; else
+    (no page: a learner host, an --auto-ack evaluation) `port`, 0 a free one."""
+    if page:
+        return page_port(host, port)
+    return port or free_port()
+
+
 def _bind_all(host: str, port: int) -> int | None:
     """Bind `port` on every address of `host` (a name, an IPv4 or IPv6 address; "" every
     address) as asyncio's `create_server`, so uvicorn, binds them: a socket an address, with
