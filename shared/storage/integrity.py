@@ -72,11 +72,11 @@ def roles_in(run: Path) -> list[str]:
 def inspect_run(run: Path, robot: str = "r0") -> dict[str, Any]:
     """One robot's accounting per role; a fleet's run (RUN/robots/…) adds `robots`: every
     robot's, per role, and `roles` sums them."""
-    fleet, name = Path(run).parent.parent, Path(run).name
-    if Path(run).parent.name == "robots" and name in RunFolder(fleet).robots():
-        # one robot's folder of a fleet (RUN/robots/r1): that robot, against the fleet's learners
-        roles = {r: v for r in roles_in(fleet)
-                 if (v := inspect_role(fleet, r, name, True)) is not None}  # fmt: skip
+    fleet = RunFolder(run).fleet_of()
+    if fleet is not None:  # one robot's folder of a fleet: that robot, against its learners
+        name = Path(run).resolve().name
+        roles = {r: v for r in roles_in(fleet.root)
+                 if (v := inspect_role(fleet.root, r, name, True)) is not None}  # fmt: skip
         return {"run": str(run), "robot": name, "roles": roles}
     robots = RunFolder(run).robots()
     if not robots:

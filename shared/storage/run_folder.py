@@ -140,11 +140,19 @@ class RunFolder:
         robots = self.robots()
         if robots:
             return self.robot(robots[0]).config, self.checkpoints, robots[0]
-        fleet = RunFolder(self.root.resolve().parent.parent)  # (if this is FLEET/robots/<id>)
-        own = self.learner_checkpoint("forward").exists()
-        if not own and self.root.resolve().parent.name == "robots" and fleet.checkpoints.is_dir():
-            return self.config, fleet.checkpoints, self.root.name
+        fleet, own = self.fleet_of(), self.learner_checkpoint("forward").exists()
+        if not own and fleet is not None and fleet.checkpoints.is_dir():
+            return self.config, fleet.checkpoints, self.root.resolve().name
         return self.config, self.checkpoints, None
+
+    def fleet_of(self) -> RunFolder | None:
+        """The fleet's run whose robot's folder this is (FLEET/robots/<id>, one of its robots),
+        else None."""
+        here = self.root.resolve()
+        if here.parent.name != "robots":
+            return None
+        fleet = RunFolder(here.parent.parent)
+        return fleet if here.name in fleet.robots() else None
 
     def robots(self) -> list[str]:
         """The robots of a fleet's run (none: a run of one robot, all in RUN/)."""
