@@ -79,3 +79,19 @@ def _geometry(size: int, angle_min: float, increment: float, yaw: float, first: 
     cos_b, sin_b = np.cos(direction), np.sin(direction)
     centred = _sector(np.arctan2(sin_b, cos_b), first, step, n_rays)
     return cos_b, sin_b, centred
+
+
+def covered_rays(size: int, angle_min: float, angle_increment: float, ray_angles: np.ndarray,
+                 mount_yaw: float = 0.0) -> int:  # fmt: skip
+    """How many of the env's rays at least one bin of a scan of this layout falls in (by its
+    direction on the platform; a lidar mounted off the pose shifts near echoes a little). The
+    others never see an echo, whatever is there: a field of view under 360°, or bins sparser
+    than the rays."""
+    n_rays = len(ray_angles)
+    if size <= 0 or n_rays == 0:
+        return 0
+    first = float(ray_angles[0])
+    step = (float(ray_angles[-1]) - first) / (n_rays - 1) if n_rays > 1 else 2.0 * math.pi
+    centred = _geometry(size, float(angle_min), float(angle_increment), float(mount_yaw), first,
+                        step, n_rays)[2]  # fmt: skip
+    return int(np.unique(centred).size)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from shared.env import ChargingBayEnv
-from shared.env.scan import NO_ECHO, resample
+from shared.env.scan import NO_ECHO, covered_rays, resample
 
 POSE = {"bay_x": -10.0, "pose": [-4.0, 1.0, 0.3]}
 
@@ -93,3 +93,14 @@ def test_measure_a_bumper_or_an_echo_at_the_hull_is_a_collision():
     near[0] = 0.5  # inside the hull behind the platform (half length 1.905 m)
     _, _, terminated, info = env.measure((8.5, 0.0, 0.0), 0.0, 0.0, near)
     assert terminated and info["collision"] and info["cost"] == 1.0
+
+
+def test_rays_no_bin_falls_in_are_counted():
+    """The env's 300 rays (1.2° apart): a 0.5° scan over 360° covers them all; a 2° one every
+    other ray or so; a 270° field of view leaves the rear quarter blind."""
+    rays = ChargingBayEnv("paper").lidar.angles
+    assert covered_rays(720, -math.pi, math.radians(0.5), rays) == 300
+    assert covered_rays(180, -math.pi, math.radians(2.0), rays) == 180
+    assert covered_rays(1080, -0.75 * math.pi, math.radians(0.25), rays) == 225
+    assert covered_rays(1080, 0.75 * math.pi, -math.radians(0.25), rays) == 225  # reversed
+    assert covered_rays(0, 0.0, 0.1, rays) == 0
