@@ -12,8 +12,9 @@ differential base that
 - drives (v, ω) through the corridor and sticks where its box touches a wall.
 
 The test steers it with files: `--control FILE` (JSON: `{"scan": "ok"|"off"|"garbage",
-"odom": …, "graph": "on"|"off" (its tokens), "teleport": [x, y, yaw] (corridor frame), "n": k}`,
-read when it changes; a teleport is what the operator does at a hard reset) and `--stats FILE`,
+"odom": …, "graph": "on"|"off" (its tokens), "teleport": [x, y, yaw] (corridor frame), "shift":
+metres along its heading, "n": k}`, read when it changes; a teleport is what the operator does at
+a hard reset, a shift a localisation that jumps) and `--stats FILE`,
 written every 0.2 s: counters, and the newest commands the base received (time, v, ω, the
 sender's GID).
 """
@@ -196,6 +197,11 @@ def main(argv: list[str] | None = None) -> int:
                     faults.update({k: control[k] for k in faults if k in control})
                     if "teleport" in control:
                         base.pose, base.stuck = tuple(control["teleport"]), False
+                    if "shift" in control:  # the pose jumps along its heading (relocalised)
+                        x, y, th = base.pose
+                        ds = float(control["shift"])
+                        base.pose = (x + ds * math.cos(th), y + ds * math.sin(th), th)
+                        base.stuck = env.world.box_hits_wall(*base.pose)
                     stats["control_n"], stats["control_at"] = control_n, time.time()
             if not bridge and (faults["graph"] == "on") != bool(declared):
                 if declared:

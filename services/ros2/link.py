@@ -32,7 +32,8 @@ from shared.transport.ros2_types import (
     Ros2Types,
 )
 
-from .robot import Frame, Sensors, yaw_of
+from .motion import Frame, yaw_of
+from .robot import Sensors
 
 log = logging.getLogger("srrl.ros2")
 UNHEARD = "nothing hears the commands (zeros, no answers)"
@@ -222,7 +223,7 @@ class RosLink:
                     if speed is None:  # its stamp again: a repeat, not a new measurement (a
                         sensors.received["pose_repeat"] += 1  # relay's): it freshens nothing
                         return
-                sensors.pose, sensors.pose_at = pose, now
+                sensors.pose, sensors.pose_at, sensors.pose_stamp = pose, now, stamp
                 if not self.r.speed:
                     sensors.speed = speed
             elif kind == "speed":

@@ -1,9 +1,9 @@
 """A ROS 2 robot behind the robot-driver contract, without a bus and without a clock: what the
 driver knows of the robot (`Sensors`: the newest scan in the env's lidar layout, the pose in the
-corridor frame, the speed, the bumper), how an action becomes a velocity command (`Drive`: the
-simulator's own steering and longitudinal models), and the supervisor's commands (`Ros2Robot`:
-each seq at most once, as the simulator; the observation, reward, collision, cost and info from
-the env's own code, `ChargingBayEnv.measure`). The service (service.py) feeds them.
+corridor frame, the speed, the bumper) and the supervisor's commands (`Ros2Robot`: each seq at
+most once, as the simulator; the observation, reward, collision, cost and info from the env's
+own code, `ChargingBayEnv.measure`; an action through motion.py's `Drive`, a pose past its
+`Reach` a jump). The service (service.py) feeds them.
 """
 
 from __future__ import annotations
@@ -16,55 +16,13 @@ from typing import Any
 import numpy as np
 
 from shared.config.site import Site
-from shared.env.kinematics import accelerate, steer, wrap_angle
 from shared.env.world import beyond_walls
 from shared.runtime.driver import Replies
 from shared.transport.messages import Command
 
+from .motion import Drive, Pose, Reach
+
 ZERO = (0.0, 0.0, 0.0)  # (v m/s, ω rad/s, steering angle rad): stand still
-
-
-def yaw_of(q: Any) -> float:
-    """The yaw of a quaternion (x, y, z, w)."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-class Frame:
-    """The corridor frame, whose origin (x, y, yaw) the site gives in the pose's frame."""
-
-    def __init__(self, origin: tuple[float, float, float]):
-        self.x0, self.y0, self.yaw0 = (float(v) for v in origin)
-        self._c, self._s = math.cos(self.yaw0), math.sin(self.yaw0)
-
-    def to_corridor(self, x: float, y: float, yaw: float) -> tuple[float, float, float]:
-        dx, dy = x - self.x0, y - self.y0
-        return (self._c * dx + self._s * dy, -self._s * dx + self._c * dy,
-                wrap_angle(yaw - self.yaw0))  # fmt: skip
-
-
-class Drive:
-    """The agent's action a = (steer, throttle) ∈ [−1, 1]² → the base's command, through the
-    simulator's steering controller and longitudinal model (shared/env/kinematics.py), so that an
-    action means on the robot what it meant in simulation: β follows β* at the env's rate, v' is
-    the model's next speed from the measured one; a differential base gets
-    (v', ω = v'·tan β / wheelbase, negated for rear steering), an Ackermann car (v', β); both
-    clamped to the site's limits. β is the model's (a differential base has none to measure)."""
-
-    def __init__(self, env_cfg: Any, site: Site):
-        self.cfg, self.platform = env_cfg, site.platform
-        self.beta = 0.0
-
-    def reset(self) -> None:
-        self.beta = 0.0
-
-    def command(self, action: np.ndarray, v: float) -> tuple[float, float, float]:
-        a0, a1 = (min(max(float(a), -1.0), 1.0) for a in action)
-        self.beta = steer(self.beta, a0, self.cfg)
-        p = self.platform
-        v_cmd = min(max(accelerate(float(v), a1, self.cfg), -p.max_speed), p.max_speed)
-        omega = v_cmd * math.tan(self.beta) / p.wheelbase
-        omega = omega if self.cfg.steer_axle == "front" else -omega
-        return v_cmd, min(max(omega, -p.max_yaw_rate), p.max_yaw_rate), self.beta
 
 
 @dataclasses.dataclass
@@ -73,8 +31,9 @@ class Sensors:
 
     distances: np.ndarray | None = None  # the env's lidar layout, metres, −1: no echo
     scan_at: float = -math.inf
-    pose: tuple[float, float, float] | None = None  # corridor frame
+    pose: Pose | None = None  # corridor frame
     pose_at: float = -math.inf
+    pose_stamp: float = 0.0  # its header's stamp (s; 0: none): Δt between poses, with pose_at
     speed: float = 0.0
     # when the speed's own topic (`ros2.speed`) last came; None: the speed comes with the pose
     speed_at: float | None = None
@@ -111,14 +70,18 @@ class Ros2Robot:
     the readings one control period later. No answer (None) when the readings are stale or a
     command is refused: the supervisor resends, or holds the robot; the base gets zeros."""
 
-    def __init__(
-        self, robot: str, env: Any, drive: Drive, stale_s: float, outage_s: float | None = None
-    ):
+    def __init__(self, robot: str, env: Any, drive: Drive, stale_s: float,
+                 outage_s: float | None = None, reach: Reach | None = None):  # fmt: skip
         self.robot, self.env, self.drive, self.stale_s = robot, env, drive, stale_s
         self.outage_s = outage_s  # stale this long while started: `start` is needed again
+        self.reach = reach  # a pose past it (a jump) while started: `start` is needed again
+        self.seen: tuple[Pose, float, float] | None = None  # the newest pose seen, at, stamp
+        self.moving = False  # a step is the last command: the pose must follow the base
+        self.jumps = 0
         self.replies = Replies()
         self.started = False  # zeros until the supervisor's `start` (after any reconnect)
-        # +1 at each outage: the heartbeat says it, and the supervisor starts the robot again
+        # +1 at each outage or jump: the heartbeat says it, and the supervisor starts the robot
+        # again
         # as after a restart of its driver (a step chosen before the outage is never run after)
         self.epoch = 0
         self.stale_since: float | None = None
@@ -141,7 +104,10 @@ class Ros2Robot:
             return resent
         if cmd.kind == "step":
             if not self.started and self.epoch > 0:
-                raise ValueError("step after an outage of the readings: a new start is needed")
+                raise ValueError(
+                    "step after an outage of the readings or a jump of the pose: "
+                    "a new start is needed"
+                )
             if not self.started or cmd.action is None:
                 raise ValueError("step before start, or without an action")
             if cmd.action.shape != (2,) or np.abs(cmd.action).max() > 1.0 + 1e-6:
@@ -152,13 +118,13 @@ class Ros2Robot:
                 self.pending = cmd  # its observation from the readings now: never driven twice
                 return None
             self.driving = self.drive.command(cmd.action, sensors.speed)
-            self.pending, self.applied_seq = cmd, cmd.seq
+            self.pending, self.applied_seq, self.moving = cmd, cmd.seq, True
             return None
         if cmd.kind not in Command.KINDS:
             raise ValueError(f"unknown command kind {cmd.kind!r}")
         if cmd.kind == "hold" and not self.started:
             raise ValueError("hold before start")
-        self.driving, self.pending = ZERO, None
+        self.driving, self.pending, self.moving = ZERO, None, False
         if self._unusable(sensors, now):
             return None
         examples = None
@@ -200,6 +166,7 @@ class Ros2Robot:
     def stale_now(self, sensors: Sensors, now: float) -> bool:
         """Are the readings stale now? Their staleness beginning and ending is news; stale for
         `outage_s` while started is an outage: the robot needs `start` again (a new epoch)."""
+        self._judge_motion(sensors)
         why = sensors.stale(now, self.stale_s) or self._beyond_walls(sensors)
         if why is not None and self.why_stale is None:  # staleness begins
             self.stale_since = now
@@ -211,13 +178,37 @@ class Ros2Robot:
             self.news.append(("info", f"readings fresh after {now - self.stale_since:.2f} s"))
         if (why is not None and self.started and self.outage_s is not None
                 and now - self.stale_since >= self.outage_s):  # fmt: skip
-            self.started, self.driving, self.pending = False, ZERO, None
-            self.epoch += 1
-            self.news.append(("warning", (
-                f"outage: readings stale for {now - self.stale_since:.2f} s ({why}): the "
-                f"supervisor must start the robot again (epoch {self.epoch})")))  # fmt: skip
+            self._new_epoch(f"outage: readings stale for {now - self.stale_since:.2f} s ({why})")
         self.why_stale = why
         return why is not None
+
+    def _new_epoch(self, why: str) -> None:
+        """The robot is not where a step chosen now would think: stopped until a new `start`."""
+        self.started, self.driving, self.pending, self.moving = False, ZERO, None, False
+        self.epoch += 1
+        self.news.append(("warning", f"{why}: the supervisor must start the robot again "
+                                     f"(epoch {self.epoch})"))  # fmt: skip
+
+    def _judge_motion(self, sensors: Sensors) -> None:
+        """A new pose against the one before, while the base drives the steps (not while held:
+        a hard reset's human carries the robot, and the next start or reset takes the pose as
+        it is): a jump needs a new start, as an outage does — the step under way is never
+        answered, so no transition spans it. Δt is the longer of the arrival times' and the
+        stamps' (samples that come bunched are no jump)."""
+        if self.reach is None or sensors.pose is None:
+            return
+        new, last = (sensors.pose, sensors.pose_at, sensors.pose_stamp), self.seen
+        if last is not None and last[1] == new[1]:
+            return
+        self.seen = new
+        if last is None or not self.moving:
+            return
+        stamped = last[2] > 0.0 and new[2] > 0.0
+        dt = max(new[1] - last[1], new[2] - last[2] if stamped else 0.0)
+        why = self.reach.jump(last[0], new[0], dt)
+        if why is not None:
+            self.jumps += 1
+            self._new_epoch(why)
 
     def _beyond_walls(self, sensors: Sensors) -> str | None:
         """A pose the whole robot beyond the walls is no robot's (a wrong `bay.frame_origin`, an

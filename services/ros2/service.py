@@ -32,7 +32,8 @@ from shared.transport.messages import Command
 from shared.transport.ros2_types import Ros2Types
 
 from .link import RosLink
-from .robot import ZERO, Drive, Ros2Robot, Sensors
+from .motion import Drive, Reach
+from .robot import ZERO, Ros2Robot, Sensors
 
 log = logging.getLogger("srrl.ros2")
 
@@ -157,7 +158,7 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
     pub = svc.bus.publisher(svc.keys.obs(), "control")
     sensors = Sensors.of(site)
     robot = Ros2Robot(svc.keys.robot, env, Drive(env.cfg, site), site.safety.stale_s,
-                      site.safety.outage_s)  # fmt: skip
+                      site.safety.outage_s, Reach(env.cfg, site))  # fmt: skip
     pacer = Pacer(True, dt, args.deadline_periods * dt)
     latency, rates, ticks = Latencies(), Rates(), {"sent": 0, "zeros": 0}
     work = {k: Latencies() for k in ("scan", "pose", "tick", "tick_cpu", "scan_to_cmd")}  # ms
@@ -175,8 +176,9 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
         "ros2": 1,  # a ROS 2 robot's driver (the heartbeat's stats: numbers only)
         **{f"{k}_hz": hz for k, hz in rates.update(sensors.received, time.monotonic()).items()},
         "stale_now": int(robot.why_stale is not None),
-        "epoch": robot.epoch,  # +1 at each outage: the supervisor starts the robot again
+        "epoch": robot.epoch,  # +1 at each outage or jump: the supervisor starts it again
         "stale_stops": robot.stale_stops,
+        "pose_jumps": robot.jumps,
         "refused": sum(sensors.refused.values()),
         "zero_commands": ticks["zeros"],
         "commands": ticks["sent"],
@@ -270,6 +272,8 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                 "steps": robot.steps,
                 "deadman": robot.deadman,
                 "stale_stops": robot.stale_stops,
+                "pose_jumps": robot.jumps,
+                "epoch": robot.epoch,
                 "refused": dict(sensors.refused),
                 "received": dict(sensors.received),
                 "commands_sent": ticks["sent"],

@@ -142,8 +142,8 @@ class Control:
         if said:
             log.info("every process is back: going on")
         if self.robot.restarted():  # (it may be back before its absence was seen)
-            log.warning("the robot's driver needs a new start (it was restarted, or its "
-                        "readings were lost): starting it again")  # fmt: skip
+            log.warning("the robot's driver needs a new start (it was restarted, its "
+                        "readings were lost, or its pose jumped): starting it again")  # fmt: skip
             self.resume_from(self.robot.restart())
         elif said:
             self.resume_from(self.robot.hold())  # its state now (it may have moved)

@@ -120,6 +120,10 @@ class SafetySection(_Section):
     stale_s: float = Field(0.25, gt=0, description="a scan, pose or speed older: zeros")
     outage_s: float = Field(1.0, gt=0, description="stale this long: a new start is needed")
     zero_burst: int = Field(10, ge=1, description="zero commands sent on exit")
+    jump_m: float = Field(0.3, gt=0, description="a pose farther than max_speed·Δt + this "
+                          "from the last: a jump (relocalised): a new start")  # fmt: skip
+    jump_rad: float = Field(0.5, gt=0, description="a heading turned more than the yaw rate "
+                            "allows in Δt + this: a jump as well")  # fmt: skip
 
     @model_validator(mode="after")
     def _outage_after_stale(self) -> SafetySection:

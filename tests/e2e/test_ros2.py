@@ -2,11 +2,13 @@
 it) trained with `srrl up --robot-driver ros2 --site FILE`, as a lab would: the operator moves
 the robot at each hard reset (here: a teleport) and acknowledges it with a token; and the
 driver's safety layers seen from the base: a missing topic, a stale scan and garbage CDR end in
-zero commands, a SIGKILLed driver leaves the base to its own timeout, and the driver `srrl up`
-restarts sends only zeros until the supervisor's `start`."""
+zero commands, an outage and a pose that jumps in a new start, a SIGKILLed driver leaves the
+base to its own timeout, and the driver `srrl up` restarts sends only zeros until the
+supervisor's `start`."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -121,6 +123,22 @@ def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
         assert log.read_text().count("the robot may move") == starts + 1  # started anew
         sup = (tmp_path / "run" / "logs" / "supervisor-r0.log").read_text()
         assert "needs a new start" in sup
+        # --- the pose jumps 0.5 m while driving (relocalised): a new start, as the outage ----
+        starts = log.read_text().count("the robot may move")
+        restarts = sup.count("needs a new start")
+        for _ in range(3):  # (a hard reset may begin meanwhile: held, a jump is the human's)
+            driving(fake, port, "the base driving before the jump")
+            fake.set(shift=0.5)
+            with contextlib.suppress(AssertionError):
+                wait_for(lambda: "pose jumped" in log.read_text(), 3, "the driver's jump")
+                break
+        assert "pose jumped" in log.read_text()
+        wait_for(lambda: log.read_text().count("the robot may move") == starts + 1, 15,
+                 "the supervisor's new start after the jump")  # fmt: skip
+        driving(fake, port, "the base driving after the jump")
+        sup = (tmp_path / "run" / "logs" / "supervisor-r0.log").read_text()
+        assert sup.count("needs a new start") == restarts + 1
+        assert status(port)["sim"]["pose_jumps"] == 1
         # --- the base's node gone mid-run (its cmd_vel subscription): nobody hears, zeros ----
         fake.set(graph="off")
         wait_for(lambda: "subscription of /cmd_vel is gone" in log.read_text(), 10, "gone seen")

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from services.ros2.robot import ZERO, Drive, Frame, Ros2Robot, Sensors, yaw_of
+from services.ros2.motion import Drive, Frame, Reach, yaw_of
+from services.ros2.robot import ZERO, Ros2Robot, Sensors
 from shared.config.site import Site
 from shared.env.charging_bay import ChargingBayEnv
 from shared.env.kinematics import accelerate, steer
@@ -179,3 +180,61 @@ def test_a_pose_beyond_the_walls_is_never_an_observation():
     parked = fresh(env, 0.1)
     parked.pose = (-6.0, env.cfg.target_y, 0.0)  # the env's own target, in the recess
     assert decode(robot.handle(cmd("start", 1), parked, 0.1), Observation).seq == 1
+
+
+def test_a_pose_that_jumps_needs_a_new_start_and_no_transition_spans_it():
+    """A localisation that relocalises (AMCL), an odometry that restarts, a robot carried: while
+    the base drives the steps, the pose moves farther than it can drive in the time between.
+    That is as an outage (a new epoch, the step under way never answered, a resend refused).
+    Motion within the base's reach, bunched samples, a slow pose stream and a robot moved
+    while held (a hard reset's human) are not jumps."""
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    site = Site()  # 0.5 m/s, 1 rad/s; slack 0.3 m, 0.5 rad
+    robot = Ros2Robot("r0", env, Drive(env.cfg, site), 0.25, 1.0, Reach(env.cfg, site))
+
+    def at(now: float, x: float, yaw: float = 0.0, stamp: float = 0.0) -> Sensors:
+        s = fresh(env, now)
+        s.pose, s.pose_stamp = (x, 0.0, yaw), stamp
+        return s
+
+    robot.handle(cmd("start", 1), at(0.0, -2.0), 0.0)
+    robot.handle(cmd("step", 2, [0.5, 1.0]), at(0.0, -2.0), 0.0)
+    for i, x in enumerate((-1.9, -1.8), start=1):  # 0.1 m per 0.05 s (2 m/s: the slack)
+        assert robot.command_now(at(0.05 * i, x), 0.05 * i) != ZERO
+    # two samples 0.01 s apart by arrival, 0.2 s by their stamps: bunched, no jump
+    robot.command_now(at(0.20, -1.8, stamp=10.0), 0.20)
+    robot.command_now(at(0.21, -1.55, stamp=10.2), 0.21)
+    robot.command_now(at(1.2, -1.1, yaw=0.9), 1.2)  # 1 s without a pose (the outage's limit)
+    assert robot.jumps == 0 and robot.epoch == 0 and robot.started
+    robot.finish_step(at(1.2, -1.1, 0.9), 1.2)
+    robot.handle(cmd("step", 3, [0.5, 1.0]), at(1.25, -1.1, 0.9), 1.25)
+    assert robot.command_now(at(1.25, -1.1, 0.9), 1.25) != ZERO
+    assert robot.command_now(at(1.3, -0.5, 0.9), 1.3) == ZERO  # 0.6 m in 0.05 s: a jump
+    assert robot.jumps == 1 and robot.epoch == 1 and not robot.started
+    assert robot.pending is None and "jumped 0.60 m in 0.05 s" in robot.news[-1][1]
+    assert robot.finish_step(at(1.35, -0.5, 0.9), 1.35) is None  # its transition: never
+    with pytest.raises(ValueError, match="jump"):  # the supervisor's resend of step 3
+        robot.handle(cmd("step", 3, [0.5, 1.0]), at(1.4, -0.5, 0.9), 1.4)
+    assert decode(robot.handle(cmd("start", 4), at(1.5, -0.5, 0.9), 1.5), Observation).seq == 4
+    robot.handle(cmd("step", 5, [0.5, 1.0]), at(1.5, -0.5, 0.9), 1.5)
+    robot.command_now(at(1.55, -0.5, -0.1), 1.55)  # turned 1 rad in 0.05 s: a jump too
+    assert robot.jumps == 2 and robot.epoch == 2 and "heading jumped" in robot.news[-1][1]
+    # held for a hard reset, the robot carried 3 m and turned: the reset takes it as it is
+    robot.handle(cmd("start", 6), at(1.6, -0.5, -0.1), 1.6)
+    robot.handle(cmd("hold", 7), at(1.65, -0.5, -0.1), 1.65)
+    robot.command_now(at(1.7, 2.5, 1.0), 1.7)
+    assert decode(robot.handle(cmd("reset", 8), at(1.75, 2.5, 1.0), 1.75), Observation).seq == 8
+    robot.handle(cmd("step", 9, [0.5, 1.0]), at(1.8, 2.5, 1.0), 1.8)
+    assert robot.command_now(at(1.85, 2.5, 1.0), 1.85) != ZERO
+    assert robot.jumps == 2 and robot.epoch == 2 and robot.started
+
+
+def test_an_ackermann_cars_reach_turns_with_its_steering():
+    env = ChargingBayEnv()
+    car = Reach(env.cfg, Site(platform={"kind": "ackermann", "max_speed": 1.0, "wheelbase": 2.0}))
+    assert car.yaw_rate == pytest.approx(math.tan(env.cfg.max_steer) / 2.0)
+    assert car.jump((0, 0, 0), (0, 0, car.yaw_rate * 1.0 + 0.49), 1.0) is None
+    assert "heading" in car.jump((0, 0, 0), (0, 0, car.yaw_rate * 1.0 + 0.51), 1.0)
+    with pytest.raises(ValueError, match="jump_m"):
+        Site(safety={"jump_m": 0.0})
