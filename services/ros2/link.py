@@ -69,6 +69,7 @@ class RosLink:
         self._cmd_subs: dict[str, ros2.Entity] = {}  # the base's subscriptions of cmd_vel
         self._base: tuple[str, str] | None = None  # its (namespace, node)
         self._last_pose: tuple[tuple[float, float, float], float] | None = None
+        self._cmd_token: Any = None  # our publisher of cmd_vel in the robot's graph
         self._last_speed = 0.0
 
     # --- the robot's graph ------------------------------------------------------------------------
@@ -166,7 +167,9 @@ class RosLink:
             return f"{err}: {UNHEARD}"
         if (wanted, sub.type_hash) != (self.cmd_type, self.cmd_hash):
             self.cmd_type, self.cmd_hash = wanted, sub.type_hash
+            self.bus.undeclare(self.cmd_pub)  # (its key has no subscriber now)
             self.cmd_pub = self.bus.publisher(self.key(topic, wanted, sub.type_hash), "control")
+            self._declare_cmd_token()  # the graph shows our publisher with the type it sends
             return f"the robot's {topic} now takes {wanted} ({sub.type_hash}): commands go there"
         return None if was is None else f"the robot's subscription of {topic} is back"
 
@@ -189,17 +192,30 @@ class RosLink:
         self._declare_graph(topics)
 
     def _declare_graph(self, topics: list[tuple[str, str, str]]) -> None:
+        """Our node in the robot's graph (`ros2 node list`): its publisher of cmd_vel (entity 1,
+        `_declare_cmd_token`) and its subscriptions of the readings."""
         if self.r.backend != "rmw_zenoh":
             return
-        r, zid = self.r, self.bus.zid
-        node = ros2.Entity(r.domain_id, zid, 0, 0, "NN", "/", r.namespace or "/", r.node)
+        node = self._entity(0, "NN")
         self.bus.declare_alive(node.token())
-        entities = [("MP", r.cmd_vel, self.cmd_type, self.cmd_hash, ros2.QOS_RELIABLE)]
-        entities += [("MS", t, n, self.types.type_hash(n), ros2.QOS_SENSOR) for _, t, n in topics]
-        for i, (kind, topic, type_name, type_hash, qos) in enumerate(entities, start=1):
-            e = ros2.Entity(r.domain_id, zid, 0, i, kind, "/", r.namespace or "/", r.node, topic,
-                            type_name, type_hash, qos)  # fmt: skip
+        self._declare_cmd_token()
+        for i, (_, topic, type_name) in enumerate(topics, start=2):
+            e = self._entity(i, "MS", topic, type_name, self.types.type_hash(type_name),
+                             ros2.QOS_SENSOR)  # fmt: skip
             self.bus.declare_alive(e.token())
+
+    def _declare_cmd_token(self) -> None:
+        if self.r.backend != "rmw_zenoh":
+            return
+        if self._cmd_token is not None:
+            self.bus.undeclare(self._cmd_token)
+        e = self._entity(1, "MP", self.r.cmd_vel, self.cmd_type, self.cmd_hash, ros2.QOS_RELIABLE)
+        self._cmd_token = self.bus.declare_alive(e.token())
+
+    def _entity(self, i: int, kind: str, *topic: Any) -> ros2.Entity:
+        r = self.r
+        return ros2.Entity(r.domain_id, self.bus.zid, 0, i, kind, "/", r.namespace or "/", r.node,
+                           *topic)  # fmt: skip
 
     # --- out: the velocity command ----------------------------------------------------------------
     def send(self, v: float, omega: float, steer: float) -> None:

@@ -73,10 +73,18 @@ class Bus:
         self._entities: list[Any] = []
         self._closed = False
 
-    def declare_alive(self, key: str) -> None:
+    def declare_alive(self, key: str) -> Any:
         """The liveliness token that says this process is up (and ready: `Beat` declares it
-        with the first heartbeat, once the process's loop turns)."""
-        self._entities.append(self.session.liveliness().declare_token(key))
+        with the first heartbeat, once the process's loop turns). Returned for `undeclare`."""
+        token = self.session.liveliness().declare_token(key)
+        self._entities.append(token)
+        return token
+
+    def undeclare(self, entity: Any) -> None:
+        """A token or a publisher declared here, withdrawn now (and not again at `close`)."""
+        raw = entity._pub if isinstance(entity, Publisher) else entity
+        self._entities.remove(raw)
+        raw.undeclare()
 
     def publisher(self, key: str, kind: str = "data") -> Publisher:
         pub = self.session.declare_publisher(key, **CLASSES[kind])

@@ -298,3 +298,18 @@ def test_clients_through_a_router(keys):
     finally:
         for bus in reversed(buses):
             bus.close()
+
+
+def test_a_token_and_a_publisher_withdrawn_leave_the_graph_and_close_still_works():
+    """The ROS 2 driver's publisher of cmd_vel changes type with the base: its old token and
+    publisher go, the new ones are what the other side sees; close undeclares the rest once."""
+    prefix = f"test-{uuid.uuid4().hex[:12]}"
+    with peers(2) as (a, b):
+        old, new = a.declare_alive(f"{prefix}/old"), a.declare_alive(f"{prefix}/new")
+        both = sorted([f"{prefix}/new", f"{prefix}/old"])
+        assert wait_for(lambda: sorted(b.tokens(f"{prefix}/*", 1.0)) == both)
+        pub = a.publisher(f"{prefix}/data")
+        a.undeclare(old)
+        a.undeclare(pub)
+        assert wait_for(lambda: b.tokens(f"{prefix}/*", 1.0) == [f"{prefix}/new"])
+        assert new is not None

@@ -51,8 +51,15 @@ class StubBus:
     def subscribe_samples(self, key: str, inbox, tag) -> None:
         self.subs.append((tag, key))
 
-    def declare_alive(self, key: str) -> None:
+    def declare_alive(self, key: str) -> str:
         self.alive.append(key)
+        return key
+
+    def undeclare(self, entity) -> None:
+        if isinstance(entity, Pub):
+            self.pubs.remove(entity)
+        else:
+            self.alive.remove(entity)
 
 
 def token(kind: str, topic: str, type_name: str, type_hash: str) -> str:
@@ -274,6 +281,12 @@ def test_the_robots_cmd_vel_subscription_is_followed_while_driving():
     assert "now takes geometry_msgs/msg/TwistStamped" in link.graph_changed(stamped, True, s)
     assert s.unheard is None and link.cmd_type == TWIST_STAMPED
     assert bus.pubs[-1].key.endswith("TwistStamped_/RIHS01_" + "ef" * 32)
+    assert not any(p.key.endswith("Twist_/" + types.type_hash(TWIST)) for p in bus.pubs)
+    ours = [ros2.parse_token(k) for k in bus.alive]  # the graph shows what we send now
+    ours = [e for e in ours if e.kind == "MP"]
+    assert [(e.topic, e.type_name, e.type_hash) for e in ours] == [
+        ("/cmd_vel", TWIST_STAMPED, "RIHS01_" + "ef" * 32)
+    ]
     link.send(0.2, 0.0, 0.0)
     assert types.decode(bus.pubs[-1].sent[0][0], TWIST_STAMPED).twist.linear.x == 0.2
     odd = token("MS", "/cmd_vel", "my_msgs/msg/Drive", "RIHS01_" + "cd" * 32)
