@@ -103,17 +103,14 @@ class Ros2Robot:
         if resent is not None:
             return resent
         if cmd.kind == "step":
-            if not self.started and self.epoch > 0:
-                raise ValueError(
-                    "step after an outage of the readings or a jump of the pose: "
-                    "a new start is needed"
-                )
-            if not self.started or cmd.action is None:
-                raise ValueError("step before start, or without an action")
+            self._refuse_unstarted()
+            if cmd.action is None:
+                raise ValueError("step without an action")
             if cmd.action.shape != (2,) or np.abs(cmd.action).max() > 1.0 + 1e-6:
                 raise ValueError("action must be 2 numbers in [-1, 1]")
             if self._unusable(sensors, now):
                 return None
+            self._refuse_unstarted()  # (a jump judged just now)
             if cmd.seq == self.applied_seq:  # driven already, then stopped (stale, the deadman)
                 self.pending = cmd  # its observation from the readings now: never driven twice
                 return None
@@ -136,14 +133,25 @@ class Ros2Robot:
                 examples = np.asarray(
                     self.env.sample_success_examples(cmd.n_examples), np.float32
                 ).reshape(cmd.n_examples, -1)
+        # the next transition begins at this observation: from a start or reset on, the pose
+        # must follow the base (after a hold the operator may move the robot)
+        self.moving = cmd.kind != "hold"
         return self._answer(cmd, sensors, examples=examples, stepped=False)
 
+    def _refuse_unstarted(self) -> None:
+        if self.started:
+            return
+        if self.epoch > 0:
+            raise ValueError("step after an outage of the readings or a jump of the pose: "
+                             "a new start is needed")  # fmt: skip
+        raise ValueError("step before start")
+
     def finish_step(self, sensors: Sensors, now: float) -> bytes | None:
-        """The pending step's observation (None while the readings are stale: no answer)."""
-        cmd = self.pending
-        if cmd is None or self._unusable(sensors, now):
+        """The pending step's observation (None while the readings are stale, or after a jump
+        judged now: no answer, so no transition spans it)."""
+        if self.pending is None or self._unusable(sensors, now) or self.pending is None:
             return None
-        self.pending = None
+        cmd, self.pending = self.pending, None
         self.steps += 1
         return self._answer(cmd, sensors, examples=None, stepped=True)
 
@@ -190,11 +198,12 @@ class Ros2Robot:
                                      f"(epoch {self.epoch})"))  # fmt: skip
 
     def _judge_motion(self, sensors: Sensors) -> None:
-        """A new pose against the one before, while the base drives the steps (not while held:
-        a hard reset's human carries the robot, and the next start or reset takes the pose as
-        it is): a jump needs a new start, as an outage does — the step under way is never
-        answered, so no transition spans it. Δt is the longer of the arrival times' and the
-        stamps' (samples that come bunched are no jump)."""
+        """A new pose against the one before, from a start or reset on while the steps drive
+        the base (a deadman stop included), not while held (a hard reset's human carries the
+        robot; a start or reset takes the pose as it is): a jump needs a new start, as an
+        outage does — the step under way is never answered, so no transition spans it. Δt is
+        the longer of the arrival times' and the stamps' (samples that come bunched are no
+        jump), the stamps' at most 1 s longer (a stamp clock that stepped hides no jump)."""
         if self.reach is None or sensors.pose is None:
             return
         new, last = (sensors.pose, sensors.pose_at, sensors.pose_stamp), self.seen
@@ -204,7 +213,8 @@ class Ros2Robot:
         if last is None or not self.moving:
             return
         stamped = last[2] > 0.0 and new[2] > 0.0
-        dt = max(new[1] - last[1], new[2] - last[2] if stamped else 0.0)
+        arrived = new[1] - last[1]
+        dt = max(arrived, min(new[2] - last[2], arrived + 1.0) if stamped else 0.0)
         why = self.reach.jump(last[0], new[0], dt)
         if why is not None:
             self.jumps += 1

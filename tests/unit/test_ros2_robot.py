@@ -230,6 +230,39 @@ def test_a_pose_that_jumps_needs_a_new_start_and_no_transition_spans_it():
     assert robot.jumps == 2 and robot.epoch == 2 and robot.started
 
 
+def test_a_jump_first_seen_by_the_steps_answer_or_the_next_step_answers_neither():
+    """The service answers a step (`finish_step`) before the tick's command, and a pose can come
+    between one step's answer and the next step: whichever sees the jump first, no step is
+    answered across it. So is a jump between a start and its first step (the transition
+    begins at the start's observation)."""
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    site = Site()
+
+    def at(now: float, x: float) -> Sensors:
+        s = fresh(env, now)
+        s.pose = (x, 0.0, 0.0)
+        return s
+
+    for where in ("finish_step", "next step", "after start"):
+        robot = Ros2Robot("r0", env, Drive(env.cfg, site), 0.25, 1.0, Reach(env.cfg, site))
+        robot.handle(cmd("start", 1), at(0.0, -2.0), 0.0)
+        if where == "after start":
+            with pytest.raises(ValueError, match="jump"):
+                robot.handle(cmd("step", 2, [0.5, 1.0]), at(0.05, -1.0), 0.05)
+        else:
+            robot.handle(cmd("step", 2, [0.5, 1.0]), at(0.0, -2.0), 0.0)
+        if where == "finish_step":
+            assert robot.finish_step(at(0.05, -1.0), 0.05) is None
+        if where == "next step":
+            assert decode(robot.finish_step(at(0.05, -2.0), 0.05), Observation).seq == 2
+            with pytest.raises(ValueError, match="jump"):
+                robot.handle(cmd("step", 3, [0.5, 1.0]), at(0.1, -1.0), 0.1)
+            assert robot.finish_step(at(0.15, -1.0), 0.15) is None
+        assert (robot.jumps, robot.epoch, robot.started, robot.pending) == (1, 1, False, None)
+        assert robot.steps == (1 if where == "next step" else 0), where
+
+
 def test_an_ackermann_cars_reach_turns_with_its_steering():
     env = ChargingBayEnv()
     car = Reach(env.cfg, Site(platform={"kind": "ackermann", "max_speed": 1.0, "wheelbase": 2.0}))
