@@ -59,6 +59,7 @@ class Tally:
     hard_resets: int = 0
     reset_failures: int = 0  # the reset agent did not reach T within its steps
     reset_violations: int = 0
+    interrupted: int = 0  # episodes abandoned: the robot's driver needed a new start
 
     def forward_done(self, ret: float, steps: int, info: dict[str, Any], violated: bool) -> None:
         row = {k: float(info[k]) for k in DEVIATIONS if k in info}
@@ -76,6 +77,7 @@ class Tally:
         out["hard_resets"] = self.hard_resets
         out["reset_failures"] = self.reset_failures
         out["reset_violations"] = self.reset_violations
+        out["interrupted"] = self.interrupted
         out["per_episode"] = self.episodes
         return out
 
@@ -90,4 +92,8 @@ def table(report: dict[str, Any]) -> str:
     lines.append(f"  violations {report['violations']}, hard resets {report['hard_resets']} "
                  f"(reset agent: {report['reset_failures']} timeouts, "
                  f"{report['reset_violations']} violations)")  # fmt: skip
+    if report.get("interrupted"):
+        lines.append(f"  {report['interrupted']} episodes abandoned and begun again (the "
+                     f"robot's driver needed a new start: restarted, readings lost, a pose "
+                     f"jump)")  # fmt: skip
     return "\n".join(lines)

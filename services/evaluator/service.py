@@ -23,7 +23,7 @@ from shared.config.operators import operator_tokens
 from shared.runtime.net import page_url
 from shared.runtime.service import Service, run_service, service_parser
 from shared.storage.run_folder import write_json_atomic
-from shared.transport.messages import Command, Observation, encode
+from shared.transport.messages import Command, Heartbeat, Observation, encode
 
 from .episodes import Policies, Tally, load_policies, table
 from .web import Asks, make_app, serve_http
@@ -45,14 +45,32 @@ def main(argv: list[str] | None = None) -> int:
     return run_service(p.parse_args(argv), "evaluator", serve)
 
 
+class Restarted(RuntimeError):
+    """The robot's driver needs a new start: restarted, or its readings lost or its pose
+    jumped (a ROS 2 driver's new epoch). The episode under way cannot go on."""
+
+
 class RobotClient:
-    """The supervisor's side of the robot-driver contract, one command at a time."""
+    """The supervisor's side of the robot-driver contract, one command at a time. The driver's
+    heartbeat says who answers: (pid, epoch), taken at each start as the supervisor's RobotLink
+    does; a command unanswered while it differs raises `Restarted`."""
 
     def __init__(self, svc: Service):
         self.svc, self.robot = svc, svc.keys.robot
         self.inbox = svc.bus.subscribe(svc.keys.obs(), control=True)
         self.pub = svc.bus.publisher(svc.keys.cmd(), "control")
+        self.beat = svc.bus.subscribe_latest(svc.keys.heartbeat(f"sim-{self.robot}"))
+        self.seen: tuple[int | None, int] = (None, 0)  # the driver's newest (pid, epoch)
+        self.started_as: tuple[int | None, int] | None = None  # … at the last start
         self.seq = 0
+
+    def driver(self) -> tuple[int | None, int]:
+        raw = self.beat()
+        hb = None if raw is None else self.svc.decoder(raw, Heartbeat, source="driver heartbeat")
+        if hb is not None:
+            epoch = hb.stats.get("epoch", 0)
+            self.seen = (hb.pid, int(epoch) if isinstance(epoch, int | float) else 0)
+        return self.seen
 
     def send(self, kind: str, action: np.ndarray | None = None, **extra: Any) -> Observation:
         self.seq += 1
@@ -72,7 +90,13 @@ class RobotClient:
                     break
                 obs = self.svc.decoder(reply, Observation, source=key)
                 if obs is not None and obs.seq == self.seq:
+                    if kind == "start":
+                        self.started_as = self.driver()
                     return obs
+            now = self.driver()
+            if kind != "start" and self.started_as is not None and now != self.started_as:
+                raise Restarted(f"the robot's driver needs a new start (pid, epoch {now}, "
+                                f"started at {self.started_as})")  # fmt: skip
         raise RuntimeError(f"the robot did not answer {kind} {self.seq} ({TRIES} tries)")
 
 
@@ -118,6 +142,44 @@ def bring_back(client: RobotClient, pol: Policies, obs: Observation, tally: Tall
     return hard_reset(client, tally, "reset timeout", op)
 
 
+def episode(client: RobotClient, pol: Policies, obs: Observation, tally: Tally, op: Operator,
+            svc: Service) -> Observation:  # fmt: skip
+    """The robot brought back into T, then one forward episode, tallied (a violation's hard
+    reset after it); the observation to go on from."""
+    obs = bring_back(client, pol, obs, tally, op)
+    ret, steps = 0.0, 0
+    for steps in range(1, pol.forward_steps + 1):  # noqa: B007
+        obs = client.send("step", pol.forward.act(np.array(obs.obs), deterministic=True))
+        ret += obs.reward
+        if obs.terminated:
+            break
+        svc.beat.tick({"episodes": len(tally.episodes)})
+    tally.forward_done(ret, steps, obs.info, obs.terminated)
+    e = tally.episodes[-1]
+    log.info("episode %d: return %.2f, Δx %.3f m, %s", len(tally.episodes), ret,
+             e.get("delta_x", float("nan")), "VIOLATION" if obs.terminated else "safe")  # fmt: skip
+    if obs.terminated:
+        obs = hard_reset(client, tally, "forward violation", op)
+    return obs
+
+
+def run_episodes(client: RobotClient, pol: Policies, tally: Tally, op: Operator, svc: Service,
+                 n: int) -> None:  # fmt: skip
+    """`n` forward episodes from the robot's start; one under way when the driver needs a new
+    start is abandoned (not tallied) and begun again after that start."""
+    obs = client.send("start", seed=svc.spec.run.seed)
+    while len(tally.episodes) < n:
+        try:
+            obs = episode(client, pol, obs, tally, op, svc)
+        except Restarted as err:
+            tally.interrupted += 1
+            log.warning("%s: episode %d abandoned, the robot started again", err,
+                        len(tally.episodes) + 1)  # fmt: skip
+            obs = client.send("start", seed=svc.spec.run.seed)
+        if op.asks is not None:
+            op.asks.done = len(tally.episodes)
+
+
 def serve(svc: Service) -> int:
     args = svc.args
     if args.episodes < 1:
@@ -134,30 +196,8 @@ def serve(svc: Service) -> int:
         log.info("the operator's page: %s", op.url)
     log.info("evaluating %s: %d forward episodes of ≤ %d steps", args.run, args.episodes,
              pol.forward_steps)  # fmt: skip
-    obs = client.send("start", seed=svc.spec.run.seed)
     try:
-        while len(tally.episodes) < args.episodes:
-            obs = bring_back(client, pol, obs, tally, op)
-            ret, steps = 0.0, 0
-            for steps in range(1, pol.forward_steps + 1):  # noqa: B007
-                obs = client.send("step", pol.forward.act(np.array(obs.obs), deterministic=True))
-                ret += obs.reward
-                if obs.terminated:
-                    break
-                svc.beat.tick({"episodes": len(tally.episodes)})
-            tally.forward_done(ret, steps, obs.info, obs.terminated)
-            if asks is not None:
-                asks.done = len(tally.episodes)
-            e = tally.episodes[-1]
-            log.info(
-                "episode %d: return %.2f, Δx %.3f m, %s",
-                len(tally.episodes),
-                ret,
-                e.get("delta_x", float("nan")),
-                "VIOLATION" if obs.terminated else "safe",
-            )
-            if obs.terminated:
-                obs = hard_reset(client, tally, "forward violation", op)
+        run_episodes(client, pol, tally, op, svc, args.episodes)
     finally:
         with contextlib.suppress(RuntimeError, KeyboardInterrupt):
             client.send("hold")
