@@ -181,12 +181,12 @@ def _blind_rays(site: Site, link: RosLink, raw: bytes) -> str | None:
     if covered == len(angles):
         return None
     fov = min(math.degrees(inc * size), 360.0)
-    hint = (f"; a ray per bin: env.lidar_rays ≤ {int(2 * math.pi / inc)} in the site file"
+    hint = (f"; a ray per bin: env.lidar_rays ≤ {int(2 * math.pi / inc + 1e-3)} in the site file"
             if inc > 2 * math.pi / len(angles) else "")  # fmt: skip
     return (
         f"scan: {len(angles) - covered} of the env's {len(angles)} rays get no bin of the "
-        f"robot's scan ({size} bins, {math.degrees(inc):.2f}° apart, over {fov:.0f}°): they "
-        f"read no echo whatever is there{hint}"
+        f"robot's scan by direction ({size} bins, {math.degrees(inc):.2f}° apart, over "
+        f"{fov:.0f}°): they read no echo whatever is there{hint}"
     )
 
 

@@ -81,10 +81,16 @@ class Bus:
         return token
 
     def undeclare(self, entity: Any) -> None:
-        """A token or a publisher declared here, withdrawn now (and not again at `close`)."""
+        """A token or a publisher declared here, withdrawn now (and not again at `close`); as
+        at `close`, a failure (a broken session) is logged, not raised."""
         raw = entity._pub if isinstance(entity, Publisher) else entity
+        if raw not in self._entities:
+            return
         self._entities.remove(raw)
-        raw.undeclare()
+        try:
+            raw.undeclare()
+        except Exception as err:
+            log.debug("%s: undeclare failed: %s", self.name, err)
 
     def publisher(self, key: str, kind: str = "data") -> Publisher:
         pub = self.session.declare_publisher(key, **CLASSES[kind])

@@ -84,6 +84,38 @@ def test_a_lockstep_fleet_loses_nothing_and_a_seeded_run_repeats_exactly(tmp_pat
         assert policies.forward.updates > 0  # the trained agent, not a fresh one
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(360)
+def test_a_lockstep_fleet_goes_on_to_its_end_after_its_learner_is_sigkilled(tmp_path):
+    """Two robots share a learner per role, in lockstep. SIGKILLed mid-run, the forward learner
+    restarts from its checkpoint, and each supervisor sends it again what it lacks of its own
+    robot's (up to what the learner had asked for): the run goes on to its end. Without that
+    the fleet hung for good, each supervisor waiting for an answer to a step the restarted
+    learner had never been sent. Nothing is lost or stored twice."""
+    run, port = tmp_path / "run", free_port()
+    cmd = [SRRL, "up", "--robots", "2", "--profile", "small", "--auto-ack", "--seed", "3"]
+    cmd += ["--max-steps", "300", "--checkpoint-every", "5", "--out", str(run)]
+    proc = start([*cmd, "--http-port", str(port)], tmp_path / "up.log")
+    url = f"http://127.0.0.1:{port}"
+    try:
+        wait_for(lambda: len(s := robot_steps(url)) == 2 and min(s.values()) > 200, 180,
+                 "200 steps on each robot")  # fmt: skip
+        kill(run, "learner-forward")
+        rc = proc.wait(timeout=180)
+    finally:
+        kill_group(proc)
+    log = (tmp_path / "up.log").read_text()
+    assert rc == 0, log[-3000:]
+    assert "learner-forward exited with -9" in log
+    assert "resumed from" in (run / "logs" / "learner-forward.log").read_text()
+    report = subprocess.run([SRRL, "inspect", str(run), "--json"], capture_output=True, text=True)
+    assert report.returncode == 0, report.stdout
+    for robot in ("r0", "r1"):
+        assert json.loads((run / "robots" / robot / "summary.json").read_text())["steps"] == 300
+        for role, r in json.loads(report.stdout)["robots"][robot].items():
+            assert r["missing"] == 0 and r["duplicates"] == 0 and r["executed"] > 0, (robot, role)
+
+
 def status(url: str) -> dict:
     return get_json(f"{url}/api/status") or {}
 
