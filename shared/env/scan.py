@@ -56,7 +56,7 @@ def resample(
         py = my + r[valid] * sin_b[valid]
         dist = np.hypot(px, py)
         sector = _sector(np.arctan2(py, px), first, step, n_rays)
-    keep = dist <= lidar_range
+    keep = (dist <= lidar_range) & (sector >= 0)
     nearest = np.full(n_rays, np.inf)
     np.minimum.at(nearest, sector[keep], dist[keep])
     hit = np.isfinite(nearest)
@@ -65,8 +65,16 @@ def resample(
 
 
 def _sector(direction: np.ndarray, first: float, step: float, n_rays: int) -> np.ndarray:
+    """Each direction's ray: the nearest (half a step either side). Rays all around (the
+    paper's): past the last ray's half sector is the first ray's. Rays over less (a site's
+    fan): −1 outside the fan (no ray sees there; it had been folded into the first ray)."""
     sector = np.rint(((direction - first) % (2.0 * math.pi)) / step).astype(np.intp)
-    sector[sector >= n_rays] = 0  # past the last ray's half sector: the first ray's
+    if n_rays * step >= 2.0 * math.pi - step / 2:  # all around
+        sector[sector >= n_rays] = 0
+        return sector
+    before = np.rint(((direction - first) % (2.0 * math.pi) - 2.0 * math.pi) / step) == 0
+    sector[before] = 0  # within half a step before the first ray
+    sector[(sector >= n_rays) & ~before] = -1
     return sector
 
 
@@ -94,4 +102,4 @@ def covered_rays(size: int, angle_min: float, angle_increment: float, ray_angles
     step = (float(ray_angles[-1]) - first) / (n_rays - 1) if n_rays > 1 else 2.0 * math.pi
     centred = _geometry(size, float(angle_min), float(angle_increment), float(mount_yaw), first,
                         step, n_rays)[2]  # fmt: skip
-    return int(np.unique(centred).size)
+    return int(np.unique(centred[centred >= 0]).size)

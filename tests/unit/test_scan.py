@@ -104,3 +104,18 @@ def test_rays_no_bin_falls_in_are_counted():
     assert covered_rays(1080, -0.75 * math.pi, math.radians(0.25), rays) == 225
     assert covered_rays(1080, 0.75 * math.pi, -math.radians(0.25), rays) == 225  # reversed
     assert covered_rays(0, 0.0, 0.1, rays) == 0
+
+
+def test_rays_over_less_than_a_circle_see_nothing_from_behind_their_fan():
+    """A site's env with rays over the front half only: a full-circle scan's bins behind the fan
+    had been folded into the first ray (an echo no ray of the fan looks at, and a phantom
+    obstacle at its edge). They are dropped; bins within half a step of the fan still count."""
+    front = np.linspace(-math.pi / 2, math.pi / 2, 181)  # 1° apart
+    inc = math.radians(0.5)
+    directions = -math.pi + inc * np.arange(720)
+    ranges = np.where(np.abs(directions) < math.radians(90.6), 3.0, 1.0)  # behind: 1 m
+    out = resample(ranges, -math.pi, inc, 0.05, 30.0, front, 10.0)
+    assert (out == 3.0).all()
+    assert covered_rays(720, -math.pi, inc, front) == 181
+    behind = resample(np.full(90, 1.0), 0.75 * math.pi, math.radians(1.0), 0.05, 30.0, front, 10)
+    assert (behind == NO_ECHO).all() and covered_rays(90, 0.75 * math.pi, 0.0175, front) == 0
