@@ -76,13 +76,12 @@ class Ros2Robot:
         self.outage_s = outage_s  # stale this long while started: `start` is needed again
         self.reach = reach  # a pose past it (a jump) while started: `start` is needed again
         self.seen: tuple[Pose, float, float] | None = None  # the newest pose seen, at, stamp
-        self.moving = False  # a step is the last command: the pose must follow the base
+        self.moving = False  # from a start or reset on, until a hold: the pose follows the base
         self.jumps = 0
         self.replies = Replies()
         self.started = False  # zeros until the supervisor's `start` (after any reconnect)
         # +1 at each outage or jump: the heartbeat says it, and the supervisor starts the robot
-        # again
-        # as after a restart of its driver (a step chosen before the outage is never run after)
+        # again as after a restart of its driver (a step chosen before is never run after)
         self.epoch = 0
         self.stale_since: float | None = None
         self.news: list[tuple[str, str]] = []  # (level, line) to log: staleness, an outage
