@@ -222,4 +222,5 @@ def page_shows_the_driver(port: int) -> None:
         expect(page.locator("#driver-panel")).to_be_visible(timeout=20_000)
         expect(page.locator("#driver")).to_contain_text("Hz")
         expect(page.locator("#driver")).to_contain_text("staleness stops")
+        expect(page.locator("#driver")).to_contain_text("pose jumps")
         browser.close()
