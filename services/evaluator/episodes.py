@@ -60,6 +60,7 @@ class Tally:
     reset_failures: int = 0  # the reset agent did not reach T within its steps
     reset_violations: int = 0
     interrupted: int = 0  # episodes abandoned: the robot's driver needed a new start
+    under_way: bool = False  # a forward episode's steps are being driven
 
     def forward_done(self, ret: float, steps: int, info: dict[str, Any], violated: bool) -> None:
         row = {k: float(info[k]) for k in DEVIATIONS if k in info}

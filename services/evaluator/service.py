@@ -12,10 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import queue
-import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -23,14 +20,15 @@ from shared.config.operators import operator_tokens
 from shared.runtime.net import page_url
 from shared.runtime.service import Service, run_service, service_parser
 from shared.storage.run_folder import write_json_atomic
-from shared.transport.messages import Command, Heartbeat, Observation, encode
+from shared.transport.messages import Observation
 
+from .client import Restarted, RobotClient
 from .episodes import Policies, Tally, load_policies, table
 from .web import Asks, make_app, serve_http
 
 log = logging.getLogger("srrl.eval")
 
-ANSWER_S, TRIES = 0.5, 20  # a command unanswered this long is sent again, this many times
+MAX_RESTARTS = 5  # new starts in a row without a finished episode: the evaluation ends
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,61 +41,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--http-port", type=int, default=8080, help="the operator page's port (8080)")
     p.add_argument("--token-file", type=Path, default=None, help="operator tokens (name:token)")
     return run_service(p.parse_args(argv), "evaluator", serve)
-
-
-class Restarted(RuntimeError):
-    """The robot's driver needs a new start: restarted, or its readings lost or its pose
-    jumped (a ROS 2 driver's new epoch). The episode under way cannot go on."""
-
-
-class RobotClient:
-    """The supervisor's side of the robot-driver contract, one command at a time. The driver's
-    heartbeat says who answers: (pid, epoch), taken at each start as the supervisor's RobotLink
-    does; a command unanswered while it differs raises `Restarted`."""
-
-    def __init__(self, svc: Service):
-        self.svc, self.robot = svc, svc.keys.robot
-        self.inbox = svc.bus.subscribe(svc.keys.obs(), control=True)
-        self.pub = svc.bus.publisher(svc.keys.cmd(), "control")
-        self.beat = svc.bus.subscribe_latest(svc.keys.heartbeat(f"sim-{self.robot}"))
-        self.seen: tuple[int | None, int] = (None, 0)  # the driver's newest (pid, epoch)
-        self.started_as: tuple[int | None, int] | None = None  # … at the last start
-        self.seq = 0
-
-    def driver(self) -> tuple[int | None, int]:
-        raw = self.beat()
-        hb = None if raw is None else self.svc.decoder(raw, Heartbeat, source="driver heartbeat")
-        if hb is not None:
-            epoch = hb.stats.get("epoch", 0)
-            self.seen = (hb.pid, int(epoch) if isinstance(epoch, int | float) else 0)
-        return self.seen
-
-    def send(self, kind: str, action: np.ndarray | None = None, **extra: Any) -> Observation:
-        self.seq += 1
-        a = None if action is None else np.asarray(action, np.float32).reshape(-1)
-        raw = encode(Command(robot=self.robot, seq=self.seq, kind=kind, action=a, **extra))
-        if not self.pub.matching:
-            self.pub.wait_matching(30.0, self.svc.stop)
-        for _ in range(TRIES):
-            if self.svc.stop.is_set():
-                raise KeyboardInterrupt
-            self.pub.put(raw)
-            deadline = time.monotonic() + ANSWER_S
-            while (left := deadline - time.monotonic()) > 0:
-                try:
-                    _, key, reply = self.inbox.get(timeout=left)
-                except queue.Empty:
-                    break
-                obs = self.svc.decoder(reply, Observation, source=key)
-                if obs is not None and obs.seq == self.seq:
-                    if kind == "start":
-                        self.started_as = self.driver()
-                    return obs
-            now = self.driver()
-            if kind != "start" and self.started_as is not None and now != self.started_as:
-                raise Restarted(f"the robot's driver needs a new start (pid, epoch {now}, "
-                                f"started at {self.started_as})")  # fmt: skip
-        raise RuntimeError(f"the robot did not answer {kind} {self.seq} ({TRIES} tries)")
 
 
 class Operator:
@@ -119,11 +62,17 @@ class Operator:
 
 
 def hard_reset(client: RobotClient, tally: Tally, why: str, op: Operator) -> Observation:
+    """Hold, the operator puts the robot back, then its state: a reset's answer, or a start's
+    where the driver needs one (restarted, or its readings lost, meanwhile). The operator is
+    asked even when the hold is refused for that reason (the driver's zeros hold it then)."""
     tally.hard_resets += 1
-    client.send("hold")
+    try:
+        client.send("hold")
+    except Restarted as err:
+        log.warning("%s: the hold is its zeros", err)
     op.wait(why)
     log.info("hard reset %d (%s) done", tally.hard_resets, why)
-    return client.send("reset")
+    return client.start() if client.needs_start() else client.send("reset")
 
 
 def bring_back(client: RobotClient, pol: Policies, obs: Observation, tally: Tally,
@@ -147,7 +96,7 @@ def episode(client: RobotClient, pol: Policies, obs: Observation, tally: Tally, 
     """The robot brought back into T, then one forward episode, tallied (a violation's hard
     reset after it); the observation to go on from."""
     obs = bring_back(client, pol, obs, tally, op)
-    ret, steps = 0.0, 0
+    ret, steps, tally.under_way = 0.0, 0, True
     for steps in range(1, pol.forward_steps + 1):  # noqa: B007
         obs = client.send("step", pol.forward.act(np.array(obs.obs), deterministic=True))
         ret += obs.reward
@@ -155,6 +104,9 @@ def episode(client: RobotClient, pol: Policies, obs: Observation, tally: Tally, 
             break
         svc.beat.tick({"episodes": len(tally.episodes)})
     tally.forward_done(ret, steps, obs.info, obs.terminated)
+    tally.under_way = False
+    if op.asks is not None:
+        op.asks.done = len(tally.episodes)
     e = tally.episodes[-1]
     log.info("episode %d: return %.2f, Δx %.3f m, %s", len(tally.episodes), ret,
              e.get("delta_x", float("nan")), "VIOLATION" if obs.terminated else "safe")  # fmt: skip
@@ -165,19 +117,26 @@ def episode(client: RobotClient, pol: Policies, obs: Observation, tally: Tally, 
 
 def run_episodes(client: RobotClient, pol: Policies, tally: Tally, op: Operator, svc: Service,
                  n: int) -> None:  # fmt: skip
-    """`n` forward episodes from the robot's start; one under way when the driver needs a new
-    start is abandoned (not tallied) and begun again after that start."""
-    obs = client.send("start", seed=svc.spec.run.seed)
+    """`n` forward episodes from the robot's start. When the driver needs a new start, a
+    forward episode under way is abandoned (not tallied: `interrupted`) and the robot started
+    again; MAX_RESTARTS of those in a row without a finished episode end the evaluation."""
+    obs, in_a_row = client.start(), 0
     while len(tally.episodes) < n:
+        done = len(tally.episodes)
         try:
             obs = episode(client, pol, obs, tally, op, svc)
+            in_a_row = 0
         except Restarted as err:
-            tally.interrupted += 1
-            log.warning("%s: episode %d abandoned, the robot started again", err,
-                        len(tally.episodes) + 1)  # fmt: skip
-            obs = client.send("start", seed=svc.spec.run.seed)
-        if op.asks is not None:
-            op.asks.done = len(tally.episodes)
+            cut, tally.under_way = tally.under_way, False
+            tally.interrupted += cut
+            in_a_row = in_a_row + 1 if len(tally.episodes) == done else 0
+            if in_a_row > MAX_RESTARTS:
+                raise RuntimeError(f"{err}, {in_a_row} times in a row without a finished "
+                                   f"episode: the evaluation ends (the driver's log says why; "
+                                   f"a pose that jumps: safety.jump_m)") from None  # fmt: skip
+            what = f"episode {done + 1} abandoned" if cut else "between episodes"
+            log.warning("%s (%s): starting the robot again", err, what)
+            obs = client.start()
 
 
 def serve(svc: Service) -> int:
@@ -185,7 +144,7 @@ def serve(svc: Service) -> int:
     if args.episodes < 1:
         raise ValueError("--episodes must be at least 1")
     pol = load_policies(args.run, svc.dims.obs_dim, svc.dims.act_dim)
-    client, tally = RobotClient(svc), Tally()
+    client, tally = RobotClient(svc, svc.spec.run.seed), Tally()
     asks, server = None, None
     if not args.auto_ack:
         tokens = operator_tokens(args.token_file, False)  # ConfigError: exit 2, one line
@@ -196,15 +155,22 @@ def serve(svc: Service) -> int:
         log.info("the operator's page: %s", op.url)
     log.info("evaluating %s: %d forward episodes of ≤ %d steps", args.run, args.episodes,
              pol.forward_steps)  # fmt: skip
+    code = 0
     try:
         run_episodes(client, pol, tally, op, svc, args.episodes)
+    except KeyboardInterrupt:  # stopped (SIGINT, SIGTERM): the report of what was done
+        log.info("stopped after %d episodes", len(tally.episodes))
+        code = 130
     finally:
-        with contextlib.suppress(RuntimeError, KeyboardInterrupt):
-            client.send("hold")
+        if svc.stop.is_set():
+            client.hold_now()
+        else:
+            with contextlib.suppress(RuntimeError, KeyboardInterrupt):
+                client.send("hold")
         if tally.episodes:
             report = {"run": str(args.run), **tally.report()}
             write_json_atomic(args.out, report, indent=1)
             print(table(report), flush=True)
         if server is not None:
             server.should_exit = True
-    return 0
+    return code

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from services.evaluator import client as evc
 from services.evaluator import service as ev
 from services.evaluator.episodes import Tally, table
 from services.evaluator.web import Asks, make_app
@@ -64,21 +65,24 @@ def test_a_hard_reset_waits_for_a_valid_token():
 
 class DriverBus:
     """A stand-in bus with the ROS 2 driver's core behind it (its heartbeat's pid and epoch
-    included): a command is handled, and a step answered a control period later."""
+    included): a command is handled, and a step answered a control period later. `jumps`: the
+    steps after which the pose jumps 1 m; `silent_until`: no heartbeat before this many steps;
+    `stale`: the commands (by their number) met with stale readings (none answered)."""
 
-    def __init__(self):
+    def __init__(self, jumps=()):
         self.env = ChargingBayEnv()
         self.env.reset(options={"bay_x": -10.0})
         site = Site()
         self.robot = Ros2Robot("r0", self.env, Drive(self.env.cfg, site), 0.25, 1.0,
                                Reach(self.env.cfg, site))  # fmt: skip
-        self.t, self.x, self.jump_at_step = 0.0, -2.0, None
-        self.inbox, self.steps = queue.Queue(), 0
+        self.t, self.x, self.jumps, self.silent_until, self.stale = 0.0, -2.0, set(jumps), 0, set()
+        self.inbox, self.steps, self.kinds = queue.Queue(), 0, []
         self.matching = True
 
     def sensors(self):
-        return Sensors(distances=np.full(self.env.lidar.n_rays, -1.0), scan_at=self.t,
-                       pose=(self.x, 0.0, 0.0), pose_at=self.t)  # fmt: skip
+        at = -10.0 if len(self.kinds) in self.stale else self.t
+        return Sensors(distances=np.full(self.env.lidar.n_rays, -1.0), scan_at=at,
+                       pose=(self.x, 0.0, 0.0), pose_at=at)  # fmt: skip
 
     # the Bus and the publisher in one
     def subscribe(self, *_, **__):
@@ -88,19 +92,18 @@ class DriverBus:
         return self
 
     def subscribe_latest(self, *_):
-        return lambda: encode(
-            Heartbeat(
-                robot="r0",
-                seq=1,
-                service="sim-r0",
-                pid=42,
-                config_digest="d",
-                stats={"epoch": self.robot.epoch},
-            )
-        )
+        def latest() -> bytes | None:
+            if self.steps < self.silent_until:
+                return None
+            stats = {"epoch": self.robot.epoch}
+            return encode(Heartbeat(robot="r0", seq=1, service="sim-r0", pid=42,
+                                    config_digest="d", stats=stats))  # fmt: skip
+
+        return latest
 
     def put(self, raw: bytes) -> None:
         cmd = decode(raw, Command)
+        self.kinds.append(cmd.kind)
         self.t += 0.05
         try:
             reply = self.robot.handle(cmd, self.sensors(), self.t)
@@ -109,32 +112,95 @@ class DriverBus:
         if reply is None and self.robot.pending is not None:
             self.steps += 1
             self.t += 0.05
-            self.x += 0.01 + (1.0 if self.steps == self.jump_at_step else 0.0)  # AMCL jumps
+            self.x += 0.01 + (1.0 if self.steps in self.jumps else 0.0)  # AMCL relocalises
             self.robot.command_now(self.sensors(), self.t)
             reply = self.robot.finish_step(self.sensors(), self.t)
         if reply is not None:
             self.inbox.put(("obs", "key", reply))
 
 
-def test_an_episode_the_driver_restarts_is_abandoned_and_begun_again(monkeypatch):
+STEADY = SimpleNamespace(act=lambda obs, deterministic=True: np.array([0.0, 0.2], np.float32))
+
+
+def make_svc(bus: DriverBus) -> SimpleNamespace:
+    keys = SimpleNamespace(robot="r0", obs=lambda: "o", cmd=lambda: "c", heartbeat=str)
+    svc = SimpleNamespace(bus=bus, keys=keys, stop=threading.Event())
+    svc.decoder = lambda raw, kind, source=None: decode(raw, kind)
+    svc.beat = SimpleNamespace(tick=lambda stats: None)
+    return svc
+
+
+@pytest.fixture
+def evaluate(monkeypatch):
+    """run_episodes against a DriverBus (the reset agent left out); returns the tally."""
+    monkeypatch.setattr(evc, "ANSWER_S", 0.01)
+    monkeypatch.setattr(evc, "BEAT_WAIT_S", 0.05)
+    monkeypatch.setattr(ev, "bring_back", lambda client, pol, obs, tally, op: obs)
+
+    def run(bus, n=2, steps=8):
+        svc = make_svc(bus)
+        pol = SimpleNamespace(forward=STEADY, reset=None, forward_steps=steps, reset_steps=0)
+        tally, client = Tally(), evc.RobotClient(svc, 0)
+        ev.run_episodes(client, pol, tally, ev.Operator(None, "", svc), svc, n)
+        return tally
+
+    return run
+
+
+def test_an_episode_the_driver_restarts_is_abandoned_and_begun_again(evaluate):
     """`srrl eval` on a ROS 2 robot whose pose jumps mid-episode (or whose readings are lost):
     the driver refuses steps until a new start. The evaluator had retried for 10 s and ended
     the evaluation; it now sees the driver's new epoch, starts it again, and the episode under
     way is not counted but begun again."""
-    monkeypatch.setattr(ev, "ANSWER_S", 0.01)
-    bus = DriverBus()
-    bus.jump_at_step = 5
-    keys = SimpleNamespace(robot="r0", obs=lambda: "o", cmd=lambda: "c", heartbeat=str)
-    svc = SimpleNamespace(bus=bus, keys=keys, stop=threading.Event())
-    svc.decoder = lambda raw, kind, source=None: decode(raw, kind)
-    svc.spec = SimpleNamespace(run=SimpleNamespace(seed=0))
-    svc.beat = SimpleNamespace(tick=lambda stats: None)
-    steady = SimpleNamespace(act=lambda obs, deterministic=True: np.array([0.0, 0.2], np.float32))
-    pol = SimpleNamespace(forward=steady, reset=None, forward_steps=8, reset_steps=0)
-    monkeypatch.setattr(ev, "bring_back", lambda client, pol, obs, tally, op: obs)
-    tally = Tally()
-    ev.run_episodes(ev.RobotClient(svc), pol, tally, ev.Operator(None, "", svc), svc, 2)
+    bus = DriverBus(jumps={5})
+    tally = evaluate(bus)
     assert bus.robot.jumps == 1 and bus.robot.epoch == 1
     assert tally.interrupted == 1 and len(tally.episodes) == 2
     assert [e["steps"] for e in tally.episodes] == [8, 8]  # whole episodes only
     assert tally.report()["interrupted"] == 1 and "1 episodes abandoned" in table(tally.report())
+
+
+def test_a_driver_that_never_lets_an_episode_finish_ends_the_evaluation(evaluate):
+    bus = DriverBus(jumps=set(range(3, 200, 3)))  # a jump every 3 steps: episodes of 8 never end
+    with pytest.raises(RuntimeError, match="6 times in a row"):
+        evaluate(bus)
+    assert bus.robot.epoch == ev.MAX_RESTARTS + 1
+
+
+def test_a_start_answered_before_the_first_heartbeat_is_no_restart(evaluate):
+    """The heartbeat came after the start's answer (or not at all yet): the driver's identity is
+    the first one heard, not a restart to abandon an episode for."""
+    bus = DriverBus()
+    bus.silent_until, bus.stale = 5, {12, 13, 14}  # commands 12–14: readings stale, then fresh
+    tally = evaluate(bus, steps=20)
+    assert bus.kinds.count("step") > 40  # the stale ones were resent
+    assert tally.interrupted == 0 and len(tally.episodes) == 2 and bus.robot.epoch == 0
+
+
+def test_a_refused_hold_still_asks_the_operator(monkeypatch):
+    """A violation whose hold the driver refuses (it needs a new start: its readings were lost
+    right after): the operator is asked all the same, then the robot started, not reset."""
+    monkeypatch.setattr(evc, "ANSWER_S", 0.01)
+    bus = DriverBus()
+    svc = make_svc(bus)
+    client = evc.RobotClient(svc, 0)
+    client.start()
+    bus.robot.started, bus.robot.epoch = False, 1  # an outage: a new start is needed
+    asks = Asks("r0", 1)
+    threading.Timer(0.3, lambda: asks.ack(next(iter(asks.pending)), "ana")).start()
+    obs = ev.hard_reset(client, Tally(), "forward violation", ev.Operator(asks, "", svc))
+    assert asks.acked and bus.kinds[-2:] == ["hold", "start"] and obs.kind == "start"
+
+
+def test_a_start_is_asked_for_as_long_as_the_driver_is_up(evaluate):
+    """After a jump, the robot's readings stay stale for longer than TRIES answers (a router
+    rebooting): the driver is up (its heartbeat comes), so its start is asked for until it
+    answers; the evaluation had ended there."""
+    dry = DriverBus(jumps={3})
+    evaluate(dry)
+    restart = [i for i, kind in enumerate(dry.kinds, start=1) if kind == "start"][1]
+    bus = DriverBus(jumps={3})
+    bus.stale = set(range(restart, restart + evc.TRIES + 10))  # the same run, stale there
+    tally = evaluate(bus)
+    assert bus.kinds.count("start") > evc.TRIES + 1 and len(tally.episodes) == 2
+    assert tally.interrupted == 1
