@@ -12,8 +12,10 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -24,6 +26,9 @@ from .children import Children
 from .train import positive_int
 
 log = logging.getLogger("srrl.eval")
+MAX_DRIVER_RESTARTS = 5  # the robot's driver died this often: the evaluation ends
+STOP_S = 15.0  # stopped: how long the evaluator has to hold the robot and write its report
+STOPS = (signal.SIGINT, signal.SIGTERM)
 
 
 def check_run_folder(run_dir: Path) -> None:
@@ -115,13 +120,45 @@ def cmd_eval(args: argparse.Namespace) -> int:
         children.start(f"{args.robot_driver}-{robot}", driver)
         log.info("evaluating %s on %s (%d episodes); logs: %s", args.run, args.robot_driver,
                  args.episodes, out / "logs")  # fmt: skip
-        code = subprocess.call(evaluator)
-    except KeyboardInterrupt:
-        code = 130
+        code = run_evaluator(evaluator, children)
     finally:
         children.stop()
-    if code == 0:
+    if (out / "report.json").is_file():
         log.info("report: %s", out / "report.json")
+    return code
+
+
+def run_evaluator(command: list[str], children: Children) -> int:
+    """The evaluator in the foreground (its lines and its table on this terminal, a Ctrl-C
+    reaching it too), the driver restarted if it dies (the evaluator starts it again: a new
+    pid). Stopped (SIGINT, SIGTERM: 130) or the driver given up on (1), the evaluator gets
+    STOP_S to hold the robot and write its report before it is killed."""
+    stop = threading.Event()
+    before = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOPS}
+    try:
+        return _supervise(subprocess.Popen(command), children, stop)
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+
+
+def _supervise(proc: subprocess.Popen, children: Children, stop: threading.Event) -> int:
+    code = None
+    while proc.poll() is None and code is None:
+        if stop.wait(0.2):
+            code = 130
+        elif not children.restart_or_give_up(children.dead(), MAX_DRIVER_RESTARTS):
+            log.error("the robot's driver cannot go on: stopping the evaluation")
+            code = 1
+    if code is None:
+        return proc.returncode
+    proc.send_signal(signal.SIGINT)  # (again after a terminal's Ctrl-C: it only sets its stop)
+    try:
+        proc.wait(timeout=STOP_S)
+    except subprocess.TimeoutExpired:
+        log.error("the evaluator did not stop within %.0f s: killed", STOP_S)
+        proc.kill()
+        proc.wait()
     return code
 
 
