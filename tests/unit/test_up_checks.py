@@ -51,3 +51,39 @@ def test_what_the_children_would_die_of_is_refused_first(tmp_path, extra, why):
                 else up_args(*extra))  # fmt: skip
     assert why in str(err.value)
     assert not (tmp_path / "run").exists()
+
+
+HOLDER = """
+import sys, time
+from pathlib import Path
+from shared.storage import in_use
+in_use.claim(Path(sys.argv[1]), sys.argv[2])
+print("held", flush=True)
+time.sleep(60)
+"""
+
+
+@pytest.mark.timeout(60)
+def test_a_live_run_folder_is_not_started_again_nor_resumed(tmp_path):
+    """`srrl up --resume` on a run still running (as a refusal had suggested) had started a
+    second supervisor on the same robot. A side holds its folder for its life; the other side
+    may share it (one host); a killed run's folder is free at once."""
+    import signal
+    import subprocess
+    import sys
+
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(tmp_path), "robot"],
+                              stdout=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        for side in (["--resume"], [], ["--side", "robot", "--connect", "tcp/gpu:7447"]):
+            with pytest.raises(ValueError, match=rf"in use: srrl up \(pid {holder.pid}\) runs its "
+                                                 r"robot side now; stop it first"):  # fmt: skip
+                checked(up_args("--out", str(tmp_path), *side))
+        learner = ["--side", "learner", "--listen", "tcp/0.0.0.0:17447", "--out", str(tmp_path)]
+        assert checked(up_args(*learner)) == tmp_path  # the learner side beside it
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    assert checked(up_args("--side", "robot", "--connect", "tcp/gpu:7447", "--out",
+                           str(tmp_path))) == tmp_path  # fmt: skip
