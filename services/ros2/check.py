@@ -25,7 +25,6 @@ from shared.config import ConfigError
 from shared.config.site import Site, load_site
 from shared.env.charging_bay import ChargingBayEnv
 from shared.env.config import make_config
-from shared.env.scan import covered_rays
 from shared.env.world import beyond_walls
 from shared.transport import ros2
 from shared.transport.bus import Bus, session_config
@@ -146,7 +145,7 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
             problems.append(f"{what}: {topic}'s samples do not decode as {wanted}")
             continue
         if what == "scan":
-            blind = _blind_rays(site, link, newest[topic])
+            blind = link.blind_rays(newest[topic])
             report["warnings"] += [blind] if blind else []
         if t["hz"] * site.safety.stale_s < 2.0:  # one a window: any jitter goes stale
             limit = site.safety.stale_s
@@ -168,26 +167,6 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
             f"cmd_vel: the robot's {cmd['type']} hash {cmd['hash']} is not {r.distro}'s: "
             f"set ros2.distro to the robot's ROS 2 distribution"
         )
-
-
-def _blind_rays(site: Site, link: RosLink, raw: bytes) -> str | None:
-    """The env's rays no bin of the robot's scan falls in, if any: they read "no echo" always
-    (an obstacle there is never seen), a field of view under 360° or a lidar coarser than the
-    env's rays. A warning: the agent learns on what the robot sees, but the site may want
-    fewer rays (env.lidar_rays)."""
-    m = link.types.decode(raw, LASER_SCAN)
-    size, inc, angles = len(m.ranges), abs(float(m.angle_increment)), link.lidar.angles
-    covered = covered_rays(size, m.angle_min, m.angle_increment, angles, site.lidar.mount[2])
-    if covered == len(angles):
-        return None
-    fov = min(math.degrees(inc * size), 360.0)
-    hint = (f"; a ray per bin: env.lidar_rays ≤ {int(2 * math.pi / inc + 1e-3)} in the site file"
-            if inc > 2 * math.pi / len(angles) else "")  # fmt: skip
-    return (
-        f"scan: {len(angles) - covered} of the env's {len(angles)} rays get no bin of the "
-        f"robot's scan by direction ({size} bins, {math.degrees(inc):.2f}° apart, over "
-        f"{fov:.0f}°): they read no echo whatever is there{hint}"
-    )
 
 
 def _misplaced(o: dict, cfg: Any, bay_x: float) -> str | None:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from shared.config.site import AUTO, Site, full_type
-from shared.env.scan import resample
+from shared.env.scan import covered_rays, resample
 from shared.transport import ros2
 from shared.transport.ros2_types import (
     ACKERMANN,
@@ -251,6 +251,27 @@ class RosLink:
             sensors.refused[kind] += 1
             if sensors.refused[kind] <= 5 or sensors.refused[kind] % 100 == 0:
                 log.warning("%s sample refused (#%d): %s", kind, sensors.refused[kind], err)
+
+    def blind_rays(self, raw: bytes) -> str | None:
+        """The env's rays no bin of this scan falls in (by direction), as a warning, if any:
+        they read "no echo" always (an obstacle there is never seen) — a field of view under
+        360°, or a lidar coarser than the env's rays. The agent learns on what the robot sees,
+        but the site may want fewer rays (env.lidar_rays). `srrl ros2 check` and the driver's
+        first scan say it."""
+        m = self.types.decode(raw, LASER_SCAN)
+        size, inc, angles = len(m.ranges), abs(float(m.angle_increment)), self.lidar.angles
+        covered = covered_rays(size, m.angle_min, m.angle_increment, angles,
+                               self.site.lidar.mount[2])  # fmt: skip
+        if covered == len(angles):
+            return None
+        fov = min(math.degrees(inc * size), 360.0)
+        hint = (f"; a ray per bin: env.lidar_rays ≤ {int(2 * math.pi / inc + 1e-3)} in the site "
+                f"file" if inc > 2 * math.pi / len(angles) else "")  # fmt: skip
+        return (
+            f"scan: {len(angles) - covered} of the env's {len(angles)} rays get no bin of the "
+            f"robot's scan by direction ({size} bins, {math.degrees(inc):.2f}° apart, over "
+            f"{fov:.0f}°): they read no echo whatever is there{hint}"
+        )
 
     def _scan(self, raw: bytes) -> np.ndarray:
         m = self.types.decode(raw, LASER_SCAN)

@@ -340,14 +340,12 @@ def test_the_check_knows_the_bay_is_inside_the_walls():
 def test_the_check_warns_of_rays_the_robots_scan_never_covers():
     """A lidar coarser than the env's rays, or one that sees 270°, leaves rays that read "no
     echo" whatever is there; the check had been silent about it."""
-    from services.ros2.check import _blind_rays
-
     link = link_for(Site(), StubBus())
     fine = scan_bytes(link.types, np.full(720, 5.0))
-    assert _blind_rays(link.site, link, fine) is None
-    coarse = _blind_rays(link.site, link, scan_bytes(link.types, np.full(180, 5.0)))
+    assert link.blind_rays(fine) is None
+    coarse = link.blind_rays(scan_bytes(link.types, np.full(180, 5.0)))
     assert "120 of the env's 300 rays" in coarse and "env.lidar_rays ≤ 180" in coarse
     partial = scan_bytes(link.types, np.full(1080, 5.0), -0.75 * math.pi, math.radians(0.25))
-    warning = _blind_rays(link.site, link, partial)
+    warning = link.blind_rays(partial)
     assert warning.startswith(("scan: 74 of the env's 300", "scan: 75 of the env's 300"))
     assert "over 270°" in warning and "≤" not in warning  # (the bins are fine: no hint)
