@@ -114,7 +114,11 @@ class RobotLink(Link):
             if not self.peers.token(self.name):  # the driver is gone: hold, wait for it
                 raise NoReply(f"{self.name} is gone")
             if kind != "start" and self.restarted():  # back already: it needs `start`
-                raise NoReply(f"{self.name} was restarted")
+                pid, epoch = self._driver()
+                why = "was restarted" if pid != self.pid else (
+                    f"needs a new start (epoch {epoch}: its readings were lost or its pose "
+                    f"jumped, its log says which)")  # fmt: skip
+                raise NoReply(f"{self.name} {why}")
             log.warning(
                 "robot did not answer command %d (%s) in %.1f s: resending (#%d)",
                 *(seq, kind, self.timeout, tries),

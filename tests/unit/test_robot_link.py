@@ -166,8 +166,8 @@ def test_a_driver_after_an_outage_of_its_readings_is_started_again():
     beat(peers, SIM, pid=100, epoch=1)  # the same process, a new epoch
     assert link.restarted()
     robot.silent = 1
-    with pytest.raises(NoReply, match="restarted"):
-        link.command("step", action=np.zeros(2, np.float32))
+    with pytest.raises(NoReply, match=r"needs a new start \(epoch 1: its readings were lost or"):
+        link.command("step", action=np.zeros(2, np.float32))  # (not "restarted": the same pid)
     assert link.restart() is not None and link.epoch == 1 and not link.restarted()
     assert [c.kind for c in commands(pub)][-1] == "start"
 
