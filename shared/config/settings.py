@@ -101,11 +101,36 @@ def parse_pairs(pairs: Sequence[str], flag: str = "--set") -> dict[str, Any]:
     return out
 
 
+def strict_yaml(text: str) -> Any:
+    """`yaml.safe_load`, but a key given twice in one mapping is an error: PyYAML keeps the last
+    silently, so a second `ros2:` block in a site file dropped the first one's `connect`."""
+    import yaml
+
+    class Strict(yaml.SafeLoader):
+        pass
+
+    def mapping(loader: Strict, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: dict[Any, Any] = {}
+        for key_node, _ in node.value:  # the keys written here (a merge `<<:` may be overridden)
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = loader.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"{key!r} is given twice (the first at line "
+                    f"{seen[key].start_mark.line + 1})", key_node.start_mark)  # fmt: skip
+            seen[key] = key_node
+        return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+    Strict.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, mapping)
+    return yaml.load(text, Loader=Strict)  # (a SafeLoader: plain data only)
+
+
 def read_yaml(path: Path, flag: str = "--config") -> dict[str, Any]:
     import yaml
 
     try:
-        data = yaml.safe_load(Path(path).read_text())
+        data = strict_yaml(Path(path).read_text())
     except (OSError, yaml.YAMLError) as err:
         raise ConfigError(f"{flag} {path}: {err}") from None
     if not isinstance(data, dict):

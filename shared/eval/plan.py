@@ -19,6 +19,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from ..config.settings import strict_yaml
 from ..env.config import one_line
 from ..storage.run_folder import RunFolder
 
@@ -119,7 +120,7 @@ def load_plan(source: str | Path) -> Plan:
     else:
         raise ValueError(f"no plan file {source!r}; shipped plans: {', '.join(shipped_plans())}")
     try:
-        data = yaml.safe_load(text)
+        data = strict_yaml(text)
         return Plan(**(data if isinstance(data, dict) else {"runs": data}))
     except ValidationError as err:
         raise ValueError(f"{where}: {one_line(err)}") from None

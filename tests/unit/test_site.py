@@ -67,3 +67,13 @@ def test_bad_keys_and_values_are_named(tmp_path, text, named):
     assert named in str(err.value)
     with pytest.raises(ConfigError, match=r"missing\.yaml"):
         load_site(tmp_path / "missing.yaml")
+
+
+def test_a_key_given_twice_is_named_not_the_last_taken(tmp_path):
+    """A second `ros2:` block appended to a site file replaced the first one whole: `connect`
+    fell back to its default and the check failed far from the mistake."""
+    path = tmp_path / "site.yaml"
+    path.write_text("ros2:\n  connect: tcp/10.0.0.5:7447\nbay:\n  bay_x: -10.0\nros2:\n"
+                    "  scan: /front/scan\n")  # fmt: skip
+    with pytest.raises(ConfigError, match=r"'ros2' is given twice \(the first at line 1\)"):
+        load_site(path)
