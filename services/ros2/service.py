@@ -41,6 +41,7 @@ log = logging.getLogger("srrl.ros2")
 RATE_WINDOW_S = 2.0  # the scan and pose rates in the heartbeat: over this window
 GRAPH_POLL_S = 1.0  # waiting for the robot's graph: asked again after this
 GRAPH_WARN_S = 10.0  # … and a warning in the log this often
+GRAPH_QUIET_S = 2.5  # … the first once it has waited this long
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,7 +119,7 @@ def wait_for_graph(svc: Service, link: RosLink) -> dict | None:
     warning every GRAPH_WARN_S and the heartbeat going on meanwhile (`waiting_graph` 1 in its
     stats), so that a driver started before the robot's nodes waits for them instead of guessing
     where commands go. None if stopped while waiting."""
-    warned_at = None
+    warned_at, began = None, time.monotonic()
     while not svc.stop.is_set():
         graph = link.discover()
         missing = link.missing(graph)
@@ -127,7 +128,9 @@ def wait_for_graph(svc: Service, link: RosLink) -> dict | None:
                 log.info("the robot's graph now shows %s's subscription", link.r.cmd_vel)
             return graph
         now = time.monotonic()
-        if warned_at is None or now - warned_at >= GRAPH_WARN_S:
+        if now - began < GRAPH_QUIET_S:  # (a healthy robot's tokens may come a poll late)
+            pass
+        elif warned_at is None or now - warned_at >= GRAPH_WARN_S:
             warned_at = now
             log.warning(
                 "waiting for the robot's graph to show %s (is its base driver up? `ros2 topic "
@@ -189,7 +192,7 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
     def send(command: tuple[float, float, float]) -> None:
         link.send(*command)
         ticks["sent"] += 1
-        ticks["zeros"] += command == ZERO
+        ticks["zeros"] += command[:2] == ZERO[:2]  # standing (v, ω 0), as the base gets it
 
     def answer(reply: bytes | None, kind: str) -> None:
         nonlocal observed_scan_at
