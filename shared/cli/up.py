@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from shared.runtime.net import fetch_json, free_port, page_url
+from shared.storage import in_use
 from shared.storage.run_folder import RunFolder
 from shared.transport.keys import service_name
 
@@ -181,6 +182,7 @@ def fleet_progress_line(status: dict[str, Any]) -> str:
 def cmd_up(args: argparse.Namespace) -> int:
     try:
         out = checked(args)
+        in_use.claim(out, args.side)  # held until this process ends
     except ValueError as err:  # ConfigError among them
         log.error("%s", err)
         return 2

@@ -62,7 +62,7 @@ def checked(args: argparse.Namespace) -> Path:
     if args.resume and args.out is None:
         raise ValueError("--resume goes on with the run in --out DIR: give --out")
     out = args.out or Path("runs") / time.strftime(f"up-{args.side}-%Y%m%d-%H%M%S")
-    in_use.claim(out, args.side)  # (before "holds a run": a live run is not to be resumed)
+    in_use.check(out, args.side)  # (before "holds a run": a live run is not to be resumed)
     folder = RunFolder(out)
     if args.side == "learner":  # the learner host's folder: its learners' checkpoints
         held = any(folder.learner_checkpoint(r).exists() for r in ("forward", "reset"))

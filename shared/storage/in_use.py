@@ -14,7 +14,14 @@ SIDES = {"all": ("robot", "learner"), "robot": ("robot",), "learner": ("learner"
 _held: dict[Path, int] = {}  # each lock file's descriptor: held until this process exits
 
 
-def claim(folder: Path, side: str) -> None:
+def check(folder: Path, side: str) -> None:
+    """ValueError naming who holds `folder` for `side` now, if another process does (the run's
+    checks: nothing is held by them)."""
+    if folder.is_dir():
+        claim(folder, side, hold=False)
+
+
+def claim(folder: Path, side: str, hold: bool = True) -> None:
     """Hold `folder` for `side` (all: both sides) or raise ValueError naming who has it (this
     process holding it already is fine)."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -35,7 +42,12 @@ def claim(folder: Path, side: str) -> None:
                 f"{folder} is in use: srrl up (pid {owner}) runs its {part} side now; stop it "
                 f"first (Ctrl-C there), then go on with --resume"
             ) from None
+        taken[path] = fd
+    if not hold:
+        for fd in taken.values():
+            os.close(fd)  # (closing lets go of its lock)
+        return
+    for fd in taken.values():
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        taken[path] = fd
     _held.update(taken)

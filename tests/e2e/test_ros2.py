@@ -125,7 +125,7 @@ def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
         assert "needs a new start" in sup
         # --- the pose jumps 0.5 m while driving (relocalised): a new start, as the outage ----
         starts = log.read_text().count("the robot may move")
-        restarts = sup.count("needs a new start")
+        restarts = sup.count("driver needs a new start")  # (its start again, once each)
         for _ in range(3):  # (a hard reset may begin meanwhile: held, a jump is the human's)
             driving(fake, port, "the base driving before the jump")
             fake.set(shift=0.5)
@@ -137,7 +137,7 @@ def test_srrl_up_trains_a_ros2_robot_safely_and_srrl_eval_reports_it(tmp_path):
                  "the supervisor's new start after the jump")  # fmt: skip
         driving(fake, port, "the base driving after the jump")
         sup = (tmp_path / "run" / "logs" / "supervisor-r0.log").read_text()
-        assert sup.count("needs a new start") == restarts + 1
+        assert sup.count("driver needs a new start") == restarts + 1
         assert status(port)["sim"]["pose_jumps"] == 1
         # --- the base's node gone mid-run (its cmd_vel subscription): nobody hears, zeros ----
         fake.set(graph="off")
