@@ -19,10 +19,11 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     ValidationError,
@@ -33,7 +34,15 @@ from pydantic import (
 from ..env.config import one_line
 from .settings import ConfigError, read_yaml
 
-Triple = tuple[float, float, float]
+
+def _three(value: Any) -> Any:
+    """x, y, yaw: a list or tuple of exactly 3 (pydantic's own error said `.2: Field required`)."""
+    if isinstance(value, list | tuple) and len(value) != 3:
+        raise ValueError(f"needs 3 numbers (x, y, yaw), got {len(value)}: {list(value)}")
+    return value
+
+
+Triple = Annotated[tuple[float, float, float], BeforeValidator(_three)]
 AUTO = "auto"
 # The pose and command messages the driver speaks (shared/transport/ros2_types.py encodes them).
 POSE_TYPES = (

@@ -77,3 +77,8 @@ def test_a_key_given_twice_is_named_not_the_last_taken(tmp_path):
                     "  scan: /front/scan\n")  # fmt: skip
     with pytest.raises(ConfigError, match=r"'ros2' is given twice \(the first at line 1\)"):
         load_site(path)
+
+
+def test_a_triple_of_two_says_it_needs_three():
+    with pytest.raises(ValueError, match=r"needs 3 numbers \(x, y, yaw\), got 2"):
+        Site(bay={"frame_origin": [1.0, 2.0]})
