@@ -131,7 +131,10 @@ def _judge_topics(site: Site, link: RosLink, report: dict, newest: dict[str, byt
     for what, topic, types in read:
         t = topics.get(topic)
         if t is None or (t["publishers"] == 0 and topic not in newest):
-            problems.append(f"{what}: no publisher of {topic} (ros2 topic list on the robot)")
+            alike = sorted(n for n, o in topics.items() if o["publishers"] and o["type"] in types)
+            hint = f"; published there: {', '.join(alike)}" if alike else ""
+            problems.append(f"{what}: no publisher of {topic} (ros2 topic list on the robot)"
+                            f"{hint}")  # fmt: skip
             continue
         if rmw and t["type"] is not None and t["type"] not in types:
             problems.append(f"{what}: {topic} is {t['type']}, not {' or '.join(types)}")

@@ -349,3 +349,22 @@ def test_the_check_warns_of_rays_the_robots_scan_never_covers():
     warning = link.blind_rays(partial)
     assert warning.startswith(("scan: 74 of the env's 300", "scan: 75 of the env's 300"))
     assert "over 270°" in warning and "≤" not in warning  # (the bins are fine: no hint)
+
+
+def test_a_topic_with_no_publisher_names_those_of_its_type_that_have_one():
+    """`scan: /front/scan` on a robot whose lidar publishes /scan: the check's line names /scan
+    (the table above it listed it; the line did not)."""
+    from services.ros2.check import _judge_topics
+
+    site = Site(ros2={"scan": "/front/scan"})
+    link = link_for(site, StubBus())
+    link.resolve_types({})
+    row = {"hash": None, "subscriptions": 0, "hz": 10.0, "types": []}
+    report = {"problems": [], "warnings": [], "topics": {
+        "/scan": {**row, "type": LASER_SCAN, "publishers": 1},
+        "/scan_raw_off": {**row, "type": LASER_SCAN, "publishers": 0},
+        "/odom": {**row, "type": ODOMETRY, "publishers": 1},
+    }}  # fmt: skip
+    _judge_topics(site, link, report, {}, Sensors())
+    assert report["problems"][0] == ("scan: no publisher of /front/scan (ros2 topic list on the "
+                                     "robot); published there: /scan")  # fmt: skip
