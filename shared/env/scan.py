@@ -44,8 +44,7 @@ def resample(
     valid = too_close | (np.isfinite(r) & (r >= range_min) & (r <= range_max) & (r > 0.0))
     if not valid.any():
         return out
-    first = float(ray_angles[0])  # the rays' own spacing (the carenv preset's is 0.01 rad)
-    step = (float(ray_angles[-1]) - first) / (n_rays - 1) if n_rays > 1 else 2.0 * math.pi
+    first, step = _spacing(ray_angles)
     mx, my, myaw = (float(v) for v in mount)
     g = _geometry(r.size, float(angle_min), float(angle_increment), myaw, first, step, n_rays)
     cos_b, sin_b, centred = g
@@ -64,15 +63,22 @@ def resample(
     return out
 
 
+def _spacing(ray_angles: np.ndarray) -> tuple[float, float]:
+    """The rays' first angle and their own spacing (the carenv preset's is 0.01 rad)."""
+    first, n_rays = float(ray_angles[0]), len(ray_angles)
+    return first, (float(ray_angles[-1]) - first) / (n_rays - 1) if n_rays > 1 else 2.0 * math.pi
+
+
 def _sector(direction: np.ndarray, first: float, step: float, n_rays: int) -> np.ndarray:
     """Each direction's ray: the nearest (half a step either side). Rays all around (the
     paper's): past the last ray's half sector is the first ray's. Rays over less (a site's
     fan): −1 outside the fan (no ray sees there; it had been folded into the first ray)."""
-    sector = np.rint(((direction - first) % (2.0 * math.pi)) / step).astype(np.intp)
+    offset = (direction - first) % (2.0 * math.pi)
+    sector = np.rint(offset / step).astype(np.intp)
     if n_rays * step >= 2.0 * math.pi - step / 2:  # all around
         sector[sector >= n_rays] = 0
         return sector
-    before = np.rint(((direction - first) % (2.0 * math.pi) - 2.0 * math.pi) / step) == 0
+    before = np.rint((offset - 2.0 * math.pi) / step) == 0
     sector[before] = 0  # within half a step before the first ray
     sector[(sector >= n_rays) & ~before] = -1
     return sector
@@ -98,8 +104,7 @@ def covered_rays(size: int, angle_min: float, angle_increment: float, ray_angles
     n_rays = len(ray_angles)
     if size <= 0 or n_rays == 0:
         return 0
-    first = float(ray_angles[0])
-    step = (float(ray_angles[-1]) - first) / (n_rays - 1) if n_rays > 1 else 2.0 * math.pi
+    first, step = _spacing(ray_angles)
     centred = _geometry(size, float(angle_min), float(angle_increment), float(mount_yaw), first,
                         step, n_rays)[2]  # fmt: skip
     return int(np.unique(centred[centred >= 0]).size)
