@@ -84,12 +84,14 @@ class Bus:
         """A token or a publisher declared here, withdrawn now (and not again at `close`); as
         at `close`, a failure (a broken session) is logged, not raised."""
         raw = entity._pub if isinstance(entity, Publisher) else entity
-        if raw not in self._entities:
-            return
-        self._entities.remove(raw)
+        if raw in self._entities:
+            self._entities.remove(raw)
+            self._withdraw(raw)
+
+    def _withdraw(self, entity: Any) -> None:
         try:
-            raw.undeclare()
-        except Exception as err:
+            entity.undeclare()
+        except Exception as err:  # already gone with a broken session: closing matters more
             log.debug("%s: undeclare failed: %s", self.name, err)
 
     def publisher(self, key: str, kind: str = "data") -> Publisher:
@@ -216,10 +218,7 @@ class Bus:
             return
         self._closed = True
         for entity in reversed(self._entities):
-            try:
-                entity.undeclare()
-            except Exception as err:  # already gone with a broken session: closing matters more
-                log.debug("%s: undeclare failed: %s", self.name, err)
+            self._withdraw(entity)
         self.session.close()
 
     def __enter__(self) -> Bus:
