@@ -148,7 +148,9 @@ class Ros2Robot:
     def finish_step(self, sensors: Sensors, now: float) -> bytes | None:
         """The pending step's observation (None while the readings are stale, or after a jump
         judged now: no answer, so no transition spans it)."""
-        if self.pending is None or self._unusable(sensors, now) or self.pending is None:
+        if self.pending is None or self._unusable(sensors, now):
+            return None
+        if self.pending is None:  # a jump judged just now dropped it
             return None
         cmd, self.pending = self.pending, None
         self.steps += 1

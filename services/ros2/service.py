@@ -14,7 +14,6 @@ at least half a period later. On the way out (SIGTERM, Ctrl-C, an exception) a b
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import queue
 import time
@@ -225,10 +224,10 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                     link.take(tag, raw, sensors, now)
                     if tag in work:
                         work[tag].add((time.monotonic() - now) * 1e3)  # decode, resample
-                    if tag == "scan" and sensors.received["scan"] == 1:  # as the check says
-                        with contextlib.suppress(ValueError):
-                            if (blind := link.blind_rays(raw)) is not None:
-                                log.warning("%s", blind)
+                    # the first scan taken (it decoded): its blind rays, as the check says them
+                    first = tag == "scan" and sensors.received["scan"] == 1
+                    if first and (blind := link.blind_rays(raw)) is not None:
+                        log.warning("%s", blind)
                     continue
                 cmd = svc.decoder(raw, Command, source=key)
                 if cmd is None:
