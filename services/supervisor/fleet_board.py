@@ -139,7 +139,8 @@ class FleetBoard:
         pending = [h for s in known for h in s.get("pending_hard_resets", [])]
         pending.sort(key=lambda h: h.get("requested_at", 0))
         services: dict[str, Any] = {}
-        for s in [x for x in known if not any(x is y for y in live)] + live:  # live ones last
+        gone = [statuses[r] for r in self.pages if r in statuses and not robots[r]["reachable"]]
+        for s in gone + live:  # the live robots' say last
             services.update(s.get("services", {}))
         held = [f"{r}: {x['held_reason']}" for r, x in robots.items() if x["held_reason"]]
         dropped = sum(s.get("dropped_messages", {}).get("total", 0) for s in known)
