@@ -6,6 +6,7 @@ standalone.py (one agent) build on it; nothing here knows either kind of run."""
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -146,8 +147,13 @@ def split_settings(agent: str, settings: dict[str, Any], source: str) -> tuple[d
         raise ConfigError(str(err)) from None
     unknown = sorted(set(settings) - set(agent_fields) - set(TRAINER_KEYS))
     if unknown:
+        near = {
+            k: difflib.get_close_matches(k, [*agent_fields, *TRAINER_KEYS], n=1) for k in unknown
+        }
+        hint = ", ".join(f"{k!r} → {m[0]!r}" for k, m in near.items() if m)
         raise ConfigError(
-            f"{source}: unknown key(s) {unknown} for agent {agent!r}; valid keys: "
+            f"{source}: unknown key(s) {unknown}{f' (did you mean {hint}?)' if hint else ''}"
+            f" for agent {agent!r}; valid keys: "
             f"{', '.join(agent_fields)}; trainer: {', '.join(TRAINER_KEYS)}"
         )
     trainer = {k: v for k, v in settings.items() if k in TRAINER_KEYS}
@@ -181,7 +187,7 @@ def validated(model: type, fields: dict[str, Any], what: str) -> Any:
     try:
         return model(**fields)
     except ValidationError as err:
-        raise ConfigError(f"invalid {what} settings: {one_line(err)}") from None
+        raise ConfigError(f"invalid {what} settings: {one_line(err, model)}") from None
 
 
 def with_settings(agent: SACConfig, sets: dict[str, Any], role: str = "") -> SACConfig:

@@ -186,7 +186,7 @@ def load_site(path: Path) -> Site:
     try:
         site = Site(**data)
     except ValidationError as err:
-        raise ConfigError(f"--site {path}: {one_line(err)}") from None
+        raise ConfigError(f"--site {path}: {one_line(err, Site)}") from None
     from ..env.config import make_config
 
     try:

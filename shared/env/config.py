@@ -2,22 +2,61 @@
 
 from __future__ import annotations
 
+import difflib
 import math
-from typing import Literal
+import typing
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 
-def one_line(err: ValidationError) -> str:
+def one_line(err: ValidationError, model: type[BaseModel] | None = None) -> str:
     """A pydantic error on one line, each bad field with what it expected and what it got (every
-    configuration of the project reports its errors this way)."""
+    configuration of the project reports its errors this way). Given the `model` that was
+    validated, an unknown key also names the known key it most resembles: `ros2.conect: unknown
+    key; did you mean 'connect'?`."""
     parts = []
     for e in err.errors():
         where = ".".join(str(p) for p in e["loc"]) or "settings"
         msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden" and model is not None:
+            msg = "unknown key" + _did_you_mean(model, e["loc"])
         got = f" (got {e['input']!r})" if e["type"] != "missing" and "input" in e else ""
         parts.append(f"{where}: {msg}{got}")
     return "; ".join(parts)
+
+
+def _did_you_mean(model: type[BaseModel], loc: tuple) -> str:
+    """'; did you mean X?' for the last key of `loc`, from the keys of the model that holds it
+    (nested models followed through their fields, list indices and mapping keys); else ''."""
+    holder: Any = model
+    skip = False  # the next part of loc is a list index or a mapping key
+    for part in loc[:-1]:
+        if skip:
+            skip = False
+            continue
+        field = holder.model_fields.get(part) if isinstance(part, str) else None
+        if field is None:
+            return ""
+        holder, skip = _inner_model(field.annotation)
+        if holder is None:
+            return ""
+    close = difflib.get_close_matches(str(loc[-1]), list(holder.model_fields), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def _inner_model(annotation: Any) -> tuple[Any, bool]:
+    """The one model class inside a field's type (`Sub`, `Sub | None`, `list[Sub]`,
+    `dict[str, Sub]`) and whether it sits in a container; (None, False) if there is none."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation, False
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    container = typing.get_origin(annotation) in (list, dict, tuple, set, frozenset)
+    found = [_inner_model(a) for a in (args[-1:] if container else args)]
+    found = [f for f in found if f[0] is not None]
+    if len(found) != 1:
+        return None, False
+    return found[0][0], container or found[0][1]
 
 
 # 4 · c_R · m · g of the public code's "simple engine/drag" model (c_R = 0.013, m = 800 kg).
@@ -156,4 +195,6 @@ def make_config(preset: str = "paper", **overrides) -> EnvConfig:
     try:
         return EnvConfig(**base)
     except ValidationError as err:
-        raise ValueError(f"invalid charging-bay configuration: {one_line(err)}") from None
+        raise ValueError(
+            f"invalid charging-bay configuration: {one_line(err, EnvConfig)}"
+        ) from None

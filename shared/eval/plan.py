@@ -123,7 +123,7 @@ def load_plan(source: str | Path) -> Plan:
         data = strict_yaml(text)
         return Plan(**(data if isinstance(data, dict) else {"runs": data}))
     except ValidationError as err:
-        raise ValueError(f"{where}: {one_line(err)}") from None
+        raise ValueError(f"{where}: {one_line(err, Plan)}") from None
     except (yaml.YAMLError, TypeError) as err:
         raise ValueError(f"{where}: {' '.join(str(err).split())}") from None
 

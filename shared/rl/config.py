@@ -200,7 +200,7 @@ def agent_config(agent: str, profile: str = "paper", **overrides: Any) -> SACCon
     try:
         return cls(**values)
     except ValidationError as err:
-        raise ValueError(f"invalid {agent} configuration: {one_line(err)}") from None
+        raise ValueError(f"invalid {agent} configuration: {one_line(err, cls)}") from None
 
 
 def describe(config: SACConfig) -> list[tuple[str, Any, str]]:

@@ -102,7 +102,7 @@ def plan_file(tmp_path: Path, runs: str, name: str = "plan.yaml") -> Path:
     [
         # each run's own `srrl train` command line, refused as `srrl train` refuses it
         ("{a: {agent: bogus}}", "run a: argument --agent: invalid choice: 'bogus'"),
-        ("{b: {agent: sac, set: {utdd: 2}}}", "run b: --set: unknown key(s) ['utdd']"),
+        ("{b: {agent: sac, set: {utdd: 2}}}", "run b: --set: unknown key(s) ['utdd'] (did you"),
         ("{c: {framework: srrl, set: {forward.utdd: 2}}}", "run c: forward agent"),
         ("{d: {agent: sac, env_set: {nosuch: 1}}}", "run d: invalid charging-bay configuration"),
         ("{e: {framework: srrl, env: Pendulum-v1}}", "run e: env 'Pendulum-v1' takes no keyword"),
@@ -120,7 +120,7 @@ def test_dry_run_resolves_every_run(tmp_path, caplog, capsys, runs, message):
 def test_plan_errors_are_one_line(tmp_path, caplog):
     path = plan_file(tmp_path, "{a: {agent: sac, stepz: 3}}")
     assert cli.main(["experiment", str(path), "--out", str(tmp_path / "d"), "--dry-run"]) == 2
-    assert "runs.a.stepz: Extra inputs are not permitted" in caplog.text
+    assert "runs.a.stepz: unknown key; did you mean 'steps'?" in caplog.text
     assert "errors.pydantic.dev" not in caplog.text and "\n" not in caplog.messages[-1]
 
 

@@ -38,7 +38,8 @@ def test_the_issues_example_loads_with_the_papers_defaults(tmp_path):
 @pytest.mark.parametrize(
     ("text", "named"),
     [
-        ("ros2:\n  conect: tcp/x:1\n", "ros2.conect"),
+        ("ros2:\n  conect: tcp/x:1\n", "ros2.conect: unknown key; did you mean 'connect'?"),
+        ("env:\n  lidar_rayz: 100\n", "lidar_rayz: unknown key; did you mean 'lidar_rays'?"),
         ("ros2:\n  backend: dds\n", "ros2.backend"),
         ("bay:\n  frame_origin: [0, 0]\n", "bay.frame_origin"),
         ("safety:\n  stale_s: 0\n", "safety.stale_s"),
@@ -82,3 +83,33 @@ def test_a_key_given_twice_is_named_not_the_last_taken(tmp_path):
 def test_a_triple_of_two_says_it_needs_three():
     with pytest.raises(ValueError, match=r"needs 3 numbers \(x, y, yaw\), got 2"):
         Site(bay={"frame_origin": [1.0, 2.0]})
+
+
+def test_an_unknown_key_is_matched_through_lists_mappings_and_optional_models():
+    from pydantic import BaseModel, ConfigDict, ValidationError
+
+    from shared.env.config import one_line
+
+    class Leaf(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        connect: str = ""
+
+    class Root(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        robots: dict[str, Leaf] = {}
+        many: list[Leaf] = []
+        maybe: Leaf | None = None
+        steps: int = 0
+
+    cases = [
+        ({"robots": {"connect": {"conect": 1}}}, "robots.connect.conect: unknown key; did you"),
+        ({"many": [{}, {"conect": 1}]}, "many.1.conect: unknown key; did you mean 'connect'?"),
+        ({"maybe": {"conect": 1}}, "maybe.conect: unknown key; did you mean 'connect'?"),
+        ({"stepz": 1}, "stepz: unknown key; did you mean 'steps'?"),
+        ({"zzzz": 1}, "zzzz: unknown key (got 1)"),
+    ]
+    for data, message in cases:
+        with pytest.raises(ValidationError) as err:
+            Root(**data)
+        assert message in one_line(err.value, Root), one_line(err.value, Root)
+        assert "unknown key" not in one_line(err.value)  # without the model: pydantic's words
