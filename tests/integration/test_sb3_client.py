@@ -11,7 +11,8 @@ sb3 = pytest.importorskip("stable_baselines3", reason="dev extra: pip install -e
 
 
 @pytest.mark.timeout(300)
-def test_sb3_sac_trains_a_few_hundred_steps():
+def test_sb3_sac_trains_a_few_hundred_steps(tmp_path, monkeypatch):
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path))  # else SB3 leaves /tmp/SB3-<time> behind
     env = gym.make(ENV_ID)
     model = sb3.SAC(
         "MlpPolicy",
