@@ -26,9 +26,9 @@ from benchmarks.before_after import HERE, tree
 
 HEAVY = ("torch", "torch._dynamo", "numba")
 PROBE = """
-import json, resource, sys, tempfile
+import json, resource, sys
 from pathlib import Path
-out = Path(tempfile.mkdtemp())
+out = Path.cwd()  # (a TemporaryDirectory of probe's: nothing is left behind)
 service = sys.argv[1]
 from shared.runtime.flags import service_parser, spec_of
 from shared.runtime.service import env_dims
