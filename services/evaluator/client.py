@@ -12,6 +12,7 @@ import logging
 import math
 import queue
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -31,8 +32,13 @@ class Restarted(RuntimeError):
     jumped (a ROS 2 driver's new epoch). The episode under way cannot go on."""
 
 
+class Stopped(Restarted):
+    """An operator pressed Stop on the page: no step is sent until Resume (the episode under
+    way cannot go on either: it is abandoned)."""
+
+
 class RobotClient:
-    def __init__(self, svc: Service, seed: int):
+    def __init__(self, svc: Service, seed: int, halted: Callable[[], bool] = lambda: False):
         self.svc, self.robot, self.seed = svc, svc.keys.robot, seed
         self.inbox = svc.bus.subscribe(svc.keys.obs(), control=True)
         self.pub = svc.bus.publisher(svc.keys.cmd(), "control")
@@ -41,6 +47,7 @@ class RobotClient:
         self.heard_at = -math.inf  # when its newest heartbeat was taken (monotonic)
         self.started_as: tuple[int | None, int] | None = None  # at the last start (None: unknown)
         self.seq = 0
+        self.halted = halted  # the page's Stop is in force: a step raises Stopped
 
     def driver(self) -> tuple[int | None, int]:
         """The driver's newest (pid, epoch), from its heartbeat (untrusted stats: a number or 0)."""
@@ -72,8 +79,11 @@ class RobotClient:
 
     def send(self, kind: str, action: np.ndarray | None = None, **extra: Any) -> Observation:
         """The driver's answer to a new command; `Restarted` when it needs a new start (not for
-        a start: one is asked for as long as the driver is up), RuntimeError when it does not
-        answer TRIES times, KeyboardInterrupt when the evaluator is stopped."""
+        a start: one is asked for as long as the driver is up), `Stopped` for a step while the
+        page's Stop is in force (a step resent too), RuntimeError when it does not answer TRIES
+        times, KeyboardInterrupt when the evaluator is stopped."""
+        if kind == "step" and self.halted():
+            raise Stopped("stopped on the page")
         self.seq += 1
         a = None if action is None else np.asarray(action, np.float32).reshape(-1)
         raw = encode(Command(robot=self.robot, seq=self.seq, kind=kind, action=a, **extra))
@@ -83,6 +93,8 @@ class RobotClient:
         while True:
             if self.svc.stop.is_set():
                 raise KeyboardInterrupt
+            if kind == "step" and self.halted():  # (its driver's deadman holds the robot)
+                raise Stopped("stopped on the page")
             self.pub.put(raw)
             obs = self._answer(ANSWER_S)
             if obs is not None:

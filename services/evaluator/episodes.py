@@ -60,6 +60,7 @@ class Tally:
     reset_failures: int = 0  # the reset agent did not reach T within its steps
     reset_violations: int = 0
     interrupted: int = 0  # episodes abandoned: the robot's driver needed a new start
+    stopped: int = 0  # episodes abandoned: an operator pressed Stop on the page
     under_way: bool = False  # a forward episode's steps are being driven
 
     def forward_done(self, ret: float, steps: int, info: dict[str, Any], violated: bool) -> None:
@@ -79,6 +80,7 @@ class Tally:
         out["reset_failures"] = self.reset_failures
         out["reset_violations"] = self.reset_violations
         out["interrupted"] = self.interrupted
+        out["stopped"] = self.stopped
         out["per_episode"] = self.episodes
         return out
 
@@ -97,4 +99,7 @@ def table(report: dict[str, Any]) -> str:
         lines.append(f"  {report['interrupted']} episodes abandoned and begun again (the "
                      f"robot's driver needed a new start: restarted, readings lost, a pose "
                      f"jump)")  # fmt: skip
+    if report.get("stopped"):
+        lines.append(f"  {report['stopped']} episodes abandoned at a Stop on the page and begun "
+                     f"again")  # fmt: skip
     return "\n".join(lines)

@@ -22,7 +22,7 @@ from shared.runtime.service import Service, run_service, service_parser
 from shared.storage.run_folder import write_json_atomic
 from shared.transport.messages import Observation
 
-from .client import Restarted, RobotClient
+from .client import Restarted, RobotClient, Stopped
 from .episodes import Policies, Tally, load_policies, table
 from .web import Asks, make_app, serve_http
 
@@ -59,6 +59,26 @@ class Operator:
             if self.svc.stop.is_set():
                 raise KeyboardInterrupt
             self.svc.beat.tick({"episodes": self.asks.done, "held": 1})
+
+    def stopped(self) -> bool:
+        return self.asks is not None and self.asks.is_stopped()
+
+    def held_while_stopped(self, client: RobotClient) -> Observation:
+        """The page's Stop: the robot held until Resume, then its state at that moment (someone
+        may have moved it meanwhile), as a hold's answer, or a start's where the driver needs
+        one by then."""
+        assert self.asks is not None
+        stop = self.asks.stopped or {}
+        log.warning("STOPPED by %s (%s): the robot is held until Resume on %s",
+                    stop.get("by"), stop.get("reason"), self.url)  # fmt: skip
+        with contextlib.suppress(Restarted):
+            client.send("hold")
+        while self.asks.is_stopped():
+            if self.svc.stop.wait(0.2):
+                raise KeyboardInterrupt
+            self.svc.beat.tick({"episodes": self.asks.done, "held": 1})
+        log.info("resumed: going on from where the robot stands")
+        return client.start() if client.needs_start() else client.send("hold")
 
 
 def hard_reset(client: RobotClient, tally: Tally, why: str, op: Operator) -> Observation:
@@ -119,13 +139,18 @@ def run_episodes(client: RobotClient, pol: Policies, tally: Tally, op: Operator,
                  n: int) -> None:  # fmt: skip
     """`n` forward episodes from the robot's start. When the driver needs a new start, a
     forward episode under way is abandoned (not tallied: `interrupted`) and the robot started
-    again; MAX_RESTARTS of those in a row without a finished episode end the evaluation."""
+    again; MAX_RESTARTS of those in a row without a finished episode end the evaluation. The
+    page's Stop abandons one too (`stopped`): the robot is held until Resume."""
     obs, in_a_row = client.start(), 0
     while len(tally.episodes) < n:
         done = len(tally.episodes)
         try:
             obs = episode(client, pol, obs, tally, op, svc)
             in_a_row = 0
+        except Stopped:
+            tally.stopped += tally.under_way
+            tally.under_way = False
+            obs = op.held_while_stopped(client)
         except Restarted as err:
             cut, tally.under_way = tally.under_way, False
             tally.interrupted += cut
@@ -144,13 +169,13 @@ def serve(svc: Service) -> int:
     if args.episodes < 1:
         raise ValueError("--episodes must be at least 1")
     pol = load_policies(args.run, svc.dims.obs_dim, svc.dims.act_dim)
-    client, tally = RobotClient(svc, svc.spec.run.seed), Tally()
     asks, server = None, None
     if not args.auto_ack:
         tokens = operator_tokens(args.token_file, False)  # ConfigError: exit 2, one line
         asks = Asks(svc.keys.robot, args.episodes)
         server = serve_http(make_app(asks, tokens), args.http_host, args.http_port)
     op = Operator(asks, page_url(args.http_host, args.http_port, "/"), svc)
+    client, tally = RobotClient(svc, svc.spec.run.seed, op.stopped), Tally()
     if asks is not None:
         log.info("the operator's page: %s", op.url)
     log.info("evaluating %s: %d forward episodes of ≤ %d steps", args.run, args.episodes,

@@ -2,9 +2,12 @@
 says "Hard reset done" with a token (the run's operator tokens: SRRL_OPERATOR_TOKEN or
 --token-file). FastAPI, uvicorn in a daemon thread.
 
-    GET  /                          the page: episodes, the pending hard reset, its button
-    GET  /api/status                episodes done and asked for, pending hard resets
+    GET  /                          the page: episodes, the pending hard reset, Stop, Resume
+    GET  /api/status                episodes done and asked for, hard resets, the Stop
     POST /api/hard-resets/{id}/ack  "Hard reset done" (Bearer token; 401 none, 403 wrong, 404)
+    POST /api/stop                  hold the robot now, with a reason (no token: anyone may stop)
+    POST /api/resume                release the Stop (Bearer token): the episode under way was
+                                    abandoned; the robot goes on from where it stands
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from typing import Any
 import uvicorn
 from fastapi import FastAPI, Header, HTTPException
 from fastapi.responses import HTMLResponse
+from pydantic import BaseModel, ConfigDict, Field
 
 from shared.config.operators import Tokens
 
@@ -29,6 +33,8 @@ class Asks:
         self.pending: dict[str, dict[str, Any]] = {}
         self.acked: list[dict[str, Any]] = []
         self._events: dict[str, threading.Event] = {}
+        self.stopped: dict[str, Any] | None = None  # {"reason", "by", "at"} while stopped
+        self.stops: list[dict[str, Any]] = []  # every Stop, with who released it and when
 
     def ask(self, cause: str) -> tuple[str, threading.Event]:
         with self._lock:
@@ -50,21 +56,51 @@ class Asks:
             self._events[rid].set()
             return True
 
+    def stop(self, reason: str, who: str) -> dict[str, Any]:
+        """Stop (a second Stop while stopped changes nothing); the Stop in force."""
+        with self._lock:
+            if self.stopped is None:
+                self.stopped = {"reason": reason, "by": who, "at": time.time()}
+            return dict(self.stopped)
+
+    def resume(self, who: str) -> bool:
+        """Release the Stop; False if there was none."""
+        with self._lock:
+            if self.stopped is None:
+                return False
+            self.stops.append({**self.stopped, "resumed_by": who, "resumed_at": time.time()})
+            self.stopped = None
+            return True
+
+    def is_stopped(self) -> bool:
+        return self.stopped is not None
+
     def status(self) -> dict[str, Any]:
         with self._lock:
             return {"robot": self.robot, "episodes_done": self.done, "episodes": self.episodes,
                     "pending_hard_resets": list(self.pending.values()),
-                    "acked_hard_resets": list(self.acked)}  # fmt: skip
+                    "acked_hard_resets": list(self.acked),
+                    "stopped": None if self.stopped is None else dict(self.stopped),
+                    "stops": list(self.stops)}  # fmt: skip
+
+
+class StopIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    reason: str = Field("stop requested", max_length=200)
 
 
 PAGE = """<!doctype html><html lang="en"><meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1"><title>srrl eval</title>
-<style>body{font:16px system-ui;margin:2em}#alarm{background:#c00;color:#fff;padding:1em}
-button{font-size:1.2em;padding:.5em 1em}</style>
+<style>body{font:16px system-ui;margin:2em}#alarm,#stopped{background:#c00;color:#fff;padding:1em}
+button{font-size:1.2em;padding:.5em 1em}#stop{background:#c00;color:#fff}</style>
 <h1>Evaluation of <span id="robot"></span></h1><p id="progress"></p>
+<p><button id="stop">Stop</button> <input id="reason" placeholder="why (optional)"></p>
+<section id="stopped" hidden><h2>STOPPED</h2><p id="why"></p><p>The episode under way is
+abandoned; after Resume the robot goes on from where it stands.</p>
+<button id="resume">Resume</button></section>
 <section id="alarm" hidden><h2>HARD RESET PENDING</h2><p id="cause"></p>
-<p>Put the robot back in ρ0, then:</p><input id="token" type="password" placeholder="token">
-<button id="done">Hard reset done</button><p id="msg"></p></section>
+<p>Put the robot back in ρ0, then:</p><button id="done">Hard reset done</button></section>
+<p><input id="token" type="password" placeholder="operator token"></p><p id="msg"></p>
 <script>
 const $ = (id) => document.getElementById(id);
 async function poll() {
@@ -74,12 +110,18 @@ async function poll() {
   const p = s.pending_hard_resets[0];
   $("alarm").hidden = !p;
   if (p) { $("cause").textContent = `${p.id}: ${p.cause}`; $("done").dataset.id = p.id; }
+  $("stopped").hidden = !s.stopped;
+  if (s.stopped) $("why").textContent = `by ${s.stopped.by}: ${s.stopped.reason}`;
 }
-$("done").addEventListener("click", async () => {
-  const r = await fetch(`/api/hard-resets/${$("done").dataset.id}/ack`, {method: "POST",
-    headers: {Authorization: `Bearer ${$("token").value}`}});
-  $("msg").textContent = (await r.json()).detail || "acknowledged"; poll();
-});
+async function post(url, body) {
+  const r = await fetch(url, {method: "POST", body: body && JSON.stringify(body),
+    headers: {"Content-Type": "application/json", Authorization: `Bearer ${$("token").value}`}});
+  $("msg").textContent = (await r.json()).detail || "done"; poll();
+}
+$("done").addEventListener("click", () => post(`/api/hard-resets/${$("done").dataset.id}/ack`));
+$("stop").addEventListener("click", () => post("/api/stop",
+  $("reason").value ? {reason: $("reason").value} : null));
+$("resume").addEventListener("click", () => post("/api/resume"));
 poll(); setInterval(poll, 1000);
 </script></html>"""
 
@@ -95,14 +137,28 @@ def make_app(asks: Asks, tokens: Tokens) -> FastAPI:
     def status() -> dict[str, Any]:
         return asks.status()
 
-    @app.post("/api/hard-resets/{reset_id}/ack")
-    def ack(reset_id: str, authorization: str | None = Header(None)) -> dict[str, Any]:
+    def operator(authorization: str | None) -> str:
         if not authorization or not authorization.startswith("Bearer "):
             raise HTTPException(401, "operator token required: Authorization: Bearer <token>",
                                 headers={"WWW-Authenticate": "Bearer"})  # fmt: skip
         who = tokens.who(authorization)
         if who is None:
             raise HTTPException(403, "this token is not an operator token")
+        return who
+
+    @app.post("/api/stop")
+    def stop(body: StopIn | None = None, authorization: str | None = Header(None)) -> dict:
+        """Hold the robot now. No token and no body needed (`curl -X POST …/api/stop`)."""
+        who = (tokens.who(authorization) if authorization else None) or "anonymous"
+        return {"stopped": True, **asks.stop(body.reason if body else "stop requested", who)}
+
+    @app.post("/api/resume")
+    def resume(authorization: str | None = Header(None)) -> dict[str, Any]:
+        return {"stopped": False, "changed": asks.resume(operator(authorization))}
+
+    @app.post("/api/hard-resets/{reset_id}/ack")
+    def ack(reset_id: str, authorization: str | None = Header(None)) -> dict[str, Any]:
+        who = operator(authorization)
         try:
             changed = asks.ack(reset_id, who)
         except KeyError:

@@ -204,3 +204,55 @@ def test_a_start_is_asked_for_as_long_as_the_driver_is_up(evaluate):
     tally = evaluate(bus)
     assert bus.kinds.count("start") > evc.TRIES + 1 and len(tally.episodes) == 2
     assert tally.interrupted == 1
+
+
+def test_stop_and_resume_take_anyone_and_an_operators_token():
+    asks = Asks("r0", 3)
+    client = TestClient(make_app(asks, Tokens({"ana": TOKEN})))
+    assert client.post("/api/resume", headers={"Authorization": f"Bearer {TOKEN}"}).json() == {
+        "stopped": False, "changed": False}  # fmt: skip
+    assert client.post("/api/stop").json()["by"] == "anonymous"  # no token, no body
+    again = client.post("/api/stop", json={"reason": "a person in the corridor"}).json()
+    assert again["reason"] == "stop requested" and asks.is_stopped()  # the first Stop stands
+    assert client.post("/api/stop", json={"reasn": "x"}).status_code == 422
+    assert client.post("/api/resume").status_code == 401
+    bad = {"Authorization": "Bearer wrong-token-00000"}
+    assert client.post("/api/resume", headers=bad).status_code == 403 and asks.is_stopped()
+    ok = client.post("/api/resume", headers={"Authorization": f"Bearer {TOKEN}"})
+    assert ok.json() == {"stopped": False, "changed": True} and not asks.is_stopped()
+    status = client.get("/api/status").json()
+    assert status["stopped"] is None and status["stops"][0]["resumed_by"] == "ana"
+    page = client.get("/").text
+    assert all(f'id="{x}"' in page for x in ("stop", "resume", "stopped", "token"))
+
+
+def test_a_stop_on_the_page_holds_the_robot_until_resume(monkeypatch):
+    """An operator presses Stop mid-episode (a person walks into the corridor): no step is sent
+    until Resume; the robot is held, the episode under way abandoned (`stopped`, not tallied),
+    and after Resume the robot goes on from where it stands (a new hold's answer)."""
+    monkeypatch.setattr(evc, "ANSWER_S", 0.01)
+    monkeypatch.setattr(evc, "BEAT_WAIT_S", 0.05)
+    monkeypatch.setattr(ev, "bring_back", lambda client, pol, obs, tally, op: obs)
+    bus, asks = DriverBus(), Asks("r0", 2)
+    svc = make_svc(bus)
+    op = ev.Operator(asks, "", svc)
+    put, sent_while_stopped = bus.put, []
+
+    def put_then_stop(raw: bytes) -> None:
+        if asks.is_stopped():
+            sent_while_stopped.append(decode(raw, Command).kind)
+        put(raw)
+        if bus.steps == 5 and not asks.stops and not asks.is_stopped():
+            asks.stop("a person in the corridor", "ben")
+            threading.Timer(0.3, asks.resume, args=("ana",)).start()
+
+    bus.put = put_then_stop
+    pol = SimpleNamespace(forward=STEADY, reset=None, forward_steps=8, reset_steps=0)
+    tally = Tally()
+    ev.run_episodes(evc.RobotClient(svc, 0, op.stopped), pol, tally, op, svc, 2)
+    assert sent_while_stopped == ["hold"]  # held at once, not one step more
+    assert bus.kinds[:8] == ["start", *["step"] * 5, "hold", "hold"]  # then its state again
+    assert tally.stopped == 1 and tally.interrupted == 0
+    assert [e["steps"] for e in tally.episodes] == [8, 8] and bus.robot.epoch == 0
+    assert asks.stops[0]["by"] == "ben" and asks.stops[0]["resumed_by"] == "ana"
+    assert "1 episodes abandoned at a Stop" in table(tally.report())
