@@ -96,10 +96,14 @@ def table(report: dict[str, Any]) -> str:
                  f"(reset agent: {report['reset_failures']} timeouts, "
                  f"{report['reset_violations']} violations)")  # fmt: skip
     if report.get("interrupted"):
-        lines.append(f"  {report['interrupted']} episodes abandoned and begun again (the "
+        lines.append(f"  {_episodes(report['interrupted'])} abandoned and begun again (the "
                      f"robot's driver needed a new start: restarted, readings lost, a pose "
                      f"jump)")  # fmt: skip
     if report.get("stopped"):
-        lines.append(f"  {report['stopped']} episodes abandoned at a Stop on the page and begun "
+        lines.append(f"  {_episodes(report['stopped'])} abandoned at a Stop on the page and begun "
                      f"again")  # fmt: skip
     return "\n".join(lines)
+
+
+def _episodes(n: int) -> str:
+    return f"{n} episode{'' if n == 1 else 's'}"

@@ -157,7 +157,7 @@ def test_an_episode_the_driver_restarts_is_abandoned_and_begun_again(evaluate):
     assert bus.robot.jumps == 1 and bus.robot.epoch == 1
     assert tally.interrupted == 1 and len(tally.episodes) == 2
     assert [e["steps"] for e in tally.episodes] == [8, 8]  # whole episodes only
-    assert tally.report()["interrupted"] == 1 and "1 episodes abandoned" in table(tally.report())
+    assert tally.report()["interrupted"] == 1 and "1 episode abandoned and" in table(tally.report())
 
 
 def test_a_driver_that_never_lets_an_episode_finish_ends_the_evaluation(evaluate):
@@ -255,4 +255,4 @@ def test_a_stop_on_the_page_holds_the_robot_until_resume(monkeypatch):
     assert tally.stopped == 1 and tally.interrupted == 0
     assert [e["steps"] for e in tally.episodes] == [8, 8] and bus.robot.epoch == 0
     assert asks.stops[0]["by"] == "ben" and asks.stops[0]["resumed_by"] == "ana"
-    assert "1 episodes abandoned at a Stop" in table(tally.report())
+    assert "1 episode abandoned at a Stop" in table(tally.report())
