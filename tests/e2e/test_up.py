@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import time
 
@@ -77,6 +78,8 @@ def goes_on_with_resume(out, before: dict, tmp_path) -> None:
     cmd = [SRRL, *flags, "--resume", "--http-port", str(free_port())]
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=150)
     assert again.returncode == 0, again.stderr[-3000:]
+    progress = [int(n) for n in re.findall(r"srrl\.up: step (\d+)", again.stderr)]
+    assert progress and min(progress) >= 300, progress  # from where it resumes, not from 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 400 and summary["uncounted_steps"] == 0
     assert summary["hard_resets"] >= before["hard_resets"]
