@@ -17,7 +17,7 @@ import numpy as np
 
 from shared.config.site import Site
 from shared.env.world import beyond_walls
-from shared.runtime.driver import Replies
+from shared.runtime.driver import NotStarted, Replies
 from shared.transport.messages import Command
 
 from .motion import Drive, Pose, Reach
@@ -119,7 +119,8 @@ class Ros2Robot:
         if cmd.kind not in Command.KINDS:
             raise ValueError(f"unknown command kind {cmd.kind!r}")
         if cmd.kind == "hold" and not self.started:
-            raise ValueError("hold before start")
+            raise NotStarted("hold before start (the first since this driver began, or since an "
+                             "outage or a jump): its zeros hold the robot")  # fmt: skip
         self.driving, self.pending, self.moving = ZERO, None, False
         if self._unusable(sensors, now):
             return None
@@ -141,9 +142,9 @@ class Ros2Robot:
         if self.started:
             return
         if self.epoch > 0:
-            raise ValueError("step after an outage of the readings or a jump of the pose: "
+            raise NotStarted("step after an outage of the readings or a jump of the pose: "
                              "a new start is needed")  # fmt: skip
-        raise ValueError("step before start")
+        raise NotStarted("step before start")
 
     def finish_step(self, sensors: Sensors, now: float) -> bytes | None:
         """The pending step's observation (None while the readings are stale, or after a jump

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from shared.config.site import Site, load_site
-from shared.runtime.driver import Pacer
+from shared.runtime.driver import NotStarted, Pacer
 from shared.runtime.latency import Latencies
 from shared.runtime.process import quiet_gc
 from shared.runtime.service import TRY_AGAIN, Service, make_run_env, run_service, service_parser
@@ -241,7 +241,8 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                 try:
                     reply = robot.handle(cmd, sensors, now)
                 except ValueError as err:  # no reply: the supervisor resends, or holds
-                    log.error("command %d (%s) refused: %s", cmd.seq, cmd.kind, err)
+                    level = logging.WARNING if isinstance(err, NotStarted) else logging.ERROR
+                    log.log(level, "command %d (%s) refused: %s", cmd.seq, cmd.kind, err)
                     continue
                 if cmd.kind == "start" and reply is not None:
                     log.info("start (seq %d): the robot may move", cmd.seq)

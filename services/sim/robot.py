@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from shared.runtime.driver import Replies
+from shared.runtime.driver import NotStarted, Replies
 from shared.transport.messages import Command
 
 
@@ -43,15 +43,17 @@ class SimRobot:
         elif cmd.kind == "reset":
             obs, info = self.env.reset()
         elif cmd.kind == "step":
-            if self.obs is None or cmd.action is None:
-                raise ValueError("step before start, or without an action")
+            if self.obs is None:
+                raise NotStarted("step before start (this simulator's first): a start is needed")
+            if cmd.action is None:
+                raise ValueError("step without an action")
             if cmd.action.shape != (self.act_dim,) or np.abs(cmd.action).max() > 1.0 + 1e-6:
                 raise ValueError(f"action must be {self.act_dim} numbers in [-1, 1]")
             obs, reward, terminated, _, info = self.env.step(self.amap(cmd.action))
             self.steps += 1
         elif cmd.kind == "hold":
             if self.obs is None:
-                raise ValueError("hold before start")
+                raise NotStarted("hold before start (this simulator's first): its robot stands")
             obs, info = self.obs, self.info
         else:
             raise ValueError(f"unknown command kind {cmd.kind!r}")

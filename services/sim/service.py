@@ -18,7 +18,7 @@ import queue
 import time
 from pathlib import Path
 
-from shared.runtime.driver import Pacer
+from shared.runtime.driver import NotStarted, Pacer
 from shared.runtime.latency import Latencies
 from shared.runtime.process import quiet_gc
 from shared.runtime.service import Service, make_run_env, run_service, service_parser
@@ -94,7 +94,8 @@ def serve(svc: Service) -> int:
             try:
                 reply = robot.handle(cmd)
             except (ValueError, RuntimeError) as err:  # no reply: the supervisor resends
-                log.error("command %d (%s) refused: %s", cmd.seq, cmd.kind, err)
+                level = logging.WARNING if isinstance(err, NotStarted) else logging.ERROR
+                log.log(level, "command %d (%s) refused: %s", cmd.seq, cmd.kind, err)
                 continue
             if not pub.matching:
                 pub.wait_matching(2.0, svc.stop)

@@ -9,6 +9,14 @@ from typing import Any
 from shared.transport.messages import Command, Observation, encode, wire_info
 
 
+class NotStarted(ValueError):
+    """A command that needs a started robot, before its start: the first after this driver
+    began (a driver restarted under a supervisor that holds the robot), or, on a ROS 2 robot,
+    the first after an outage or a pose jump (a new epoch). Refused without a reply, as any bad
+    command, but part of recovering: the driver's zeros hold the robot until the supervisor
+    starts it, so drivers log it as a warning, not an error."""
+
+
 class Replies:
     """The newest command executed and its Observation: a resend (a seq not newer) gets the
     same bytes again and is not executed twice. `start` begins a new numbering (a restarted

@@ -13,6 +13,7 @@ from services.ros2.robot import ZERO, Ros2Robot, Sensors
 from shared.config.site import Site
 from shared.env.charging_bay import ChargingBayEnv
 from shared.env.kinematics import accelerate, steer
+from shared.runtime.driver import NotStarted
 from shared.transport.messages import Command, Observation, decode
 
 
@@ -60,9 +61,13 @@ def test_zeros_before_start_while_stale_and_after_the_deadman():
     robot = Ros2Robot("r0", env, Drive(env.cfg, Site()), stale_s=0.25)
     s = fresh(env, 0.0)
     assert robot.command_now(s, 0.0) == ZERO
-    with pytest.raises(ValueError):
-        robot.handle(cmd("step", 1, [0.0, 1.0]), s, 0.0)  # before start
+    for kind, action in (("step", [0.0, 1.0]), ("hold", None)):  # before start: part of a
+        with pytest.raises(NotStarted):  # recovery (a warning in the log), no error
+            robot.handle(cmd(kind, 1, action), s, 0.0)
     obs = decode(robot.handle(cmd("start", 1), s, 0.0), Observation)
+    with pytest.raises(ValueError) as bad:
+        robot.handle(cmd("step", 2, [3.0, 1.0]), s, 0.0)  # out of range: a bad command
+    assert not isinstance(bad.value, NotStarted)
     assert obs.seq == 1 and obs.kind == "start"
     assert robot.handle(cmd("step", 2, [0.5, 1.0]), s, 0.01) is None  # answered a tick later
     assert robot.command_now(s, 0.02) != ZERO
