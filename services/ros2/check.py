@@ -30,6 +30,7 @@ from shared.transport import ros2
 from shared.transport.bus import Bus, session_config
 from shared.transport.ros2_types import COMMAND_TYPES, LASER_SCAN, ODOMETRY, POSE_TYPES, Ros2Types
 
+from .fit import OFF_M, disagreement, scan_vs_world
 from .link import RosLink, by_kind_topic
 from .robot import Sensors
 
@@ -96,6 +97,9 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
                 problems.append(f"the pose in the corridor frame ({x:.2f}, {y:.2f}) is {where}: "
                                 f"check bay.frame_origin (and that the robot stands in the "
                                 f"corridor)")  # fmt: skip
+            else:
+                o["scan_vs_world"] = agree = scan_vs_world(env, sensors)
+                report["warnings"] += [w] if (w := disagreement(agree)) else []
     finally:
         bus.close()
     return report
@@ -229,6 +233,11 @@ def table(report: dict) -> str:
                      f"in ρ0: {'yes' if o['in_rho0'] else 'no'}, in T: "
                      f"{'yes' if o['in_T'] else 'no'}"
                      + ("; COLLISION" if o["collision"] else ""))  # fmt: skip
+        agree = o.get("scan_vs_world")
+        if agree and agree["share_off"] is not None:
+            lines.append(f"scan against the world at this pose: {agree['off']} of "
+                         f"{agree['echoes']} echoes off by > {OFF_M} m, median |Δ| "
+                         f"{agree['median_abs_m']} m")  # fmt: skip
     lines += [f"warning: {w}" for w in report["warnings"]]
     lines += [f"PROBLEM: {p}" for p in report["problems"]]
     lines.append("usable" if not report["problems"] else "NOT usable")
