@@ -78,7 +78,10 @@ class Operator:
                 raise KeyboardInterrupt
             self.svc.beat.tick({"episodes": self.asks.done, "held": 1})
         log.info("resumed: going on from where the robot stands")
-        return client.start() if client.needs_start() else client.send("hold")
+        try:
+            return client.start() if client.needs_start() else client.send("hold")
+        except Restarted:  # the driver needed a new start just then
+            return client.start()
 
 
 def hard_reset(client: RobotClient, tally: Tally, why: str, op: Operator) -> Observation:
