@@ -14,6 +14,7 @@ what was expected; callers report them and exit with status 2.
 
 from __future__ import annotations
 
+import difflib
 from typing import Any
 
 from ..srrl.config import SRRLRunConfig
@@ -65,9 +66,11 @@ def _route(settings: dict[str, Any], run_keys: list[str]) -> tuple[dict, dict, d
         elif key in run_keys:
             run[key] = value
         else:
+            near = difflib.get_close_matches(prefix if dot else key, roles if dot else run_keys, 1)
+            hint = f" (did you mean {near[0] + dot + field if dot else near[0]!r}?)" if near else ""
             raise ConfigError(
-                f"--set {key}: unknown; SRRL runs take forward.<agent field>, reset.<agent field> "
-                f"or one of {', '.join(run_keys)}"
+                f"--set {key}: unknown{hint}; SRRL runs take forward.<agent field>, reset.<agent "
+                f"field> or one of {', '.join(run_keys)}"
             )
     return run, roles["forward"], roles["reset"]
 

@@ -95,6 +95,22 @@ def test_reset_settings_without_a_reset_agent_are_refused():
     assert small.reset is None
 
 
+@pytest.mark.parametrize(
+    "setting, hint",
+    [
+        ("forwrd.batch_size=64", "(did you mean 'forward.batch_size'?)"),
+        ("eval_ever=100", "(did you mean 'eval_every'?)"),
+        ("forward.batchsize=64", "forward agent: invalid dredq configuration: batchsize: unknown "
+                                 "key; did you mean 'batch_size'?"),
+    ],
+)  # fmt: skip
+def test_an_srrl_runs_mistyped_setting_names_the_key_it_resembles(setting, hint):
+    argv = ["--framework", "srrl", "--steps", "10", "--out", "x", "--set", setting]
+    with pytest.raises(ConfigError) as err:
+        resolve_srrl(request(*argv))
+    assert hint in str(err.value), str(err.value)
+
+
 def test_missing_steps_is_named(tmp_path, caplog):
     assert cli.main(["train", "--agent", "sac", "--env", "Pendulum-v1", "--out", "ns"]) == 2
     assert "train needs --steps N" in caplog.text
