@@ -32,9 +32,10 @@ class Restarted(RuntimeError):
     jumped (a ROS 2 driver's new epoch). The episode under way cannot go on."""
 
 
-class Stopped(Restarted):
+class Stopped(RuntimeError):
     """An operator pressed Stop on the page: no step is sent until Resume (the episode under
-    way cannot go on either: it is abandoned)."""
+    way cannot go on either: it is abandoned). Not a `Restarted`: a handler of those must not
+    swallow a Stop."""
 
 
 class RobotClient:

@@ -55,9 +55,14 @@ class Operator:
         rid, acked = self.asks.ask(why)
         log.warning("HARD RESET %s (%s): the robot is held; put it back in ρ0, then 'Hard reset "
                     "done' on %s", rid, why, self.url)  # fmt: skip
-        while not acked.wait(0.2):
+        said = False
+        while not acked.wait(0.2) or self.asks.is_stopped():  # acknowledged, and not stopped
             if self.svc.stop.is_set():
                 raise KeyboardInterrupt
+            if acked.is_set() and not said:
+                log.warning("hard reset %s acknowledged, but stopped on the page: the robot is "
+                            "held until Resume", rid)  # fmt: skip
+                said = True
             self.svc.beat.tick({"episodes": self.asks.done, "held": 1})
 
     def stopped(self) -> bool:
@@ -71,8 +76,10 @@ class Operator:
         stop = self.asks.stopped or {}
         log.warning("STOPPED by %s (%s): the robot is held until Resume on %s",
                     stop.get("by"), stop.get("reason"), self.url)  # fmt: skip
-        with contextlib.suppress(Restarted):
+        try:
             client.send("hold")
+        except (Restarted, RuntimeError) as err:  # (no answer: its driver's deadman holds it)
+            log.warning("the Stop's hold: %s", err)
         while self.asks.is_stopped():
             if self.svc.stop.wait(0.2):
                 raise KeyboardInterrupt
@@ -119,9 +126,10 @@ def episode(client: RobotClient, pol: Policies, obs: Observation, tally: Tally, 
     """The robot brought back into T, then one forward episode, tallied (a violation's hard
     reset after it); the observation to go on from."""
     obs = bring_back(client, pol, obs, tally, op)
-    ret, steps, tally.under_way = 0.0, 0, True
+    ret, steps = 0.0, 0
     for steps in range(1, pol.forward_steps + 1):  # noqa: B007
         obs = client.send("step", pol.forward.act(np.array(obs.obs), deterministic=True))
+        tally.under_way = True  # (from its first step's answer on: an episode to abandon)
         ret += obs.reward
         if obs.terminated:
             break
@@ -196,7 +204,8 @@ def serve(svc: Service) -> int:
             with contextlib.suppress(RuntimeError, KeyboardInterrupt):
                 client.send("hold")
         if tally.episodes:
-            report = {"run": str(args.run), **tally.report()}
+            stops = [] if asks is None else asks.every_stop()  # who, why, who resumed
+            report = {"run": str(args.run), **tally.report(), "stops": stops}
             write_json_atomic(args.out, report, indent=1)
             print(table(report), flush=True)
         if server is not None:

@@ -24,6 +24,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from shared.config.operators import Tokens
 
 
+class Conflict(Exception):
+    """A request that cannot be granted in the present state (HTTP 409)."""
+
+
 class Asks:
     """Hard resets asked for and their acknowledgements (thread-safe)."""
 
@@ -64,13 +68,23 @@ class Asks:
             return dict(self.stopped)
 
     def resume(self, who: str) -> bool:
-        """Release the Stop; False if there was none."""
+        """Release the Stop; False if there was none; Conflict while a hard reset is pending (as
+        training's: the robot is put back first)."""
         with self._lock:
+            if self.pending:
+                raise Conflict(
+                    f"hard reset {', '.join(self.pending)} pending: acknowledge it first"
+                )
             if self.stopped is None:
                 return False
             self.stops.append({**self.stopped, "resumed_by": who, "resumed_at": time.time()})
             self.stopped = None
             return True
+
+    def every_stop(self) -> list[dict[str, Any]]:
+        """The Stops resumed, then the one in force (if any): who, why, when."""
+        with self._lock:
+            return [*self.stops, *([dict(self.stopped)] if self.stopped else [])]
 
     def is_stopped(self) -> bool:
         return self.stopped is not None
@@ -84,9 +98,9 @@ class Asks:
                     "stops": list(self.stops)}  # fmt: skip
 
 
-class StopIn(BaseModel):
+class StopIn(BaseModel):  # (training's: services/supervisor/web/app.py)
     model_config = ConfigDict(extra="forbid")
-    reason: str = Field("stop requested", max_length=200)
+    reason: str = Field(min_length=1, max_length=500)
 
 
 PAGE = """<!doctype html><html lang="en"><meta charset="utf-8">
@@ -94,7 +108,8 @@ PAGE = """<!doctype html><html lang="en"><meta charset="utf-8">
 <style>body{font:16px system-ui;margin:2em}#alarm,#stopped{background:#c00;color:#fff;padding:1em}
 button{font-size:1.2em;padding:.5em 1em}#stop{background:#c00;color:#fff}</style>
 <h1>Evaluation of <span id="robot"></span></h1><p id="progress"></p>
-<p><button id="stop">Stop</button> <input id="reason" placeholder="why (optional)"></p>
+<p><button id="stop">Stop</button> <input id="reason" maxlength="500" placeholder="why (optional)">
+</p><p id="contact"></p>
 <section id="stopped" hidden><h2>STOPPED</h2><p id="why"></p><p>The episode under way is
 abandoned; after Resume the robot goes on from where it stands.</p>
 <button id="resume">Resume</button></section>
@@ -104,7 +119,9 @@ abandoned; after Resume the robot goes on from where it stands.</p>
 <script>
 const $ = (id) => document.getElementById(id);
 async function poll() {
-  const s = await (await fetch("/api/status")).json();
+  let s;
+  try { s = await (await fetch("/api/status")).json(); $("contact").textContent = ""; }
+  catch (e) { $("contact").textContent = "no contact with the evaluator"; return; }
   $("robot").textContent = s.robot;
   $("progress").textContent = `${s.episodes_done} of ${s.episodes} forward episodes`;
   const p = s.pending_hard_resets[0];
@@ -116,7 +133,9 @@ async function poll() {
 async function post(url, body) {
   const r = await fetch(url, {method: "POST", body: body && JSON.stringify(body),
     headers: {"Content-Type": "application/json", Authorization: `Bearer ${$("token").value}`}});
-  $("msg").textContent = (await r.json()).detail || "done"; poll();
+  const d = (await r.json()).detail;  // a string, or pydantic's list of errors
+  $("msg").textContent = !d ? "done" : Array.isArray(d) ? d.map((e) => e.msg).join("; ") : d;
+  poll();
 }
 $("done").addEventListener("click", () => post(`/api/hard-resets/${$("done").dataset.id}/ack`));
 $("stop").addEventListener("click", () => post("/api/stop",
@@ -154,7 +173,10 @@ def make_app(asks: Asks, tokens: Tokens) -> FastAPI:
 
     @app.post("/api/resume")
     def resume(authorization: str | None = Header(None)) -> dict[str, Any]:
-        return {"stopped": False, "changed": asks.resume(operator(authorization))}
+        try:
+            return {"stopped": False, "changed": asks.resume(operator(authorization))}
+        except Conflict as err:
+            raise HTTPException(409, str(err)) from None
 
     @app.post("/api/hard-resets/{reset_id}/ack")
     def ack(reset_id: str, authorization: str | None = Header(None)) -> dict[str, Any]:

@@ -15,7 +15,7 @@ from fastapi.testclient import TestClient
 from services.evaluator import client as evc
 from services.evaluator import service as ev
 from services.evaluator.episodes import Tally, table
-from services.evaluator.web import Asks, make_app
+from services.evaluator.web import Asks, Conflict, make_app
 from services.ros2.motion import Drive, Reach
 from services.ros2.robot import Ros2Robot, Sensors
 from shared.config.operators import Tokens
@@ -218,6 +218,10 @@ def test_stop_and_resume_take_anyone_and_an_operators_token():
     assert client.post("/api/resume").status_code == 401
     bad = {"Authorization": "Bearer wrong-token-00000"}
     assert client.post("/api/resume", headers=bad).status_code == 403 and asks.is_stopped()
+    rid, _ = asks.ask("forward violation")
+    busy = client.post("/api/resume", headers={"Authorization": f"Bearer {TOKEN}"})
+    assert busy.status_code == 409 and "acknowledge it first" in busy.json()["detail"]
+    asks.ack(rid, "ana")
     ok = client.post("/api/resume", headers={"Authorization": f"Bearer {TOKEN}"})
     assert ok.json() == {"stopped": False, "changed": True} and not asks.is_stopped()
     status = client.get("/api/status").json()
@@ -256,3 +260,69 @@ def test_a_stop_on_the_page_holds_the_robot_until_resume(monkeypatch):
     assert [e["steps"] for e in tally.episodes] == [8, 8] and bus.robot.epoch == 0
     assert asks.stops[0]["by"] == "ben" and asks.stops[0]["resumed_by"] == "ana"
     assert "1 episode abandoned at a Stop" in table(tally.report())
+
+
+def test_a_stop_while_a_hard_reset_is_pending_holds_the_reset_until_resume(monkeypatch):
+    """Stop pressed while a hard reset waits for the operator, who then acknowledges it: the
+    robot is not reset (a ROS 2 driver would judge its pose from there on) until Resume; Resume
+    before the acknowledgement is refused (409 on the page, as training's)."""
+    monkeypatch.setattr(evc, "ANSWER_S", 0.01)
+    bus, asks = DriverBus(), Asks("r0", 1)
+    svc = make_svc(bus)
+    op, sent_while_stopped = ev.Operator(asks, "", svc), []
+    put = bus.put
+
+    def put_noting(raw: bytes) -> None:
+        if asks.is_stopped():
+            sent_while_stopped.append(decode(raw, Command).kind)
+        put(raw)
+
+    bus.put = put_noting
+    client = evc.RobotClient(svc, 0, op.stopped)
+    client.start()
+
+    def operator() -> None:
+        while not asks.pending:
+            threading.Event().wait(0.01)
+        rid = next(iter(asks.pending))
+        asks.stop("a person in the corridor", "ben")
+        with pytest.raises(Conflict, match="acknowledge it first"):
+            asks.resume("ana")
+        asks.ack(rid, "ana")
+        threading.Event().wait(0.3)
+        assert bus.kinds[-1] == "hold"  # acknowledged, stopped: held, not reset
+        asks.resume("ana")
+
+    helper = threading.Thread(target=operator)
+    helper.start()
+    tally = Tally()
+    obs = ev.hard_reset(client, tally, "forward violation", op)
+    helper.join(5)
+    assert sent_while_stopped == [] and bus.kinds[-2:] == ["hold", "reset"] and obs.kind == "reset"
+    assert tally.hard_resets == 1 and tally.stopped == 0
+
+
+def test_a_driver_that_needs_a_new_start_at_resume_is_started(monkeypatch):
+    """Stop mid-episode; the driver's readings are lost just as Resume's hold goes out (a new
+    epoch): it is started again and the evaluation goes on (it had ended with a traceback)."""
+    monkeypatch.setattr(evc, "ANSWER_S", 0.01)
+    monkeypatch.setattr(evc, "BEAT_WAIT_S", 0.05)
+    monkeypatch.setattr(ev, "bring_back", lambda client, pol, obs, tally, op: obs)
+    bus, asks = DriverBus(), Asks("r0", 2)
+    svc = make_svc(bus)
+    op, put = ev.Operator(asks, "", svc), bus.put
+
+    def put_then_stop(raw: bytes) -> None:
+        if decode(raw, Command).kind == "hold" and asks.stops and bus.robot.epoch == 0:
+            bus.robot.started, bus.robot.epoch = False, 1  # an outage, judged as it arrives
+        put(raw)
+        if bus.steps == 5 and not asks.stops and not asks.is_stopped():
+            asks.stop("a person in the corridor", "ben")
+            threading.Timer(0.2, asks.resume, args=("ana",)).start()
+
+    bus.put = put_then_stop
+    pol = SimpleNamespace(forward=STEADY, reset=None, forward_steps=8, reset_steps=0)
+    tally = Tally()
+    ev.run_episodes(evc.RobotClient(svc, 0, op.stopped), pol, tally, op, svc, 2)
+    assert bus.robot.epoch == 1 and bus.kinds.count("start") == 2
+    assert len(tally.episodes) == 2 and tally.stopped == 1
