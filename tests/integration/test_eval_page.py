@@ -46,6 +46,8 @@ def test_stop_resume_and_a_hard_reset_on_the_evaluation_page():
             page.click("#done")
             expect(page.locator("#alarm")).to_be_hidden()
             assert acked.is_set() and asks.acked[0]["acked_by"] == "ana"
+            server.should_exit = True  # the evaluator gone: the page says so, not its last state
+            expect(page.locator("#contact")).to_have_text("no contact with the evaluator")
             browser.close()
     finally:
         server.should_exit = True
