@@ -98,7 +98,7 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
                                 f"check bay.frame_origin (and that the robot stands in the "
                                 f"corridor)")  # fmt: skip
             else:
-                o["scan_vs_world"] = agree = scan_vs_world(env, sensors)
+                o["scan_vs_world"] = agree = scan_vs_world(env, sensors.pose, sensors.distances)
                 report["warnings"] += [w] if (w := disagreement(agree)) else []
     finally:
         bus.close()

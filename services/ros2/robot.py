@@ -20,6 +20,7 @@ from shared.env.world import beyond_walls
 from shared.runtime.driver import NotStarted, Replies
 from shared.transport.messages import Command
 
+from .fit import disagreement, scan_vs_world
 from .motion import Drive, Pose, Reach
 
 ZERO = (0.0, 0.0, 0.0)  # (v m/s, ω rad/s, steering angle rad): stand still
@@ -92,6 +93,7 @@ class Ros2Robot:
         self.deadman = 0
         self.stale_stops = 0
         self.why_stale: str | None = None
+        self.misfits = 0  # starts and resets whose scan did not fit the world at the pose
 
     @property
     def last_seq(self) -> int:
@@ -127,6 +129,7 @@ class Ros2Robot:
         examples = None
         if cmd.kind in ("start", "reset"):  # a new episode: the wheels are straight
             self.drive.reset()
+            self._judge_fit(cmd, sensors)
         if cmd.kind == "start":
             self.started, self.applied_seq = True, -1  # (a new supervisor numbers anew)
             if cmd.n_examples > 0:  # S*: drawn from ρ0 of this site's world, in simulation
@@ -221,6 +224,18 @@ class Ros2Robot:
         if why is not None:
             self.jumps += 1
             self._new_epoch(why)
+
+    def _judge_fit(self, cmd: Command, sensors: Sensors) -> None:
+        """At a start or reset the robot stands: its scan should lie on the env's walls at its
+        pose. One that does not (an odometry that drifted, a frame origin off, things in the
+        corridor) is news and counted (the heartbeat's `scan_misfits`); it is answered all the
+        same (the operator judges: the page shows the count, the log the figures)."""
+        if sensors.distances is None or sensors.pose is None:
+            return
+        warning = disagreement(scan_vs_world(self.env, sensors.pose, sensors.distances))
+        if warning is not None:
+            self.misfits += 1
+            self.news.append(("warning", f"{cmd.kind} {cmd.seq}: {warning}"))
 
     def _beyond_walls(self, sensors: Sensors) -> str | None:
         """A pose the whole robot beyond the walls is no robot's (a wrong `bay.frame_origin`, an

@@ -223,4 +223,5 @@ def page_shows_the_driver(port: int) -> None:
         expect(page.locator("#driver")).to_contain_text("Hz")
         expect(page.locator("#driver")).to_contain_text("staleness stops")
         expect(page.locator("#driver")).to_contain_text("pose jumps")
+        expect(page.locator("#driver")).to_contain_text("scan misfits")
         browser.close()

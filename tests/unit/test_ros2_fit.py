@@ -5,7 +5,6 @@ every other check, is warned of; the right one, and a few things in the corridor
 from __future__ import annotations
 
 from services.ros2.fit import disagreement, scan_vs_world
-from services.ros2.robot import Sensors
 from shared.env.charging_bay import ChargingBayEnv
 
 
@@ -15,7 +14,7 @@ def fit(true_pose, believed_pose, edit=None):
     d, _ = env.lidar.scan(*true_pose, env.world.walls, None)  # what the robot's lidar sees
     if edit is not None:
         edit(d)
-    agree = scan_vs_world(env, Sensors(distances=d, scan_at=0.0, pose=believed_pose, pose_at=0.0))
+    agree = scan_vs_world(env, believed_pose, d)
     return agree, disagreement(agree)
 
 

@@ -276,3 +276,24 @@ def test_an_ackermann_cars_reach_turns_with_its_steering():
     assert "heading" in car.jump((0, 0, 0), (0, 0, car.yaw_rate * 1.0 + 0.51), 1.0)
     with pytest.raises(ValueError, match="jump_m"):
         Site(safety={"jump_m": 0.0})
+
+
+def test_a_start_or_reset_whose_scan_does_not_fit_the_world_is_news_and_counted():
+    """At a start or reset the robot stands: a scan that does not lie on the env's walls at the
+    pose (an odometry drifted 0.5 m sideways over a long run) is a warning and counted; the
+    start is answered all the same. A scan that fits is neither."""
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    robot = Ros2Robot("r0", env, Drive(env.cfg, Site()), stale_s=0.25)
+    seen, _ = env.lidar.scan(-2.0, 0.0, 0.0, env.world.walls, None)  # the robot's true pose
+    s = Sensors(distances=seen, scan_at=0.0, pose=(-2.0, 0.0, 0.0), pose_at=0.0)
+    assert robot.handle(cmd("start", 1), s, 0.0) is not None
+    assert robot.misfits == 0 and not robot.news
+    s.pose = (-2.0, 0.5, 0.0)  # what the drifted odometry says
+    assert robot.handle(cmd("reset", 2), s, 0.1) is not None
+    assert robot.misfits == 1 and robot.news[-1][0] == "warning"
+    assert (
+        robot.news[-1][1].startswith("reset 2: scan:") and "bay.frame_origin" in robot.news[-1][1]
+    )
+    robot.handle(cmd("hold", 3), s, 0.2)  # a hold is no new episode: not judged
+    assert robot.misfits == 1

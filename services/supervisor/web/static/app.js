@@ -69,6 +69,7 @@ function render(s) {
       ["scan", `${fmt(d.scan_hz, 1)} Hz`], ["pose", `${fmt(d.pose_hz, 1)} Hz`],
       ["stale now", d.stale_now ? "yes: zero commands" : "no"], ["staleness stops", d.stale_stops],
       ["new starts (outages, pose jumps)", d.epoch], ["pose jumps", d.pose_jumps],
+      ["scan misfits (starts, resets)", d.scan_misfits],
       ["samples refused", d.refused], ["zero commands", d.zero_commands], ["commands sent", d.commands],
     ];
     $("driver").replaceChildren(...drows.map(([k, v]) => {
