@@ -224,4 +224,5 @@ def page_shows_the_driver(port: int) -> None:
         expect(page.locator("#driver")).to_contain_text("staleness stops")
         expect(page.locator("#driver")).to_contain_text("pose jumps")
         expect(page.locator("#driver")).to_contain_text("scan misfits")
+        expect(page.locator("#services")).to_contain_text("sim-r0 (the ROS 2 driver)")
         browser.close()

@@ -86,7 +86,9 @@ function render(s) {
     for (const [label, v] of cells) { const td = el("td", v); td.dataset.label = label; tr.append(td); }
     return tr;
   }));
-  $("services").replaceChildren(...Object.entries(s.services || {}).map(([name, v]) => {
+  const ros2 = (s.sim || {}).ros2 === 1;  // its "sim" is a ROS 2 robot's driver: say so
+  $("services").replaceChildren(...Object.entries(s.services || {}).map(([key, v]) => {
+    const name = ros2 && key.startsWith("sim-") ? `${key} (the ROS 2 driver)` : key;
     const li = document.createElement("li");
     li.className = v.alive ? "" : "down";
     const again = v.restarts ? ` (restarted ${v.restarts}×)` : "";
