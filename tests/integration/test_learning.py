@@ -54,14 +54,14 @@ def test_reaches_pendulum_bar(agent, tmp_path):
 
 # The uniform random policy on the bay (300 episodes of 300 steps, seeds 0-299): return mean 1.25,
 # 99th percentile 4.76, max 5.9 of single episodes; a mean of 10 deterministic evaluation
-# episodes ≥ 5 is a policy that drives into the bay. This test, seed 2, at 23b12a3: 2.3 at 25 k
-# steps and 5.9 at 40 k (Δx 3.3 m from the bay's centre against 12-14 m in the first evals; 85 s
-# on one core of 2026-12-24's second EPYC VM). Earlier that day, on another VM, it reached 5 at
-# ~30 k (198-234 s in CI): another trajectory, from the VM or from that day's earlier commits
-# (not pinned down). Table 1's seed-2 SAC run (5 eval episodes) ended at 9.2 at 150 k (Δx 1.3 m).
-# The 90 k-step budget is room for another trajectory; the test stops at the first eval that
-# reaches the bar.
-BAY_STEPS, BAY_BAR, BAY_SEED = 90_000, 5.0, 2
+# episodes ≥ 5 is a policy that drives into the bay. Seeds 1-5 of this test's run, 2026-12-25 on
+# a 2-core AMD EPYC VM (Zen 5, AVX-512; at 2b56aaa, only BAY_SEED changed): the first eval ≥ 5
+# at 30 k, 40 k, 25 k, 40 k, 40 k steps (seed 3: 1.2, 1.6, 2.5, 0.7, then 5.3 at 25 k; 89 s,
+# two runs at once). Seed 3 is the quickest there, so CI's 2 cores spend least on it; another
+# CPU rounds otherwise and takes another trajectory (seed 2 had reached 5 at ~30 k on an earlier
+# VM, at 40 k on this one). The 90 k-step budget is room for that; the test stops at the first
+# eval that reaches the bar. Table 1's seed-2 SAC run (5 eval episodes) ended at 9.2 at 150 k.
+BAY_STEPS, BAY_BAR, BAY_SEED = 90_000, 5.0, 3
 
 
 @pytest.mark.slow
