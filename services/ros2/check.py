@@ -30,7 +30,7 @@ from shared.transport import ros2
 from shared.transport.bus import Bus, session_config
 from shared.transport.ros2_types import COMMAND_TYPES, LASER_SCAN, ODOMETRY, POSE_TYPES, Ros2Types
 
-from .fit import OFF_M, disagreement, scan_vs_world
+from .fit import OFF_M, better_origin, disagreement, say_origin, scan_vs_world
 from .link import RosLink, by_kind_topic
 from .robot import Sensors
 
@@ -100,6 +100,9 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
             else:
                 o["scan_vs_world"] = agree = scan_vs_world(env, sensors.pose, sensors.distances)
                 report["warnings"] += [w] if (w := disagreement(agree)) else []
+                o["best_fit"] = better = better_origin(env, site.bay.frame_origin, sensors.pose,
+                                                       sensors.distances)  # fmt: skip
+                report["warnings"] += [say_origin(better, agree["echoes"])] if better else []
     finally:
         bus.close()
     return report

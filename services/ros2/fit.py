@@ -8,6 +8,7 @@ drifts over a long run moves the corridor frame as a wrong frame origin does."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -55,4 +56,79 @@ def disagreement(agree: dict[str, Any]) -> str | None:
         f"{'-' if median is None else f'{median:.2f} m'}): check bay.frame_origin, bay.bay_x "
         f"and lidar.mount — or the walls are not where the site's env says (things in the "
         f"corridor count too)"
+    )
+
+
+# The search around the observed pose: across × heading on a grid, then along, then each finer.
+_ACROSS, _HEADING, _ALONG = np.arange(-1.0, 1.0001, 0.05), np.arange(-0.3, 0.3001, 0.02), 2.0
+_FINE = ((1, 0.1, 0.01), (2, 0.03, 0.005), (0, 0.2, 0.02))  # (coordinate, half-width, step)
+
+
+def best_pose(env: ChargingBayEnv, pose: Any, distances: np.ndarray) -> tuple[float, ...]:
+    """The pose near `pose` at which the scan fits the world best: within ±1 m across the
+    corridor and ±0.3 rad on a grid (a turned frame and a shifted one trade off, so not one at
+    a time), then ±2 m along it, then each again finer. The fit of a pose: Σ over the robot's
+    echoes of max(0, 1 − (Δ/OFF_M)²), so that an echo off by more than OFF_M (something in the
+    corridor) counts nothing either way. ~50 ms."""
+    got = np.asarray(distances, np.float64)
+    echo = got >= 0
+
+    def score(p: list[float]) -> float:
+        world, _ = env.lidar.scan(p[0], p[1], p[2], env.world.walls, None)
+        near = echo & (world >= 0)
+        return float(np.clip(1.0 - ((got[near] - world[near]) / OFF_M) ** 2, 0.0, None).sum())
+
+    x, y, th = (float(v) for v in pose)
+    best, top = [x, y, th], score([x, y, th])
+    for dy in _ACROSS:
+        for dth in _HEADING:
+            trial = [x, y + float(dy), th + float(dth)]
+            if (s := score(trial)) > top + 1e-9:
+                best, top = trial, s
+    rungs = [(0, _ALONG, 0.1), *_FINE, *_FINE]
+    for i, half, step in rungs:
+        centre = best[i]
+        for v in np.arange(centre - half, centre + half + step / 2, step):
+            trial = [*best[:i], float(v), *best[i + 1 :]]
+            if (s := score(trial)) > top + 1e-9:
+                best, top = trial, s
+    return tuple(best)
+
+
+def origin_for(origin: Any, observed: Any, fitted: Any) -> tuple[float, float, float]:
+    """The frame origin (x, y, yaw, in the pose's frame) under which the robot's pose, read as
+    `observed` with `origin`, is `fitted` in the corridor (the inverse of motion.Frame)."""
+    x0, y0, yaw0 = (float(v) for v in origin)
+    ox, oy, oth = (float(v) for v in observed)
+    c, s = math.cos(yaw0), math.sin(yaw0)
+    qx, qy = x0 + c * ox - s * oy, y0 + s * ox + c * oy  # the pose in its own frame
+    yaw = math.atan2(math.sin(oth + yaw0 - fitted[2]), math.cos(oth + yaw0 - fitted[2]))
+    c, s = math.cos(yaw), math.sin(yaw)
+    return qx - (c * fitted[0] - s * fitted[1]), qy - (s * fitted[0] + c * fitted[1]), yaw
+
+
+def better_origin(env: ChargingBayEnv, origin: Any, pose: Any, distances: np.ndarray
+                  ) -> dict[str, Any] | None:  # fmt: skip
+    """Where the scan fits clearly better than at `pose` (≥ 5 % of the robot's echoes, at
+    least 5, fewer off, and ≥ 5 cm or 0.01 rad away): that pose, its fit and the frame origin
+    that would give it; None where `pose` fits as well as any near it."""
+    at = scan_vs_world(env, pose, distances)
+    fitted = best_pose(env, pose, distances)
+    there = scan_vs_world(env, fitted, distances)
+    gained = at["off"] - there["off"]
+    moved = math.hypot(fitted[0] - pose[0], fitted[1] - pose[1])
+    turned = abs(math.atan2(math.sin(fitted[2] - pose[2]), math.cos(fitted[2] - pose[2])))
+    if gained < max(5, 0.05 * at["echoes"]) or (moved < 0.05 and turned < 0.01):
+        return None
+    return {"pose": [round(v, 3) for v in fitted], "off": there["off"], "off_at_pose": at["off"],
+            "frame_origin": [round(v, 3) for v in origin_for(origin, pose, fitted)]}  # fmt: skip
+
+
+def say_origin(better: dict[str, Any], echoes: int) -> str:
+    x, y, th = better["pose"]
+    return (
+        f"scan: it fits the world best with the robot at x {x:.2f} m, y {y:.2f} m, θ "
+        f"{th:.3f} rad in the corridor ({better['off']} of {echoes} echoes off there, "
+        f"{better['off_at_pose']} at the pose read): bay.frame_origin "
+        f"{better['frame_origin']} would put it there, if the robot stands where you think"
     )

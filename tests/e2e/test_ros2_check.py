@@ -33,14 +33,20 @@ def test_ros2_check_on_the_first_day(tmp_path):
         assert o["rays"] == fake.env.lidar.n_rays and o["pose_corridor"] == pytest.approx(
             [-2.0, 0.0, 0.0], abs=1e-3)  # the fake's start, through the site's frame  # fmt: skip
         assert o["scan_vs_world"]["off"] == 0 and o["scan_vs_world"]["echoes"] > 100
+        assert o["best_fit"] is None  # nothing fits better than the pose read
         assert not any(w.startswith("scan:") for w in report["warnings"])
         # a frame origin 0.5 m off sideways keeps the pose inside the corridor: usable (exit 0)
         # but warned of, as the scan does not fit the world there (it had passed in silence)
         aside = tmp_path / "aside.yaml"
         aside.write_text(fake.site.read_text().replace("[5.0, -2.0, 0.3]", "[5.0, -2.5, 0.3]"))
-        res = check(aside)
-        assert res.returncode == 0 and "warning: scan:" in res.stdout, res.stdout + res.stderr
-        assert "check bay.frame_origin" in res.stdout
+        res = check(aside, "--json")
+        assert res.returncode == 0, res.stdout + res.stderr
+        said = json.loads(res.stdout)
+        assert any("check bay.frame_origin" in w for w in said["warnings"]), said["warnings"]
+        # ... and the frame origin under which the scan fits: the site's right one
+        assert said["observation"]["best_fit"]["frame_origin"] == pytest.approx(
+            [5.0, -2.0, 0.3], abs=0.05), said["observation"]  # fmt: skip
+        assert any("would put it there" in w for w in said["warnings"])
         # site files with one mistake each: PROBLEMs, exit 1 — a topic nobody has; a frame
         # origin 100 m off (the pose outside the world: training would hard-reset at its first
         # step) or 6 m off sideways (beside the walls); a pose topic the driver cannot read

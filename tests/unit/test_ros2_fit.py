@@ -4,6 +4,8 @@ every other check, is warned of; the right one, and a few things in the corridor
 
 from __future__ import annotations
 
+import pytest
+
 from services.ros2.fit import disagreement, scan_vs_world
 from shared.env.charging_bay import ChargingBayEnv
 
@@ -39,3 +41,30 @@ def test_a_pose_off_sideways_or_turned_inside_the_corridor_is_warned_of():
 def test_no_echo_at_all_says_nothing():
     agree, warning = fit((-2.0, 0.0, 0.0), (-2.0, 0.6, 0.0), lambda d: d.fill(-1.0))
     assert agree["echoes"] == 0 and agree["share_off"] is None and warning is None
+
+
+def test_the_pose_the_scan_fits_best_and_the_frame_origin_that_gives_it():
+    """From a pose read 0.5 m off sideways and turned, 1 m off along the corridor near the
+    bay, or right: the search finds the robot's true pose, and the frame origin under which the
+    odometry's reading is that pose (a round trip through motion.Frame)."""
+    import math
+
+    from services.ros2.fit import best_pose, better_origin, origin_for
+    from services.ros2.motion import Frame
+
+    env = ChargingBayEnv()
+    env.reset(options={"bay_x": -10.0})
+    cases = [((-2.0, 0.0, 0.0), (-2.0, 0.5, 0.1)), ((-7.0, 0.3, 0.2), (-6.0, 0.3, 0.2))]
+    for true, read in cases:
+        d, _ = env.lidar.scan(*true, env.world.walls, None)
+        assert best_pose(env, read, d) == pytest.approx(true, abs=0.03)
+    truth, wrong = (5.0, -2.0, 0.3), (5.0, -2.5, 0.35)  # frame origins, in the odometry's frame
+    c, s = math.cos(truth[2]), math.sin(truth[2])
+    odom = (5.0 + c * -2.0, -2.0 + s * -2.0, truth[2])  # the robot at (-2, 0, 0) in the corridor
+    read = Frame(wrong).to_corridor(*odom)
+    assert origin_for(wrong, read, (-2.0, 0.0, 0.0)) == pytest.approx(truth, abs=1e-9)
+    d, _ = env.lidar.scan(-2.0, 0.0, 0.0, env.world.walls, None)
+    better = better_origin(env, wrong, read, d)
+    assert better is not None and better["off"] == 0 and better["off_at_pose"] > 100
+    assert better["frame_origin"] == pytest.approx(truth, abs=0.03)
+    assert better_origin(env, truth, (-2.0, 0.0, 0.0), d) is None  # right: nothing fits better
