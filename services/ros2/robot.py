@@ -20,7 +20,7 @@ from shared.env.world import beyond_walls
 from shared.runtime.driver import NotStarted, Replies
 from shared.transport.messages import Command
 
-from .fit import disagreement, scan_vs_world
+from .fit import best_pose, disagreement, scan_vs_world
 from .motion import Drive, Pose, Reach
 
 ZERO = (0.0, 0.0, 0.0)  # (v m/s, ω rad/s, steering angle rad): stand still
@@ -235,7 +235,11 @@ class Ros2Robot:
         warning = disagreement(scan_vs_world(self.env, sensors.pose, sensors.distances))
         if warning is not None:
             self.misfits += 1
-            self.news.append(("warning", f"{cmd.kind} {cmd.seq}: {warning}"))
+            fitted = best_pose(self.env, sensors.pose, sensors.distances)  # (~20 ms, this once)
+            dx, dy, dth = (f - p for f, p in zip(fitted, sensors.pose, strict=True))
+            self.news.append(("warning", f"{cmd.kind} {cmd.seq}: {warning}; it fits best "
+                                         f"{dx:+.2f} m along, {dy:+.2f} m across, {dth:+.3f} rad "
+                                         f"from the pose read"))  # fmt: skip
 
     def _beyond_walls(self, sensors: Sensors) -> str | None:
         """A pose the whole robot beyond the walls is no robot's (a wrong `bay.frame_origin`, an

@@ -295,5 +295,6 @@ def test_a_start_or_reset_whose_scan_does_not_fit_the_world_is_news_and_counted(
     assert (
         robot.news[-1][1].startswith("reset 2: scan:") and "bay.frame_origin" in robot.news[-1][1]
     )
+    assert "it fits best +0.00 m along, -0.50 m across, +0.000 rad from" in robot.news[-1][1]
     robot.handle(cmd("hold", 3), s, 0.2)  # a hold is no new episode: not judged
     assert robot.misfits == 1
