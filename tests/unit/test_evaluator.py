@@ -230,6 +230,32 @@ def test_stop_and_resume_take_anyone_and_an_operators_token():
     assert all(f'id="{x}"' in page for x in ("stop", "resume", "stopped", "token"))
 
 
+def stopped_at_step_5(bus: DriverBus, asks: Asks, sees=None) -> None:
+    """The bus's commands, each seen by `sees` first; Stop pressed on the page once the 5th step
+    is answered (a person walks into the corridor), Resume 0.2 s later."""
+    put = bus.put
+
+    def put_then_stop(raw: bytes) -> None:
+        if sees is not None:
+            sees(decode(raw, Command))
+        put(raw)
+        if bus.steps == 5 and not asks.stops and not asks.is_stopped():
+            asks.stop("a person in the corridor", "ben")
+            threading.Timer(0.2, asks.resume, args=("ana",)).start()
+
+    bus.put = put_then_stop
+
+
+def two_episodes(bus: DriverBus, asks: Asks) -> Tally:
+    """run_episodes of 2 forward episodes of 8 steps on `bus`, the page's `asks` its operator."""
+    svc = make_svc(bus)
+    op = ev.Operator(asks, "", svc)
+    pol = SimpleNamespace(forward=STEADY, reset=None, forward_steps=8, reset_steps=0)
+    tally = Tally()
+    ev.run_episodes(evc.RobotClient(svc, 0, op.stopped), pol, tally, op, svc, 2)
+    return tally
+
+
 def test_a_stop_on_the_page_holds_the_robot_until_resume(monkeypatch):
     """An operator presses Stop mid-episode (a person walks into the corridor): no step is sent
     until Resume; the robot is held, the episode under way abandoned (`stopped`, not tallied),
@@ -237,23 +263,11 @@ def test_a_stop_on_the_page_holds_the_robot_until_resume(monkeypatch):
     monkeypatch.setattr(evc, "ANSWER_S", 0.01)
     monkeypatch.setattr(evc, "BEAT_WAIT_S", 0.05)
     monkeypatch.setattr(ev, "bring_back", lambda client, pol, obs, tally, op: obs)
-    bus, asks = DriverBus(), Asks("r0", 2)
-    svc = make_svc(bus)
-    op = ev.Operator(asks, "", svc)
-    put, sent_while_stopped = bus.put, []
-
-    def put_then_stop(raw: bytes) -> None:
-        if asks.is_stopped():
-            sent_while_stopped.append(decode(raw, Command).kind)
-        put(raw)
-        if bus.steps == 5 and not asks.stops and not asks.is_stopped():
-            asks.stop("a person in the corridor", "ben")
-            threading.Timer(0.3, asks.resume, args=("ana",)).start()
-
-    bus.put = put_then_stop
-    pol = SimpleNamespace(forward=STEADY, reset=None, forward_steps=8, reset_steps=0)
-    tally = Tally()
-    ev.run_episodes(evc.RobotClient(svc, 0, op.stopped), pol, tally, op, svc, 2)
+    bus, asks, sent_while_stopped = DriverBus(), Asks("r0", 2), []
+    stopped_at_step_5(
+        bus, asks, lambda cmd: asks.is_stopped() and sent_while_stopped.append(cmd.kind)
+    )
+    tally = two_episodes(bus, asks)
     assert sent_while_stopped == ["hold"]  # held at once, not one step more
     assert bus.kinds[:8] == ["start", *["step"] * 5, "hold", "hold"]  # then its state again
     assert tally.stopped == 1 and tally.interrupted == 0
@@ -309,20 +323,12 @@ def test_a_driver_that_needs_a_new_start_at_resume_is_started(monkeypatch):
     monkeypatch.setattr(evc, "BEAT_WAIT_S", 0.05)
     monkeypatch.setattr(ev, "bring_back", lambda client, pol, obs, tally, op: obs)
     bus, asks = DriverBus(), Asks("r0", 2)
-    svc = make_svc(bus)
-    op, put = ev.Operator(asks, "", svc), bus.put
 
-    def put_then_stop(raw: bytes) -> None:
-        if decode(raw, Command).kind == "hold" and asks.stops and bus.robot.epoch == 0:
-            bus.robot.started, bus.robot.epoch = False, 1  # an outage, judged as it arrives
-        put(raw)
-        if bus.steps == 5 and not asks.stops and not asks.is_stopped():
-            asks.stop("a person in the corridor", "ben")
-            threading.Timer(0.2, asks.resume, args=("ana",)).start()
+    def outage_at_resume(cmd: Command) -> None:  # the hold after Resume: judged as it arrives
+        if cmd.kind == "hold" and asks.stops and bus.robot.epoch == 0:
+            bus.robot.started, bus.robot.epoch = False, 1
 
-    bus.put = put_then_stop
-    pol = SimpleNamespace(forward=STEADY, reset=None, forward_steps=8, reset_steps=0)
-    tally = Tally()
-    ev.run_episodes(evc.RobotClient(svc, 0, op.stopped), pol, tally, op, svc, 2)
+    stopped_at_step_5(bus, asks, outage_at_resume)
+    tally = two_episodes(bus, asks)
     assert bus.robot.epoch == 1 and bus.kinds.count("start") == 2
     assert len(tally.episodes) == 2 and tally.stopped == 1
