@@ -16,7 +16,7 @@ import numpy as np
 from shared.env.charging_bay import ChargingBayEnv
 
 OFF_M = 0.3  # an echo this far from the world's is off
-OFF_SHARE, OFF_MEDIAN_M = 0.3, 0.15  # warned above this share of echoes off, or this median
+OFF_SHARE, OFF_SPREAD_M = 0.3, 0.15  # warned above this share of echoes off, or this spread
 
 
 def scan_vs_world(env: ChargingBayEnv, pose: Any, distances: np.ndarray) -> dict[str, Any]:
@@ -31,24 +31,26 @@ def scan_vs_world(env: ChargingBayEnv, pose: Any, distances: np.ndarray) -> dict
     got = np.asarray(distances, np.float64)
     echo, both = got >= 0, (got >= 0) & (world >= 0)
     off = echo & ~(both & (np.abs(got - world) <= OFF_M))
-    n = int(echo.sum())
+    n, delta = int(echo.sum()), (got - world)[both]
+    # the spread about the median Δ, not |Δ|: resampling keeps the nearest of a sector's bins,
+    # so a noisy lidar with fine bins reads every wall a little short (0.17 m at 0.1° bins and
+    # σ 0.1 m), which is no misplacement; a wrong pose puts one wall nearer, the other farther
+    spread = float(np.median(np.abs(delta - np.median(delta)))) if delta.size else None
     return {
         "echoes": n,
         "off": int(off.sum()),
         "share_off": round(float(off.sum()) / n, 3) if n else None,
-        "median_abs_m": round(float(np.median(np.abs(got - world)[both])), 3)
-        if both.any()
-        else None,
+        "median_abs_m": round(float(np.median(np.abs(delta))), 3) if delta.size else None,
+        "spread_m": None if spread is None else round(spread, 3),
     }
 
 
 def disagreement(agree: dict[str, Any]) -> str | None:
     """A warning when too many of the robot's echoes are off the world's (None: they fit)."""
-    share = agree["share_off"]
-    median = agree["median_abs_m"]
+    share, spread, median = agree["share_off"], agree["spread_m"], agree["median_abs_m"]
     if share is None or agree["echoes"] < 10:
         return None
-    if share <= OFF_SHARE and (median is None or median <= OFF_MEDIAN_M):
+    if share <= OFF_SHARE and (spread is None or spread <= OFF_SPREAD_M):
         return None
     return (
         f"scan: {agree['off']} of the robot's {agree['echoes']} echoes are more than {OFF_M} m "
@@ -69,7 +71,7 @@ def best_pose(env: ChargingBayEnv, pose: Any, distances: np.ndarray) -> tuple[fl
     corridor and ±0.3 rad on a grid (a turned frame and a shifted one trade off, so not one at
     a time), then ±2 m along it, then each again finer. The fit of a pose: Σ over the robot's
     echoes of max(0, 1 − (Δ/OFF_M)²), so that an echo off by more than OFF_M (something in the
-    corridor) counts nothing either way. ~50 ms."""
+    corridor) counts nothing either way. ~20 ms (a few hundred ray casts)."""
     got = np.asarray(distances, np.float64)
     echo = got >= 0
 

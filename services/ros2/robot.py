@@ -94,6 +94,7 @@ class Ros2Robot:
         self.stale_stops = 0
         self.why_stale: str | None = None
         self.misfits = 0  # starts and resets whose scan did not fit the world at the pose
+        self._judged: tuple | None = None  # the last start or reset judged (kind, seq, …)
 
     @property
     def last_seq(self) -> int:
@@ -230,12 +231,14 @@ class Ros2Robot:
         pose. One that does not (an odometry that drifted, a frame origin off, things in the
         corridor) is news and counted (the heartbeat's `scan_misfits`); it is answered all the
         same (the operator judges: the page shows the count, the log the figures)."""
-        if sensors.distances is None or sensors.pose is None:
+        judged = (cmd.kind, cmd.seq, self.epoch, self.steps)  # a resent start runs again
+        if sensors.distances is None or sensors.pose is None or judged == self._judged:
             return
+        self._judged = judged
         warning = disagreement(scan_vs_world(self.env, sensors.pose, sensors.distances))
         if warning is not None:
             self.misfits += 1
-            fitted = best_pose(self.env, sensors.pose, sensors.distances)  # (~20 ms, this once)
+            fitted = best_pose(self.env, sensors.pose, sensors.distances)  # (~20 ms: this once)
             dx, dy, dth = (f - p for f, p in zip(fitted, sensors.pose, strict=True))
             self.news.append(("warning", f"{cmd.kind} {cmd.seq}: {warning}; it fits best "
                                          f"{dx:+.2f} m along, {dy:+.2f} m across, {dth:+.3f} rad "

@@ -4,6 +4,7 @@ every other check, is warned of; the right one, and a few things in the corridor
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from services.ros2.fit import disagreement, scan_vs_world
@@ -29,6 +30,20 @@ def test_the_right_pose_fits_and_a_few_things_in_the_corridor_are_no_warning():
 
     agree, warning = fit((-2.0, 0.0, 0.0), (-2.0, 0.0, 0.0), people)
     assert 0.05 < agree["share_off"] < 0.2 and warning is None
+
+
+def test_walls_read_a_little_short_everywhere_are_no_misplacement():
+    """Resampling keeps the nearest of a sector's bins: a noisy lidar with fine bins reads every
+    wall short (a review measured a median |Δ| of 0.17 m at 0.1° bins, σ 0.1 m); a wrong pose
+    puts one wall nearer and the other farther, which the spread about the median Δ tells."""
+    rng = np.random.default_rng(0)
+
+    def short(d):
+        echo = d >= 0
+        d[echo] += -0.17 + rng.normal(0.0, 0.03, echo.sum())
+
+    agree, warning = fit((-2.0, 0.0, 0.0), (-2.0, 0.0, 0.0), short)
+    assert agree["median_abs_m"] > 0.15 and agree["spread_m"] < 0.05 and warning is None
 
 
 def test_a_pose_off_sideways_or_turned_inside_the_corridor_is_warned_of():

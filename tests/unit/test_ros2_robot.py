@@ -298,3 +298,7 @@ def test_a_start_or_reset_whose_scan_does_not_fit_the_world_is_news_and_counted(
     assert "it fits best +0.00 m along, -0.50 m across, +0.000 rad from" in robot.news[-1][1]
     robot.handle(cmd("hold", 3), s, 0.2)  # a hold is no new episode: not judged
     assert robot.misfits == 1
+    s.scan_at = s.pose_at = 0.3  # (fresh readings)
+    for _ in range(2):  # a start, then the same start resent (its answer lost): judged once
+        assert robot.handle(cmd("start", 4), s, 0.3) is not None
+    assert robot.misfits == 2
