@@ -132,5 +132,6 @@ def say_origin(better: dict[str, Any], echoes: int) -> str:
         f"scan: it fits the world best with the robot at x {x:.2f} m, y {y:.2f} m, θ "
         f"{th:.3f} rad in the corridor ({better['off']} of {echoes} echoes off there, "
         f"{better['off_at_pose']} at the pose read): bay.frame_origin "
-        f"{better['frame_origin']} would put it there, if the robot stands where you think"
+        f"{better['frame_origin']} would put it there (along the corridor only the bay's edges "
+        f"and the corridor's ends tell x: check x against them)"
     )
