@@ -130,17 +130,18 @@ async function poll() {
   $("stopped").hidden = !s.stopped;
   if (s.stopped) $("why").textContent = `by ${s.stopped.by}: ${s.stopped.reason}`;
 }
-async function post(url, body) {
+async function post(url, body, said) {
   const r = await fetch(url, {method: "POST", body: body && JSON.stringify(body),
     headers: {"Content-Type": "application/json", Authorization: `Bearer ${$("token").value}`}});
   const d = (await r.json()).detail;  // a string, or pydantic's list of errors
-  $("msg").textContent = !d ? "done" : Array.isArray(d) ? d.map((e) => e.msg).join("; ") : d;
+  $("msg").textContent = !d ? said : Array.isArray(d) ? d.map((e) => e.msg).join("; ") : d;
   poll();
 }
-$("done").addEventListener("click", () => post(`/api/hard-resets/${$("done").dataset.id}/ack`));
+$("done").addEventListener("click", () => post(`/api/hard-resets/${$("done").dataset.id}/ack`,
+  null, "hard reset acknowledged"));
 $("stop").addEventListener("click", () => post("/api/stop",
-  $("reason").value ? {reason: $("reason").value} : null));
-$("resume").addEventListener("click", () => post("/api/resume"));
+  $("reason").value ? {reason: $("reason").value} : null, "stopped: the robot is held"));
+$("resume").addEventListener("click", () => post("/api/resume", null, "resumed"));
 poll(); setInterval(poll, 1000);
 </script></html>"""
 

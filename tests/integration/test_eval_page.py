@@ -31,6 +31,7 @@ def test_stop_resume_and_a_hard_reset_on_the_evaluation_page():
             page.fill("#reason", "a person in the corridor")
             page.click("#stop")  # no token typed: anyone may stop the robot
             expect(page.locator("#stopped")).to_be_visible()
+            expect(page.locator("#msg")).to_have_text("stopped: the robot is held")
             expect(page.locator("#why")).to_have_text("by anonymous: a person in the corridor")
             assert asks.is_stopped()
             page.click("#resume")  # without a token: refused, still stopped
