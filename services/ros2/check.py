@@ -101,7 +101,7 @@ def check(site: Site, seconds: float = 2.0) -> dict[str, Any]:
                 o["scan_vs_world"] = agree = scan_vs_world(env, sensors.pose, sensors.distances)
                 report["warnings"] += [w] if (w := disagreement(agree)) else []
                 o["best_fit"] = better = better_origin(env, site.bay.frame_origin, sensors.pose,
-                                                       sensors.distances)  # fmt: skip
+                                                       sensors.distances, agree)  # fmt: skip
                 report["warnings"] += [say_origin(better, agree["echoes"])] if better else []
     finally:
         bus.close()

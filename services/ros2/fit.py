@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from shared.env.charging_bay import ChargingBayEnv
+from shared.env.kinematics import wrap_angle
 
 OFF_M = 0.3  # an echo this far from the world's is off
 OFF_SHARE, OFF_SPREAD_M = 0.3, 0.15  # warned above this share of echoes off, or this spread
@@ -104,22 +105,22 @@ def origin_for(origin: Any, observed: Any, fitted: Any) -> tuple[float, float, f
     ox, oy, oth = (float(v) for v in observed)
     c, s = math.cos(yaw0), math.sin(yaw0)
     qx, qy = x0 + c * ox - s * oy, y0 + s * ox + c * oy  # the pose in its own frame
-    yaw = math.atan2(math.sin(oth + yaw0 - fitted[2]), math.cos(oth + yaw0 - fitted[2]))
+    yaw = wrap_angle(oth + yaw0 - fitted[2])
     c, s = math.cos(yaw), math.sin(yaw)
     return qx - (c * fitted[0] - s * fitted[1]), qy - (s * fitted[0] + c * fitted[1]), yaw
 
 
-def better_origin(env: ChargingBayEnv, origin: Any, pose: Any, distances: np.ndarray
-                  ) -> dict[str, Any] | None:  # fmt: skip
-    """Where the scan fits clearly better than at `pose` (≥ 5 % of the robot's echoes, at
-    least 5, fewer off, and ≥ 5 cm or 0.01 rad away): that pose, its fit and the frame origin
-    that would give it; None where `pose` fits as well as any near it."""
-    at = scan_vs_world(env, pose, distances)
+def better_origin(env: ChargingBayEnv, origin: Any, pose: Any, distances: np.ndarray,
+                  at: dict[str, Any]) -> dict[str, Any] | None:  # fmt: skip
+    """Where the scan fits clearly better than at `pose` (whose fit, `scan_vs_world`'s, is
+    `at`): ≥ 5 % of the robot's echoes, at least 5, fewer off, and ≥ 5 cm or 0.01 rad away.
+    That pose, its fit and the frame origin that would give it; None where `pose` fits as well
+    as any near it."""
     fitted = best_pose(env, pose, distances)
     there = scan_vs_world(env, fitted, distances)
     gained = at["off"] - there["off"]
     moved = math.hypot(fitted[0] - pose[0], fitted[1] - pose[1])
-    turned = abs(math.atan2(math.sin(fitted[2] - pose[2]), math.cos(fitted[2] - pose[2])))
+    turned = abs(wrap_angle(fitted[2] - pose[2]))
     if gained < max(5, 0.05 * at["echoes"]) or (moved < 0.05 and turned < 0.01):
         return None
     return {"pose": [round(v, 3) for v in fitted], "off": there["off"], "off_at_pose": at["off"],

@@ -79,7 +79,9 @@ def test_the_pose_the_scan_fits_best_and_the_frame_origin_that_gives_it():
     read = Frame(wrong).to_corridor(*odom)
     assert origin_for(wrong, read, (-2.0, 0.0, 0.0)) == pytest.approx(truth, abs=1e-9)
     d, _ = env.lidar.scan(-2.0, 0.0, 0.0, env.world.walls, None)
-    better = better_origin(env, wrong, read, d)
+    better = better_origin(env, wrong, read, d, scan_vs_world(env, read, d))
     assert better is not None and better["off"] == 0 and better["off_at_pose"] > 100
     assert better["frame_origin"] == pytest.approx(truth, abs=0.03)
-    assert better_origin(env, truth, (-2.0, 0.0, 0.0), d) is None  # right: nothing fits better
+    right = (-2.0, 0.0, 0.0)
+    # the right origin: nothing fits better
+    assert better_origin(env, truth, right, d, scan_vs_world(env, right, d)) is None
