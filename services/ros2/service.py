@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from shared.config.site import Site, load_site
-from shared.runtime.driver import NotStarted, Pacer
+from shared.runtime.driver import Pacer, refusal_level
 from shared.runtime.latency import Latencies
 from shared.runtime.process import quiet_gc
 from shared.runtime.service import TRY_AGAIN, Service, make_run_env, run_service, service_parser
@@ -127,9 +127,8 @@ def wait_for_graph(svc: Service, link: RosLink) -> dict | None:
                 log.info("the robot's graph now shows %s's subscription", link.r.cmd_vel)
             return graph
         now = time.monotonic()
-        if now - began < GRAPH_QUIET_S:  # (a healthy robot's tokens may come a poll late)
-            pass
-        elif warned_at is None or now - warned_at >= GRAPH_WARN_S:
+        quiet = now - began < GRAPH_QUIET_S  # (a healthy robot's tokens may come a poll late)
+        if not quiet and (warned_at is None or now - warned_at >= GRAPH_WARN_S):
             warned_at = now
             log.warning(
                 "waiting for the robot's graph to show %s (is its base driver up? `ros2 topic "
@@ -242,8 +241,9 @@ def drive(svc: Service, site: Site, env: Any, types: Ros2Types, robot_bus: Bus, 
                 try:
                     reply = robot.handle(cmd, sensors, now)
                 except ValueError as err:  # no reply: the supervisor resends, or holds
-                    level = logging.WARNING if isinstance(err, NotStarted) else logging.ERROR
-                    log.log(level, "command %d (%s) refused: %s", cmd.seq, cmd.kind, err)
+                    log.log(
+                        refusal_level(err), "command %d (%s) refused: %s", cmd.seq, cmd.kind, err
+                    )
                     continue
                 if cmd.kind == "start" and reply is not None:
                     log.info("start (seq %d): the robot may move", cmd.seq)

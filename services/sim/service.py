@@ -18,7 +18,7 @@ import queue
 import time
 from pathlib import Path
 
-from shared.runtime.driver import NotStarted, Pacer
+from shared.runtime.driver import Pacer, refusal_level
 from shared.runtime.latency import Latencies
 from shared.runtime.process import quiet_gc
 from shared.runtime.service import Service, make_run_env, run_service, service_parser
@@ -94,8 +94,7 @@ def serve(svc: Service) -> int:
             try:
                 reply = robot.handle(cmd)
             except (ValueError, RuntimeError) as err:  # no reply: the supervisor resends
-                level = logging.WARNING if isinstance(err, NotStarted) else logging.ERROR
-                log.log(level, "command %d (%s) refused: %s", cmd.seq, cmd.kind, err)
+                log.log(refusal_level(err), "command %d (%s) refused: %s", cmd.seq, cmd.kind, err)
                 continue
             if not pub.matching:
                 pub.wait_matching(2.0, svc.stop)

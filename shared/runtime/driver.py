@@ -4,6 +4,7 @@ pacing — a fixed control grid and the deadman (`Pacer`). Pure: the time is pas
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from shared.transport.messages import Command, Observation, encode, wire_info
@@ -15,6 +16,12 @@ class NotStarted(ValueError):
     the first after an outage or a pose jump (a new epoch). Refused without a reply, as any bad
     command, but part of recovering: the driver's zeros hold the robot until the supervisor
     starts it, so drivers log it as a warning, not an error."""
+
+
+def refusal_level(err: Exception) -> int:
+    """The log level of a refused command: a warning for `NotStarted` (recovering), else an
+    error (a bad command)."""
+    return logging.WARNING if isinstance(err, NotStarted) else logging.ERROR
 
 
 class Replies:

@@ -4,13 +4,15 @@ as an error, and a resend is answered without being executed again."""
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 
 from services.sim.robot import SimRobot
 from shared.env.charging_bay import ChargingBayEnv
 from shared.rl.envs import space_dims
-from shared.runtime.driver import NotStarted
+from shared.runtime.driver import NotStarted, refusal_level
 from shared.transport.messages import Command, Observation, decode
 
 
@@ -25,6 +27,8 @@ def test_before_start_not_started_then_a_bad_step_an_error_and_a_resend_once():
     with pytest.raises(ValueError) as bad:
         robot.handle(Command(robot="r0", seq=2, kind="step", action=np.full(2, 3, np.float32)))
     assert not isinstance(bad.value, NotStarted)
+    assert refusal_level(bad.value) == logging.ERROR  # the drivers' log: an error, a warning
+    assert refusal_level(NotStarted("hold before start")) == logging.WARNING
     step = Command(robot="r0", seq=2, kind="step", action=np.zeros(2, np.float32))
     first = robot.handle(step)
     assert robot.handle(step) == first and robot.steps == 1  # the resend: not stepped again
