@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -55,14 +56,18 @@ class Operator:
         rid, acked = self.asks.ask(why)
         log.warning("HARD RESET %s (%s): the robot is held; put it back in ρ0, then 'Hard reset "
                     "done' on %s", rid, why, self.url)  # fmt: skip
-        said = False
-        while not acked.wait(0.2) or self.asks.is_stopped():  # acknowledged, and not stopped
-            if self.svc.stop.is_set():
+        self._held_until(acked.is_set)
+        if self.asks.is_stopped():
+            log.warning("hard reset %s acknowledged, but stopped on the page: the robot is "
+                        "held until Resume", rid)  # fmt: skip
+        self._held_until(lambda: acked.is_set() and not self.asks.is_stopped())
+
+    def _held_until(self, released: Callable[[], bool]) -> None:
+        """The robot held until `released()`, the heartbeat going on; KeyboardInterrupt when
+        the evaluator is stopped meanwhile."""
+        while not released():
+            if self.svc.stop.wait(0.2):
                 raise KeyboardInterrupt
-            if acked.is_set() and not said:
-                log.warning("hard reset %s acknowledged, but stopped on the page: the robot is "
-                            "held until Resume", rid)  # fmt: skip
-                said = True
             self.svc.beat.tick({"episodes": self.asks.done, "held": 1})
 
     def stopped(self) -> bool:
@@ -80,10 +85,7 @@ class Operator:
             client.send("hold")
         except (Restarted, RuntimeError) as err:  # (no answer: its driver's deadman holds it)
             log.warning("the Stop's hold: %s", err)
-        while self.asks.is_stopped():
-            if self.svc.stop.wait(0.2):
-                raise KeyboardInterrupt
-            self.svc.beat.tick({"episodes": self.asks.done, "held": 1})
+        self._held_until(lambda: not self.asks.is_stopped())
         log.info("resumed: going on from where the robot stands")
         try:
             return client.start() if client.needs_start() else client.send("hold")
