@@ -14,9 +14,9 @@ what was expected; callers report them and exit with status 2.
 
 from __future__ import annotations
 
-import difflib
 from typing import Any
 
+from ..env.config import closest
 from ..srrl.config import SRRLRunConfig
 from ..storage.run_folder import RunFolder
 from .files import read_srrl_config
@@ -66,8 +66,8 @@ def _route(settings: dict[str, Any], run_keys: list[str]) -> tuple[dict, dict, d
         elif key in run_keys:
             run[key] = value
         else:
-            near = difflib.get_close_matches(prefix if dot else key, roles if dot else run_keys, 1)
-            hint = f" (did you mean {near[0] + dot + field if dot else near[0]!r}?)" if near else ""
+            near = closest(prefix, roles) if dot else closest(key, run_keys)
+            hint = f" (did you mean {near + dot + field if dot else near!r}?)" if near else ""
             raise ConfigError(
                 f"--set {key}: unknown{hint}; SRRL runs take forward.<agent field>, reset.<agent "
                 f"field> or one of {', '.join(run_keys)}"

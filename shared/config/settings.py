@@ -6,7 +6,6 @@ standalone.py (one agent) build on it; nothing here knows either kind of run."""
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -14,7 +13,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from ..env.config import one_line
+from ..env.config import closest, one_line
 from ..rl.config import TRAINER_KEYS, SACConfig, agent_config
 
 
@@ -147,10 +146,8 @@ def split_settings(agent: str, settings: dict[str, Any], source: str) -> tuple[d
         raise ConfigError(str(err)) from None
     unknown = sorted(set(settings) - set(agent_fields) - set(TRAINER_KEYS))
     if unknown:
-        near = {
-            k: difflib.get_close_matches(k, [*agent_fields, *TRAINER_KEYS], n=1) for k in unknown
-        }
-        hint = ", ".join(f"{k!r} → {m[0]!r}" for k, m in near.items() if m)
+        near = {k: closest(k, [*agent_fields, *TRAINER_KEYS]) for k in unknown}
+        hint = ", ".join(f"{k!r} → {m!r}" for k, m in near.items() if m)
         raise ConfigError(
             f"{source}: unknown key(s) {unknown}{f' (did you mean {hint}?)' if hint else ''}"
             f" for agent {agent!r}; valid keys: "

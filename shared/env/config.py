@@ -41,8 +41,15 @@ def _did_you_mean(model: type[BaseModel], loc: tuple) -> str:
         holder, skip = _inner_model(field.annotation)
         if holder is None:
             return ""
-    close = difflib.get_close_matches(str(loc[-1]), list(holder.model_fields), n=1, cutoff=0.6)
-    return f"; did you mean {close[0]!r}?" if close else ""
+    near = closest(str(loc[-1]), holder.model_fields)
+    return f"; did you mean {near!r}?" if near else ""
+
+
+def closest(word: str, choices: Any) -> str | None:
+    """The one of `choices` a mistyped `word` most resembles (difflib's ratio ≥ 0.6), or None:
+    every "did you mean" of the configuration's errors."""
+    near = difflib.get_close_matches(word, list(choices), n=1)
+    return near[0] if near else None
 
 
 def _inner_model(annotation: Any) -> tuple[Any, bool]:
