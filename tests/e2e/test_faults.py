@@ -47,10 +47,11 @@ def up(tmp_path: Path, name: str, kill_at: int) -> Path:
     proc = start([*cmd, "--out", str(out), "--http-port", str(port)], tmp_path / f"{name}.log")
     try:
         url = f"http://127.0.0.1:{port}/api/status"
+        ckpt = out / "checkpoints" / "learner-forward.ckpt"  # to restart from, on any machine
         wait_for(
-            lambda: (get_json(url) or {}).get("steps", 0) >= kill_at,
+            lambda: ckpt.is_file() and (get_json(url) or {}).get("steps", 0) >= kill_at,
             150,
-            f"step {kill_at}",
+            f"a checkpoint and step {kill_at}",
             interval=0.05,
         )
         victim = pid_of(out, "forward")

@@ -94,12 +94,14 @@ def test_a_lockstep_fleet_goes_on_to_its_end_after_its_learner_is_sigkilled(tmp_
     learner had never been sent. Nothing is lost or stored twice."""
     run, port = tmp_path / "run", free_port()
     cmd = [SRRL, "up", "--robots", "2", "--profile", "small", "--auto-ack", "--seed", "3"]
-    cmd += ["--max-steps", "300", "--checkpoint-every", "5", "--out", str(run)]
+    cmd += ["--max-steps", "300", "--checkpoint-every", "1", "--out", str(run)]
     proc = start([*cmd, "--http-port", str(port)], tmp_path / "up.log")
-    url = f"http://127.0.0.1:{port}"
+    url, ckpt = f"http://127.0.0.1:{port}", run / "checkpoints" / "learner-forward.ckpt"
     try:
-        wait_for(lambda: len(s := robot_steps(url)) == 2 and min(s.values()) > 200, 180,
-                 "200 steps on each robot")  # fmt: skip
+        # a checkpoint to restart from: on a fast machine 200 steps come before the first one
+        wait_for(lambda: ckpt.is_file() and len(s := robot_steps(url)) == 2
+                 and min(s.values()) > 200, 180, "a checkpoint and 200 steps on each robot",
+                 0.05)  # fmt: skip
         kill(run, "learner-forward")
         rc = proc.wait(timeout=180)
     finally:
