@@ -5,23 +5,26 @@ says "Hard reset done" with a token (the run's operator tokens: SRRL_OPERATOR_TO
     GET  /                          the page: episodes, the pending hard reset, Stop, Resume
     GET  /api/status                episodes done and asked for, hard resets, the Stop
     POST /api/hard-resets/{id}/ack  "Hard reset done" (Bearer token; 401 none, 403 wrong, 404)
-    POST /api/stop                  hold the robot now, with a reason (no token: anyone may stop)
+    POST /api/stop                  hold the robot now, with a reason (no token: anyone may stop;
+                                    never refused, whatever the body)
     POST /api/resume                release the Stop (Bearer token): the episode under way was
                                     abandoned; the robot goes on from where it stands
 """
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from typing import Any
 
 import uvicorn
-from fastapi import FastAPI, Header, HTTPException
+from fastapi import FastAPI, Header, HTTPException, Request
 from fastapi.responses import HTMLResponse
-from pydantic import BaseModel, ConfigDict, Field
 
-from shared.config.operators import Tokens
+from shared.config.operators import STOP_BODY, Refused, Tokens, caller_of, operator_of, stop_reason
+
+log = logging.getLogger("srrl.eval")
 
 
 class Conflict(Exception):
@@ -98,11 +101,6 @@ class Asks:
                     "stops": list(self.stops)}  # fmt: skip
 
 
-class StopIn(BaseModel):  # (training's: services/supervisor/web/app.py)
-    model_config = ConfigDict(extra="forbid")
-    reason: str = Field(min_length=1, max_length=500)
-
-
 PAGE = """<!doctype html><html lang="en"><meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1"><title>srrl eval</title>
 <style>body{font:16px system-ui;margin:2em}#alarm,#stopped{background:#c00;color:#fff;padding:1em}
@@ -157,20 +155,21 @@ def make_app(asks: Asks, tokens: Tokens) -> FastAPI:
     def status() -> dict[str, Any]:
         return asks.status()
 
-    def operator(authorization: str | None) -> str:
-        if not authorization or not authorization.startswith("Bearer "):
-            raise HTTPException(401, "operator token required: Authorization: Bearer <token>",
-                                headers={"WWW-Authenticate": "Bearer"})  # fmt: skip
-        who = tokens.who(authorization)
-        if who is None:
-            raise HTTPException(403, "this token is not an operator token")
-        return who
+    def operator(authorization: str | None) -> str:  # (the rule: shared/config/operators.py)
+        try:
+            return operator_of(tokens, authorization)
+        except Refused as err:
+            raise HTTPException(err.status, str(err), headers=err.headers) from None
 
-    @app.post("/api/stop")
-    def stop(body: StopIn | None = None, authorization: str | None = Header(None)) -> dict:
-        """Hold the robot now. No token and no body needed (`curl -X POST …/api/stop`)."""
-        who = (tokens.who(authorization) if authorization else None) or "anonymous"
-        return {"stopped": True, **asks.stop(body.reason if body else "stop requested", who)}
+    @app.post("/api/stop", openapi_extra=STOP_BODY)
+    async def stop(request: Request, authorization: str | None = Header(None)) -> dict:
+        """Hold the robot now. No token and no body needed (`curl -X POST …/api/stop`); never
+        refused: a body it cannot read still stops the robot, said in `note`."""
+        reason, note = stop_reason(await request.body())
+        if note:
+            log.warning("Stop with a body not understood (%s): stopping anyway", note)
+        who = caller_of(tokens, authorization)
+        return {"stopped": True, "note": note, **asks.stop(reason, who)}
 
     @app.post("/api/resume")
     def resume(authorization: str | None = Header(None)) -> dict[str, Any]:

@@ -1,10 +1,15 @@
 """The operator tokens: who may acknowledge a hard reset or resume a stopped robot. Read from
 `--token-file` (lines `name:token`, or one bare token) and `SRRL_OPERATOR_TOKEN`, validated once —
-by `srrl up` before it starts anything, and by the supervisor."""
+by `srrl up` before it starts anything, and by the supervisor.
+
+The rules both operator pages apply (training's, services/supervisor/web/; the evaluation's,
+services/evaluator/web.py), free of the web stack: who is asking (`operator_of`, `caller_of`) and
+what a Stop's body says (`stop_reason`: a Stop is never refused, whatever its body)."""
 
 from __future__ import annotations
 
 import hmac
+import json
 import os
 from pathlib import Path
 
@@ -80,3 +85,66 @@ def operator_tokens(token_file: Path | None, auto_ack: bool) -> Tokens:
             "simulation pass --auto-ack instead"
         )
     return tokens
+
+
+class Refused(Exception):
+    """No operator behind the request: `status` 401 (no Bearer token) or 403 (a wrong one)."""
+
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status = status
+        self.headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
+
+
+def operator_of(tokens: Tokens, authorization: str | None) -> str:
+    """The operator's name behind an `Authorization: Bearer <token>` header, or Refused."""
+    if not authorization or not authorization.startswith("Bearer "):
+        raise Refused(401, "operator token required: Authorization: Bearer <token>")
+    who = tokens.who(authorization)
+    if who is None:
+        raise Refused(403, "this token is not an operator token")
+    return who
+
+
+def caller_of(tokens: Tokens, authorization: str | None) -> str:
+    """For what anyone may do (Stop): the operator's name if a valid token came, else anonymous."""
+    return (tokens.who(authorization) if authorization else None) or "anonymous"
+
+
+STOP_REASON = "stop requested"
+MAX_REASON = 500
+STOP_BODY = {  # a Stop's body in the pages' OpenAPI schema (FastAPI's route `openapi_extra`):
+    # any body, as the route takes any (a schema narrower than that would be untrue)
+    "requestBody": {"required": False, "content": {"application/json": {"schema": {
+        "title": "StopIn", "example": {"reason": "a person in the corridor"},
+        "description": f'Optional: {{"reason": "…"}}, 1–{MAX_REASON} characters. Never refused: '
+        "any other body stops the robot too, and the answer's `note` says what was wrong.",
+    }}}},
+}  # fmt: skip
+
+
+def stop_reason(body: bytes) -> tuple[str, str | None]:
+    """A Stop's reason from its body (`{"reason": "…"}`, 1–500 characters, or none at all), and
+    what was wrong with the body if anything. A Stop is never refused: a body it cannot read
+    still stops the robot, with the default reason and a note saying why the body was ignored."""
+    if not body.strip():
+        return STOP_REASON, None
+    try:
+        given = json.loads(body)
+    except (UnicodeDecodeError, ValueError):
+        return STOP_REASON, "the body is not JSON: ignored"
+    if given is None:
+        return STOP_REASON, None
+    if not isinstance(given, dict):
+        return STOP_REASON, 'the body is not a JSON object {"reason": "…"}: ignored'
+    extra = sorted(str(k) for k in given if k != "reason")
+    note = f"unknown field(s) {', '.join(map(repr, extra))} ignored" if extra else None
+    reason = given.get("reason")
+    if reason is None:
+        return STOP_REASON, note
+    if not isinstance(reason, str) or not reason.strip():
+        return STOP_REASON, f"reason must be a text of 1–{MAX_REASON} characters: ignored"
+    if len(reason) > MAX_REASON:
+        cut = f"reason cut to its first {MAX_REASON} characters"
+        return reason[:MAX_REASON], cut if note is None else f"{note}; {cut}"
+    return reason, note

@@ -49,26 +49,45 @@ def test_ack_needs_a_valid_token_and_is_idempotent(tmp_path):
     assert [e["event"] for e in audit] == ["hard_reset_requested", "hard_reset_acked"]
 
 
-def test_malformed_bodies_are_422(tmp_path):
+STOP_BODIES = {  # a body the Stop cannot read → what it says; the robot is held all the same
+    b"{not json": "not JSON",
+    b"\xff\xfe": "not JSON",
+    b"[1, 2]": "not a JSON object",
+    b'{"reason": ""}': "reason must be a text",
+    b'{"reason": 5}': "reason must be a text",
+    b'{"reason": "x", "extra": 1}': "unknown field(s) 'extra' ignored",
+    b'{"reason": "' + b"y" * 600 + b'"}': "cut to its first 500",
+}
+
+
+def test_a_stop_is_never_refused_other_malformed_bodies_are_422(tmp_path):
     _, op, client = system(tmp_path)
-    hr = op.request_hard_reset("reset_timeout", 3)
-    for body in ("{not json", '{"reason": ""}', '{"reason": 5}', '{"reason": "x", "extra": 1}'):
+    for body, said in STOP_BODIES.items():
         r = client.post("/api/stop", content=body, headers={"Content-Type": "application/json"})
-        assert r.status_code == 422, body
+        assert r.status_code == 200 and r.json()["stopped"] and said in r.json()["note"], body
+        assert client.get("/api/status").json()["mode"] == "held", body
+        op.resume("alice")
+    r = client.post("/api/stop", content=b'{"reason": "a', headers=WRONG)  # a wrong token too
+    assert r.status_code == 200 and r.json()["by"] == "anonymous" and op.stopped
+    assert r.json()["reason"] == "stop requested"
+    op.resume("alice")
+    hr = op.request_hard_reset("reset_timeout", 3)
     r = client.post(
         f"/api/hard-resets/{hr.id}/ack",
         content='{"note": [1]}',
         headers={**GOOD, "Content-Type": "application/json"},
     )
     assert r.status_code == 422 and op.pending()
+    r = client.post(f"/api/hard-resets/{hr.id}/ack", content=b"{", headers=GOOD)
+    assert r.status_code == 422 and op.pending()
     refused = client.get("/api/status").json()["refused_requests"]
-    assert refused == {"total": 5, "by_code": {"422": 5}}  # each refusal counted
+    assert refused == {"total": 2, "by_code": {"422": 2}}  # each refusal counted, no Stop
     samples = {
         s.name + str(sorted(s.labels.items())): s.value
         for f in text_string_to_metric_families(client.get("/metrics").text)
         for s in f.samples
     }
-    assert samples["srrl_refused_requests_total[('code', '422')]"] == 5
+    assert samples["srrl_refused_requests_total[('code', '422')]"] == 2
 
 
 def test_stop_any_time_resume_with_token_only_without_pending(tmp_path):

@@ -214,7 +214,12 @@ def test_stop_and_resume_take_anyone_and_an_operators_token():
     assert client.post("/api/stop").json()["by"] == "anonymous"  # no token, no body
     again = client.post("/api/stop", json={"reason": "a person in the corridor"}).json()
     assert again["reason"] == "stop requested" and asks.is_stopped()  # the first Stop stands
-    assert client.post("/api/stop", json={"reasn": "x"}).status_code == 422
+    typo = client.post("/api/stop", json={"reasn": "x"})  # never refused: said, and still held
+    assert typo.status_code == 200 and "'reasn' ignored" in typo.json()["note"]
+    asks.resume("ana")
+    garbage = client.post("/api/stop", content=b"\x00{").json()
+    assert garbage["note"] == "the body is not JSON: ignored"
+    assert asks.is_stopped() and asks.stopped["reason"] == "stop requested"
     assert client.post("/api/resume").status_code == 401
     bad = {"Authorization": "Bearer wrong-token-00000"}
     assert client.post("/api/resume", headers=bad).status_code == 403 and asks.is_stopped()

@@ -7,7 +7,8 @@ control loop). Every route reads the StatusBoard and the Operator; nothing here 
     GET  /api/history               series for the plots (return, hard resets, soft-reset share)
     GET  /api/hard-resets           every hard reset: id, robot, cause, state, times, who acked
     POST /api/hard-resets/{id}/ack  "Hard reset done" (Bearer token; idempotent)
-    POST /api/stop                  hold the robot now, with a reason (no token: anyone may stop)
+    POST /api/stop                  hold the robot now, with a reason (no token: anyone may stop;
+                                    never refused, whatever the body: `note` says what was wrong)
     POST /api/resume                release a Stop (Bearer token, none in a run without tokens —
                                     --auto-ack only; refused while a reset is pending)
     GET  /api/audit                 the recent audit log
@@ -27,17 +28,17 @@ from pathlib import Path
 from typing import Any
 
 import uvicorn
-from fastapi import FastAPI, Header, HTTPException, Request
+from fastapi import Depends, FastAPI, Header, HTTPException, Request
 from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from shared.config.operators import Tokens
+from shared.config.operators import STOP_BODY, Tokens, caller_of, stop_reason
 from shared.runtime.net import page_url
 
 from ..operator import Conflict, Operator
-from .auth import anyone_resumes, caller_name, operator_name, resumer_name
+from .auth import anyone_resumes, operator_name, resumer_name
 from .metrics import CONTENT_TYPE, Metrics
 from .view import StatusBoard, status_of
 
@@ -69,16 +70,17 @@ class AckOut(BaseModel):
     hard_reset: HardResetOut
 
 
-class StopIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    reason: str = Field(min_length=1, max_length=500)
-
-
 class StopOut(BaseModel):
     stopped: bool
     reason: str | None = None
     by: str | None = None
     at: float | None = None
+    note: str | None = Field(None, description="what was wrong with the body (it still stopped)")
+
+
+async def raw_body(request: Request) -> bytes:
+    """The request's body as it came (a Stop reads it itself; the fleet passes it on)."""
+    return await request.body()
 
 
 class Message(BaseModel):
@@ -159,12 +161,14 @@ def make_app(
         message = "acknowledged: the robot resumes" if changed else "already acknowledged"
         return AckOut(changed=changed, message=message, hard_reset=HardResetOut(**hr.public()))
 
-    @app.post("/api/stop")
-    def stop(body: StopIn | None = None, authorization: str | None = Header(None)) -> StopOut:
-        """Hold the robot now. No token and no body needed (`curl -X POST …/api/stop`)."""
-        who = caller_name(tokens, authorization)
-        reason = body.reason if body is not None else "stop requested"
-        return StopOut(stopped=True, **op.stop(reason, who))
+    @app.post("/api/stop", openapi_extra=STOP_BODY)
+    def stop(body: bytes = Depends(raw_body), authorization: str | None = Header(None)) -> StopOut:
+        """Hold the robot now. No token and no body needed (`curl -X POST …/api/stop`); never
+        refused: a body it cannot read (or a wrong token) still stops the robot, said in `note`."""
+        reason, note = stop_reason(body)
+        if note:
+            log.warning("Stop with a body not understood (%s): stopping anyway", note)
+        return StopOut(stopped=True, note=note, **op.stop(reason, caller_of(tokens, authorization)))
 
     @app.post("/api/resume", responses={**errors, 409: {"model": Message}})
     def resume(authorization: str | None = Header(None)) -> StopOut:

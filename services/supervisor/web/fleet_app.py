@@ -29,13 +29,8 @@ from fastapi.staticfiles import StaticFiles
 from prometheus_client.parser import text_string_to_metric_families
 
 from ..fleet_board import FleetBoard, robot_of
-from .app import EVENT_PERIOD_S, STATIC
+from .app import EVENT_PERIOD_S, STATIC, raw_body
 from .metrics import CONTENT_TYPE
-
-
-async def raw_body(request: Request) -> bytes:
-    """The request's body as it came (passed on to the supervisor unchanged)."""
-    return await request.body()
 
 
 def make_fleet_app(board: FleetBoard) -> FastAPI:
