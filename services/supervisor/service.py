@@ -146,10 +146,8 @@ def serve(svc: Service) -> int:
     peers = Peers(required_services(keys.robot, reset is not None, fleet), spec.digest)
     board = StatusBoard(keys.robot, spec.pacing, peers, spec.name, fleet, svc.dims.env)
     board.update_loop(max_steps=args.max_steps)
-    if state is not None:  # until the loop goes on: where it resumes from, not step 0
-        counters = state["machine"]["counters"]
-        board.update_loop(steps=state["steps"], mode="resuming",
-                          hard_resets=counters.get("hard_resets", 0))  # fmt: skip
+    if state is not None:
+        board.resuming(state["steps"], state["machine"]["counters"])
     prom = Metrics(lambda: status_of(board, op))
     http = HttpServer(make_app(board, op, tokens, prom), args.http_host, args.http_port)
     pump_stop = threading.Event()

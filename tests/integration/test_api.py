@@ -137,6 +137,27 @@ def test_metrics_in_prometheus_text_format(tmp_path):
     assert any(k.startswith("srrl_held_seconds_total") for k in samples)
 
 
+def test_a_resuming_supervisor_shows_its_checkpoints_counters_before_the_loop_goes_on(tmp_path):
+    """`srrl up --resume`: from the start of the page, the checkpoint's step and hard resets,
+    not 0 — a Prometheus counter that dips to 0 and back reads as a reset of the counter."""
+    from shared.srrl.counters import Counters, HardResetCause
+
+    board, _, client = system(tmp_path)
+    counters = Counters()
+    for cause in (HardResetCause.RESET_TIMEOUT, HardResetCause.RESET_TIMEOUT):
+        counters.request_hard_reset(cause)
+    board.resuming(300, counters.state_dict())
+    status = client.get("/api/status").json()
+    assert (status["mode"], status["steps"], status["hard_resets"]) == ("resuming", 300, 2)
+    samples = {
+        s.name + str(sorted(s.labels.items())): s.value
+        for f in text_string_to_metric_families(client.get("/metrics").text)
+        for s in f.samples
+    }
+    assert samples["srrl_steps_total[('robot', 'r0')]"] == 300
+    assert samples["srrl_hard_resets_total[('cause', 'reset_timeout'), ('robot', 'r0')]"] == 2
+
+
 def test_page_and_its_assets_are_served_locally(tmp_path):
     _, _, client = system(tmp_path)
     page = client.get("/")

@@ -38,6 +38,12 @@ class StatusBoard:
         with self._lock:
             self._loop.update(values)
 
+    def resuming(self, steps: int, counters: dict[str, Any]) -> None:
+        """Until the loop goes on from a checkpoint (its step and machine counters): where it
+        resumes from, not step 0, nor a dip to 0 of /metrics' hard-reset counters."""
+        self.update_loop(steps=steps, mode="resuming", hard_resets=counters["hard_resets"],
+                         hard_resets_by_cause=dict(counters["hard_resets_by_cause"]))  # fmt: skip
+
     def trace(self, obs: Any, info: dict[str, Any], role: str) -> None:
         """The robot's state after a decision, for its live map (GET /api/map)."""
         self.live_map.trace(obs, info, role)
