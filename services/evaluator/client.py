@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from shared.runtime.driver import identity
 from shared.runtime.service import Service
 from shared.transport.messages import Command, Heartbeat, Observation, encode
 
@@ -51,12 +52,11 @@ class RobotClient:
         self.halted = halted  # the page's Stop is in force: a step raises Stopped
 
     def driver(self) -> tuple[int | None, int]:
-        """The driver's newest (pid, epoch), from its heartbeat (untrusted stats: a number or 0)."""
+        """The driver's newest (pid, epoch), from its heartbeat (shared/runtime/driver.py)."""
         raw = self.beat()
         hb = None if raw is None else self.svc.decoder(raw, Heartbeat, source="driver heartbeat")
         if hb is not None:
-            epoch = hb.stats.get("epoch", 0)
-            self.seen = (hb.pid, int(epoch) if isinstance(epoch, int | float) else 0)
+            self.seen = identity(hb.pid, hb.stats)
             self.heard_at = time.monotonic()
         return self.seen
 

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from shared.runtime.driver import identity
 from shared.transport.keys import service_name
 from shared.transport.messages import Command, Observation, encode
 
@@ -156,7 +157,7 @@ class RobotLink(Link):
         return obs
 
     def _driver(self) -> tuple[int | None, int]:
-        return self.peers.pid(self.name), int(self.peers.stats(self.name).get("epoch", 0))
+        return identity(self.peers.pid(self.name), self.peers.stats(self.name))
 
     def restarted(self) -> bool:
         """The robot's driver (the sim) is a new process since `start`, or the same one after an

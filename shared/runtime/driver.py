@@ -5,6 +5,8 @@ pacing — a fixed control grid and the deadman (`Pacer`). Pure: the time is pas
 from __future__ import annotations
 
 import logging
+import math
+from collections.abc import Mapping
 from typing import Any
 
 from shared.transport.messages import Command, Observation, encode, wire_info
@@ -22,6 +24,16 @@ def refusal_level(err: Exception) -> int:
     """The log level of a refused command: a warning for `NotStarted` (recovering), else an
     error (a bad command)."""
     return logging.WARNING if isinstance(err, NotStarted) else logging.ERROR
+
+
+def identity(pid: int | None, stats: Mapping[str, Any]) -> tuple[int | None, int]:
+    """Who answers for the robot, from its driver's heartbeat: (pid, epoch). A new pid is a new
+    process; a new epoch the same one after an outage or a pose jump (a ROS 2 robot). Either
+    way the robot must be started again. `stats` come off the wire, untrusted: an epoch that
+    is not a finite number (a text, a bool) reads as 0."""
+    epoch = stats.get("epoch", 0)
+    number = isinstance(epoch, int | float) and not isinstance(epoch, bool)
+    return pid, int(epoch) if number and math.isfinite(epoch) else 0
 
 
 class Replies:

@@ -21,6 +21,7 @@ from services.ros2.robot import Ros2Robot, Sensors
 from shared.config.operators import Tokens
 from shared.config.site import Site
 from shared.env.charging_bay import ChargingBayEnv
+from shared.runtime.driver import identity
 from shared.transport.messages import Command, Heartbeat, decode, encode
 
 TOKEN = "evaluation-token-0123456789"
@@ -175,6 +176,19 @@ def test_a_start_answered_before_the_first_heartbeat_is_no_restart(evaluate):
     tally = evaluate(bus, steps=20)
     assert bus.kinds.count("step") > 40  # the stale ones were resent
     assert tally.interrupted == 0 and len(tally.episodes) == 2 and bus.robot.epoch == 0
+
+
+@pytest.mark.parametrize("epoch", ["1", True, [1], None])
+def test_a_driver_epoch_that_is_no_number_reads_as_0(epoch):
+    """Heartbeat stats come off the wire untrusted (the codec already refuses NaN and
+    infinities). The evaluator and the supervisor read them by one rule now, shared/runtime/
+    driver.py's `identity`: before, the evaluator took `true` for epoch 1."""
+    bus = DriverBus()
+    heartbeat = Heartbeat(robot="r0", seq=1, service="sim-r0", pid=42, config_digest="d",
+                          stats={"epoch": epoch})  # fmt: skip
+    bus.subscribe_latest = lambda *_: lambda: encode(heartbeat)
+    assert evc.RobotClient(make_svc(bus), 0).driver() == (42, 0)
+    assert identity(7, {"epoch": 3.0}) == (7, 3) and identity(None, {}) == (None, 0)
 
 
 def test_a_refused_hold_still_asks_the_operator(monkeypatch):
