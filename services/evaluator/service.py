@@ -6,7 +6,9 @@ agent brings the robot back into T. A forward violation, a reset violation or a 
 does not reach T is a hard reset: as in training, the robot is held until an operator puts it
 back in ρ0 and says "Hard reset done" on the page (http://HOST:PORT/, a token: web.py);
 `--auto-ack` in simulation (the simulator's own reset places it).
-Writes the report (Table 3's figures, every episode) to --out as JSON and prints a table."""
+Writes the report (Table 3's figures, every episode) to --out as JSON and prints a table; what
+the operators did (hard resets asked and acknowledged, Stops, Resumes) goes to audit.jsonl
+beside it, each line fsync'ed before the page answers, as training's RUN/audit.jsonl."""
 
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ import numpy as np
 from shared.config.operators import operator_tokens
 from shared.runtime.net import page_url
 from shared.runtime.service import Service, run_service, service_parser
+from shared.storage.audit import AuditLog
 from shared.storage.run_folder import write_json_atomic
 from shared.transport.messages import Observation
 
@@ -36,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     p = service_parser("srrl-evaluator", "A trained run's policy on a robot, no learning.")
     p.add_argument("--run", type=Path, required=True, help="the trained run's folder")
     p.add_argument("--episodes", type=int, default=10, help="forward episodes (10)")
-    p.add_argument("--out", type=Path, required=True, help="the report (JSON)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="the report (JSON); the operators' audit.jsonl goes beside it")  # fmt: skip
     p.add_argument("--auto-ack", action="store_true", help="simulation: no operator needed")
     p.add_argument("--http-host", default="127.0.0.1", help="the operator page's host")
     p.add_argument("--http-port", type=int, default=8080, help="the operator page's port (8080)")
@@ -177,6 +181,10 @@ def run_episodes(client: RobotClient, pol: Policies, tally: Tally, op: Operator,
             obs = client.start()
 
 
+def audit_path(report: Path) -> Path:
+    return report.with_name("audit.jsonl")
+
+
 def serve(svc: Service) -> int:
     args = svc.args
     if args.episodes < 1:
@@ -185,7 +193,7 @@ def serve(svc: Service) -> int:
     asks, server = None, None
     if not args.auto_ack:
         tokens = operator_tokens(args.token_file, False)  # ConfigError: exit 2, one line
-        asks = Asks(svc.keys.robot, args.episodes)
+        asks = Asks(svc.keys.robot, args.episodes, AuditLog(audit_path(args.out)))
         server = serve_http(make_app(asks, tokens), args.http_host, args.http_port)
     op = Operator(asks, page_url(args.http_host, args.http_port, "/"), svc)
     client, tally = RobotClient(svc, svc.spec.run.seed, op.stopped), Tally()
@@ -208,6 +216,7 @@ def serve(svc: Service) -> int:
         if tally.episodes:
             stops = [] if asks is None else asks.every_stop()  # who, why, who resumed
             report = {"run": str(args.run), **tally.report(), "stops": stops}
+            report["audit"] = None if asks is None else str(audit_path(args.out))
             write_json_atomic(args.out, report, indent=1)
             print(table(report), flush=True)
         if server is not None:

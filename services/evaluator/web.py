@@ -23,6 +23,7 @@ from fastapi import FastAPI, Header, HTTPException, Request
 from fastapi.responses import HTMLResponse
 
 from shared.config.operators import STOP_BODY, Refused, Tokens, caller_of, operator_of, stop_reason
+from shared.storage.audit import AuditLog
 
 log = logging.getLogger("srrl.eval")
 
@@ -32,10 +33,12 @@ class Conflict(Exception):
 
 
 class Asks:
-    """Hard resets asked for and their acknowledgements (thread-safe)."""
+    """Hard resets asked for and their acknowledgements, the Stops (thread-safe). Each is in the
+    audit log (fsync'ed before the page's answer), as in training, with the same events."""
 
-    def __init__(self, robot: str, episodes: int):
+    def __init__(self, robot: str, episodes: int, audit: AuditLog | None = None):
         self.robot, self.episodes, self.done = robot, episodes, 0
+        self.audit = audit or AuditLog(None)
         self._lock, self._n = threading.Lock(), 0
         self.pending: dict[str, dict[str, Any]] = {}
         self.acked: list[dict[str, Any]] = []
@@ -49,6 +52,8 @@ class Asks:
             rid = f"{self.robot}-e{self._n}"
             self.pending[rid] = {"id": rid, "cause": cause, "requested_at": time.time()}
             self._events[rid] = threading.Event()
+            self.audit.append(event="hard_reset_requested", id=rid, robot=self.robot,
+                              cause=cause, at=self.pending[rid]["requested_at"])  # fmt: skip
             return rid, self._events[rid]
 
     def ack(self, rid: str, who: str) -> bool:
@@ -60,14 +65,17 @@ class Asks:
             if entry is None:
                 return False
             self.acked.append({**entry, "acked_by": who, "acked_at": time.time()})
+            self.audit.append(event="hard_reset_acked", id=rid, robot=self.robot, by=who,
+                              at=self.acked[-1]["acked_at"])  # fmt: skip
             self._events[rid].set()
             return True
 
     def stop(self, reason: str, who: str) -> dict[str, Any]:
         """Stop (a second Stop while stopped changes nothing); the Stop in force."""
         with self._lock:
-            if self.stopped is None:
+            if self.stopped is None:  # (a 2nd Stop is not recorded: no token, no log growth)
                 self.stopped = {"reason": reason, "by": who, "at": time.time()}
+                self.audit.append(event="stop", robot=self.robot, **self.stopped)
             return dict(self.stopped)
 
     def resume(self, who: str) -> bool:
@@ -81,6 +89,8 @@ class Asks:
             if self.stopped is None:
                 return False
             self.stops.append({**self.stopped, "resumed_by": who, "resumed_at": time.time()})
+            self.audit.append(event="resume", robot=self.robot, by=who,
+                              at=self.stops[-1]["resumed_at"])  # fmt: skip
             self.stopped = None
             return True
 

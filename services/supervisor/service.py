@@ -37,6 +37,7 @@ from shared.runtime.process import quiet_gc
 from shared.runtime.service import Service, run_service, service_parser
 from shared.srrl.loop import SRRLLoop
 from shared.srrl.wiring import robot_seeds
+from shared.storage.audit import AuditLog
 from shared.storage.metrics import MetricsWriter, StepLines
 from shared.storage.run_folder import RunFolder
 from shared.transport.messages import Decoder
@@ -46,7 +47,7 @@ from .backend import RemoteBackend
 from .control import Control
 from .learner_feed import LearnerFeed
 from .lifecycle import finish, load_snapshot, resume, wait_ready
-from .operator import AuditLog, Operator
+from .operator import Operator
 from .peers import Peers, listen, required_services
 from .robot_link import RobotLink, Stopped
 from .snapshot import Snapshots

@@ -9,11 +9,12 @@ from hypothesis import HealthCheck, settings
 from prometheus_client.parser import text_string_to_metric_families
 from schemathesis.checks import not_a_server_error
 
-from services.supervisor.operator import AuditLog, Operator
+from services.supervisor.operator import Operator
 from services.supervisor.peers import Peers
 from services.supervisor.web.app import make_app
 from services.supervisor.web.view import StatusBoard
 from shared.config.operators import Tokens
+from shared.storage.audit import AuditLog
 from shared.transport.messages import Heartbeat
 
 TOKEN = "s3cret-operator-token"

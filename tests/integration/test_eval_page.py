@@ -11,15 +11,16 @@ import pytest
 from services.evaluator.web import Asks, make_app, serve_http
 from shared.config.operators import Tokens
 from shared.runtime.net import free_port
+from shared.storage.audit import AuditLog
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"  # Debian's: Playwright downloads none
 TOKEN = "evaluation-page-token-0123456789"
 
 
 @pytest.mark.timeout(120)
-def test_stop_resume_and_a_hard_reset_on_the_evaluation_page():
+def test_stop_resume_and_a_hard_reset_on_the_evaluation_page(tmp_path):
     sync_api = pytest.importorskip("playwright.sync_api", reason="dev extra: playwright")
-    asks, port = Asks("r0", 4), free_port()
+    asks, port = Asks("r0", 4, AuditLog(tmp_path / "audit.jsonl")), free_port()
     server = serve_http(make_app(asks, Tokens({"ana": TOKEN})), "127.0.0.1", port)
     try:
         with sync_api.sync_playwright() as pw:
@@ -52,3 +53,10 @@ def test_stop_resume_and_a_hard_reset_on_the_evaluation_page():
             browser.close()
     finally:
         server.should_exit = True
+    # each on disk (fsync'ed before the page's answer), as training's audit log
+    entries = AuditLog(tmp_path / "audit.jsonl").entries()
+    assert [(e["event"], e.get("by")) for e in entries] == [
+        ("stop", "anonymous"), ("resume", "ana"), ("hard_reset_requested", None),
+        ("hard_reset_acked", "ana"),
+    ]  # fmt: skip
+    assert entries[0]["reason"] == "a person in the corridor" and entries[2]["id"] == rid

@@ -23,12 +23,13 @@ from services.supervisor.actor_client import ActorClient
 from services.supervisor.backend import RemoteBackend
 from services.supervisor.control import Control
 from services.supervisor.learner_feed import LearnerFeed
-from services.supervisor.operator import AuditLog, Operator
+from services.supervisor.operator import Operator
 from services.supervisor.robot_link import RobotLink
 from services.supervisor.wiring import Wiring
 from shared.srrl import Role
 from shared.srrl.config import SRRLRunConfig
 from shared.srrl.loop import SRRLLoop
+from shared.storage.audit import AuditLog
 from shared.storage.metrics import StepLines
 from shared.transport.messages import Decoder
 

@@ -7,8 +7,9 @@ import threading
 
 import pytest
 
-from services.supervisor.operator import AuditLog, Conflict, Operator
+from services.supervisor.operator import Conflict, Operator
 from shared.config.operators import Tokens, operator_tokens
+from shared.storage.audit import AuditLog
 
 TOKEN = "s3cret-operator-token"
 

@@ -9,10 +9,11 @@ import time
 import numpy as np
 from test_loop import Scripted  # tests/unit is on sys.path (no package)
 
-from services.supervisor.operator import AuditLog, Operator
+from services.supervisor.operator import Operator
 from services.supervisor.snapshot import Snapshots
 from shared.srrl.config import SRRLRunConfig
 from shared.srrl.loop import SRRLLoop
+from shared.storage.audit import AuditLog
 
 
 class Posed(Scripted):
