@@ -17,7 +17,6 @@ YAML, validated once (unknown keys and bad values are named); defaults are the p
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -32,6 +31,7 @@ from pydantic import (
 )
 
 from ..env.config import one_line
+from .names import NAME_RULE, is_name
 from .settings import ConfigError, read_yaml
 
 
@@ -154,10 +154,9 @@ class Site(_Section):
     @field_validator("robot", mode="after")
     @classmethod
     def _robot_id(cls, robot: str) -> str:
-        """A part of the bus's keys, as shared/transport/keys.py's check_name has it."""
-        if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", robot):
-            raise ValueError(f"must be 1–64 letters, digits, '_' or '-' (a part of the bus's "
-                             f"keys), got {robot!r}")  # fmt: skip
+        """A part of the bus's keys: names.py's rule, as for `--robot` (the value: one_line's)."""
+        if not is_name(robot):
+            raise ValueError(f"must be {NAME_RULE} (a part of the bus's keys)")
         return robot
 
     @field_validator("bay", "lidar", mode="after")

@@ -18,18 +18,8 @@ and roles are checked so that no caller can build a key with wildcards or extra 
 
 from __future__ import annotations
 
-import re
-
+from ..config.names import check_name
 from ..srrl.events import ROLES
-
-_NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-
-
-def check_name(kind: str, value: str) -> str:
-    """A robot id, role or prefix: letters, digits, '_' and '-' only (no '/', '*', '$')."""
-    if not isinstance(value, str) or not _NAME.fullmatch(value):
-        raise ValueError(f"{kind} must be 1–64 letters, digits, '_' or '-', got {value!r}")
-    return value
 
 
 def _role(role: str) -> str:
