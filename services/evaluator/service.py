@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -194,6 +195,8 @@ def serve(svc: Service) -> int:
     if not args.auto_ack:
         tokens = operator_tokens(args.token_file, False)  # ConfigError: exit 2, one line
         asks = Asks(svc.keys.robot, args.episodes, AuditLog(audit_path(args.out)))
+        asks.audit.append(event="evaluation_started", robot=svc.keys.robot, run=str(args.run),
+                          episodes=args.episodes, at=time.time())  # fmt: skip
         server = serve_http(make_app(asks, tokens), args.http_host, args.http_port)
     op = Operator(asks, page_url(args.http_host, args.http_port, "/"), svc)
     client, tally = RobotClient(svc, svc.spec.run.seed, op.stopped), Tally()

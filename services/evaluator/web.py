@@ -19,7 +19,7 @@ import time
 from typing import Any
 
 import uvicorn
-from fastapi import FastAPI, Header, HTTPException, Request
+from fastapi import Depends, FastAPI, Header, HTTPException, Request
 from fastapi.responses import HTMLResponse
 
 from shared.config.operators import STOP_BODY, Refused, Tokens, caller_of, operator_of, stop_reason
@@ -34,7 +34,8 @@ class Conflict(Exception):
 
 class Asks:
     """Hard resets asked for and their acknowledgements, the Stops (thread-safe). Each is in the
-    audit log (fsync'ed before the page's answer), as in training, with the same events."""
+    audit log (fsync'ed before the page's answer) with training's events and fields, but for a
+    training step: the episodes done when the hard reset was asked for."""
 
     def __init__(self, robot: str, episodes: int, audit: AuditLog | None = None):
         self.robot, self.episodes, self.done = robot, episodes, 0
@@ -53,7 +54,8 @@ class Asks:
             self.pending[rid] = {"id": rid, "cause": cause, "requested_at": time.time()}
             self._events[rid] = threading.Event()
             self.audit.append(event="hard_reset_requested", id=rid, robot=self.robot,
-                              cause=cause, at=self.pending[rid]["requested_at"])  # fmt: skip
+                              cause=cause, episodes_done=self.done,
+                              at=self.pending[rid]["requested_at"])  # fmt: skip
             return rid, self._events[rid]
 
     def ack(self, rid: str, who: str) -> bool:
@@ -64,9 +66,10 @@ class Asks:
             entry = self.pending.pop(rid, None)
             if entry is None:
                 return False
-            self.acked.append({**entry, "acked_by": who, "acked_at": time.time()})
+            at = time.time()
+            self.acked.append({**entry, "acked_by": who, "acked_at": at})
             self.audit.append(event="hard_reset_acked", id=rid, robot=self.robot, by=who,
-                              at=self.acked[-1]["acked_at"])  # fmt: skip
+                              auto=False, at=at, waited_s=at - entry["requested_at"])  # fmt: skip
             self._events[rid].set()
             return True
 
@@ -154,6 +157,14 @@ poll(); setInterval(poll, 1000);
 </script></html>"""
 
 
+async def raw_body(request: Request) -> bytes:  # (as training's page: FastAPI's, not shared/)
+    return await request.body()
+
+
+def bearer(request: Request) -> str | None:  # (so that nothing about it is a 422)
+    return request.headers.get("authorization")
+
+
 def make_app(asks: Asks, tokens: Tokens) -> FastAPI:
     app = FastAPI(title="srrl eval", docs_url=None, redoc_url=None)
 
@@ -172,11 +183,12 @@ def make_app(asks: Asks, tokens: Tokens) -> FastAPI:
             raise HTTPException(err.status, str(err), headers=err.headers) from None
 
     @app.post("/api/stop", openapi_extra=STOP_BODY)
-    async def stop(request: Request, authorization: str | None = Header(None)) -> dict:
+    def stop(body: bytes = Depends(raw_body), authorization: str | None = Depends(bearer)) -> dict:
         """Hold the robot now. No token and no body needed (`curl -X POST …/api/stop`); never
-        refused: a body it cannot read still stops the robot, said in `note`."""
-        reason, note = stop_reason(await request.body())
-        if note:
+        refused: a body it cannot read still stops the robot (`note` says what was wrong), a
+        wrong token stops it as anonymous. (A sync route: the audit's fsync off the loop.)"""
+        reason, note = stop_reason(body)
+        if note and not asks.is_stopped():  # (logged once: a loop of presses grows no log)
             log.warning("Stop with a body not understood (%s): stopping anyway", note)
         who = caller_of(tokens, authorization)
         return {"stopped": True, "note": note, **asks.stop(reason, who)}

@@ -125,26 +125,47 @@ STOP_BODY = {  # a Stop's body in the pages' OpenAPI schema (FastAPI's route `op
 
 def stop_reason(body: bytes) -> tuple[str, str | None]:
     """A Stop's reason from its body (`{"reason": "…"}`, 1–500 characters, or none at all), and
-    what was wrong with the body if anything. A Stop is never refused: a body it cannot read
-    still stops the robot, with the default reason and a note saying why the body was ignored."""
+    what was wrong with the body if anything. A Stop is never refused, so this never raises: a
+    body it cannot read still stops the robot, with the default reason and a short note saying
+    why the body was ignored."""
+    try:
+        return _read_stop(body)
+    except Exception as err:  # any body at all: the robot is stopped regardless
+        return STOP_REASON, f"the body cannot be read ({type(err).__name__}): ignored"
+
+
+def _read_stop(body: bytes) -> tuple[str, str | None]:
     if not body.strip():
         return STOP_REASON, None
     try:
         given = json.loads(body)
-    except (UnicodeDecodeError, ValueError):
-        return STOP_REASON, "the body is not JSON: ignored"
+    except (UnicodeDecodeError, ValueError, RecursionError):  # (nested ~1000 deep: RecursionError)
+        return STOP_REASON, "the body cannot be read as JSON: ignored"
     if given is None:
         return STOP_REASON, None
     if not isinstance(given, dict):
         return STOP_REASON, 'the body is not a JSON object {"reason": "…"}: ignored'
-    extra = sorted(str(k) for k in given if k != "reason")
-    note = f"unknown field(s) {', '.join(map(repr, extra))} ignored" if extra else None
+    extra = sorted(repr(k) for k in given if k != "reason")
+    more = f" and {len(extra) - 3} more" if len(extra) > 3 else ""  # (a short note, any body)
+    named = ", ".join(x[:40] for x in extra[:3])
+    note = f"unknown field(s) {named}{more} ignored" if extra else None
     reason = given.get("reason")
     if reason is None:
         return STOP_REASON, note
-    if not isinstance(reason, str) or not reason.strip():
-        return STOP_REASON, f"reason must be a text of 1–{MAX_REASON} characters: ignored"
+    if not isinstance(reason, str) or not reason.strip() or not _utf8(reason):
+        bad = f"reason must be a text of 1–{MAX_REASON} characters (valid Unicode): ignored"
+        return STOP_REASON, bad if note is None else f"{note}; {bad}"
     if len(reason) > MAX_REASON:
         cut = f"reason cut to its first {MAX_REASON} characters"
         return reason[:MAX_REASON], cut if note is None else f"{note}; {cut}"
     return reason, note
+
+
+def _utf8(text: str) -> bool:
+    """A lone surrogate ("\\ud800" in JSON) is valid JSON but no text: every answer and status
+    page showing it would fail to encode."""
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True

@@ -209,8 +209,9 @@ def evaluate(tmp: Path, fake: FakeRobot | None, flags: list[str]) -> dict:
     report = json.loads((out / "report.json").read_text())
     assert report["hard_resets"] == answered or fake is None, (report, answered)
     audit = out / "audit.jsonl"  # what the operator did, as training's (none with --auto-ack)
-    events = [json.loads(x)["event"] for x in audit.read_text().splitlines()] if answered else []
-    assert events == ["hard_reset_requested", "hard_reset_acked"] * answered, events
+    events = [json.loads(x)["event"] for x in audit.read_text().splitlines()] if fake else []
+    asked = ["evaluation_started"] + ["hard_reset_requested", "hard_reset_acked"] * answered
+    assert events == (asked if fake else []) and (fake or not audit.exists()), events
     assert report["audit"] == (str(audit) if fake else None)
     return report
 

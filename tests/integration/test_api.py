@@ -51,8 +51,11 @@ def test_ack_needs_a_valid_token_and_is_idempotent(tmp_path):
 
 
 STOP_BODIES = {  # a body the Stop cannot read → what it says; the robot is held all the same
-    b"{not json": "not JSON",
-    b"\xff\xfe": "not JSON",
+    b"{not json": "cannot be read as JSON",
+    b"\xff\xfe": "cannot be read as JSON",
+    b"[" * 100_000: "cannot be read as JSON",  # (json.loads: a RecursionError, not a 500)
+    b'{"reason": "\\ud800"}': "valid Unicode",  # JSON, but no text: a 500 of every status
+    b"{" + b",".join(b'"k%d": 1' % i for i in range(10_000)) + b"}": "and 9997 more ignored",
     b"[1, 2]": "not a JSON object",
     b'{"reason": ""}': "reason must be a text",
     b'{"reason": 5}': "reason must be a text",
@@ -66,6 +69,8 @@ def test_a_stop_is_never_refused_other_malformed_bodies_are_422(tmp_path):
     for body, said in STOP_BODIES.items():
         r = client.post("/api/stop", content=body, headers={"Content-Type": "application/json"})
         assert r.status_code == 200 and r.json()["stopped"] and said in r.json()["note"], body
+        assert len(r.json()["note"]) < 200  # a short note, whatever the body
+        assert r.json()["reason"] in ("stop requested", "x", "y" * 500)
         assert client.get("/api/status").json()["mode"] == "held", body
         op.resume("alice")
     r = client.post("/api/stop", content=b'{"reason": "a', headers=WRONG)  # a wrong token too
@@ -191,6 +196,7 @@ def test_openapi_schema_is_served(tmp_path):
         "/health",
         "/metrics",
     } <= set(paths)
+    assert set(paths["/api/stop"]["post"]["responses"]) == {"200"}  # never a 422
 
 
 @schema.parametrize()

@@ -60,3 +60,5 @@ def test_stop_resume_and_a_hard_reset_on_the_evaluation_page(tmp_path):
         ("hard_reset_acked", "ana"),
     ]  # fmt: skip
     assert entries[0]["reason"] == "a person in the corridor" and entries[2]["id"] == rid
+    assert entries[2]["episodes_done"] == 0 and entries[3]["waited_s"] > 0  # training's fields
+    assert entries[3]["auto"] is False

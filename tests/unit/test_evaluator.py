@@ -232,7 +232,9 @@ def test_stop_and_resume_take_anyone_and_an_operators_token():
     assert typo.status_code == 200 and "'reasn' ignored" in typo.json()["note"]
     asks.resume("ana")
     garbage = client.post("/api/stop", content=b"\x00{").json()
-    assert garbage["note"] == "the body is not JSON: ignored"
+    assert garbage["note"] == "the body cannot be read as JSON: ignored"
+    deep = client.post("/api/stop", content=b"[" * 100_000)  # a RecursionError in json.loads
+    assert deep.status_code == 200 and client.get("/api/status").status_code == 200
     assert asks.is_stopped() and asks.stopped["reason"] == "stop requested"
     assert client.post("/api/resume").status_code == 401
     bad = {"Authorization": "Bearer wrong-token-00000"}

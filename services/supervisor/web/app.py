@@ -83,6 +83,11 @@ async def raw_body(request: Request) -> bytes:
     return await request.body()
 
 
+def bearer(request: Request) -> str | None:
+    """The Authorization header, read so that nothing about it is a 422 (Stop is never one)."""
+    return request.headers.get("authorization")
+
+
 class Message(BaseModel):
     detail: str
 
@@ -162,11 +167,14 @@ def make_app(
         return AckOut(changed=changed, message=message, hard_reset=HardResetOut(**hr.public()))
 
     @app.post("/api/stop", openapi_extra=STOP_BODY)
-    def stop(body: bytes = Depends(raw_body), authorization: str | None = Header(None)) -> StopOut:
+    def stop(
+        body: bytes = Depends(raw_body), authorization: str | None = Depends(bearer)
+    ) -> StopOut:
         """Hold the robot now. No token and no body needed (`curl -X POST …/api/stop`); never
-        refused: a body it cannot read (or a wrong token) still stops the robot, said in `note`."""
+        refused: a body it cannot read still stops the robot (`note` says what was wrong), a
+        wrong token stops it as anonymous."""
         reason, note = stop_reason(body)
-        if note:
+        if note and op.stopped is None:  # (logged once: a loop of presses grows no log)
             log.warning("Stop with a body not understood (%s): stopping anyway", note)
         return StopOut(stopped=True, note=note, **op.stop(reason, caller_of(tokens, authorization)))
 
