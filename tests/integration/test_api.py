@@ -86,14 +86,19 @@ def test_a_stop_is_never_refused_other_malformed_bodies_are_422(tmp_path):
     assert r.status_code == 422 and op.pending()
     r = client.post(f"/api/hard-resets/{hr.id}/ack", content=b"{", headers=GOOD)
     assert r.status_code == 422 and op.pending()
+    surrogate = b'{"note": "\\ud800"}'  # JSON, but no text: FastAPI's own 422 was a 500
+    json_body = {**GOOD, "Content-Type": "application/json"}
+    r = client.post(f"/api/hard-resets/{hr.id}/ack", content=surrogate, headers=json_body)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "note"]
+    assert op.pending()
     refused = client.get("/api/status").json()["refused_requests"]
-    assert refused == {"total": 2, "by_code": {"422": 2}}  # each refusal counted, no Stop
+    assert refused == {"total": 3, "by_code": {"422": 3}}  # each refusal counted, no Stop
     samples = {
         s.name + str(sorted(s.labels.items())): s.value
         for f in text_string_to_metric_families(client.get("/metrics").text)
         for s in f.samples
     }
-    assert samples["srrl_refused_requests_total[('code', '422')]"] == 2
+    assert samples["srrl_refused_requests_total[('code', '422')]"] == 3
 
 
 def test_stop_any_time_resume_with_token_only_without_pending(tmp_path):

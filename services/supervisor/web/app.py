@@ -29,6 +29,8 @@ from typing import Any
 
 import uvicorn
 from fastapi import Depends, FastAPI, Header, HTTPException, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
@@ -108,6 +110,13 @@ def make_app(
             status_code=exc.status_code,
             headers=getattr(exc, "headers", None),
         )
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(request: Request, exc: RequestValidationError) -> Response:
+        # FastAPI's own 422 echoes the input, and one that is no text (a lone surrogate, valid
+        # JSON) cannot be encoded: that was a 500. ASCII-escaped, any input can be.
+        detail = json.dumps({"detail": jsonable_encoder(exc.errors())}, ensure_ascii=True)
+        return Response(detail, status_code=422, media_type="application/json")
 
     @app.middleware("http")
     async def count_refused(request: Request, call_next: Any) -> Any:
