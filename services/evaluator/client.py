@@ -50,6 +50,7 @@ class RobotClient:
         self.started_as: tuple[int | None, int] | None = None  # at the last start (None: unknown)
         self.seq = 0
         self.halted = halted  # the page's Stop is in force: a step raises Stopped
+        self.stats: Callable[[], dict[str, Any]] = dict  # the heartbeat's, at every try of a send
 
     def driver(self) -> tuple[int | None, int]:
         """The driver's newest (pid, epoch), from its heartbeat (shared/runtime/driver.py)."""
@@ -97,6 +98,7 @@ class RobotClient:
             if kind == "step" and self.halted():  # (its driver's deadman holds the robot)
                 raise Stopped("stopped on the page")
             self.pub.put(raw)
+            self.svc.beat.tick(self.stats)  # (due ones only: also while resending, for minutes)
             obs = self._answer(ANSWER_S)
             if obs is not None:
                 return obs
@@ -106,6 +108,8 @@ class RobotClient:
                                 f"{self.seen}, started as {self.started_as})")  # fmt: skip
             if tries < TRIES:
                 continue
+            if kind == "start":
+                self.driver()  # heard from during the tries too (else it gave up after TRIES)
             if kind == "start" and time.monotonic() - self.heard_at < ALIVE_S:
                 if tries % TRIES == 0:  # its readings stale (the driver answers none then)
                     log.warning("the robot's driver is up but has not answered start %d for "

@@ -128,8 +128,8 @@ def bring_back(client: RobotClient, pol: Policies, obs: Observation, tally: Tall
     return hard_reset(client, tally, "reset timeout", op)
 
 
-def episode(client: RobotClient, pol: Policies, obs: Observation, tally: Tally, op: Operator,
-            svc: Service) -> Observation:  # fmt: skip
+def episode(client: RobotClient, pol: Policies, obs: Observation, tally: Tally, op: Operator
+            ) -> Observation:  # fmt: skip
     """The robot brought back into T, then one forward episode, tallied (a violation's hard
     reset after it); the observation to go on from."""
     obs = bring_back(client, pol, obs, tally, op)
@@ -140,7 +140,6 @@ def episode(client: RobotClient, pol: Policies, obs: Observation, tally: Tally, 
         ret += obs.reward
         if obs.terminated:
             break
-        svc.beat.tick({"episodes": len(tally.episodes)})
     tally.forward_done(ret, steps, obs.info, obs.terminated)
     tally.under_way = False
     if op.asks is not None:
@@ -163,7 +162,7 @@ def run_episodes(client: RobotClient, pol: Policies, tally: Tally, op: Operator,
     while len(tally.episodes) < n:
         done = len(tally.episodes)
         try:
-            obs = episode(client, pol, obs, tally, op, svc)
+            obs = episode(client, pol, obs, tally, op)
             in_a_row = 0
         except Stopped:
             tally.stopped += tally.under_way
@@ -200,6 +199,7 @@ def serve(svc: Service) -> int:
         server = serve_http(make_app(asks, tokens), args.http_host, args.http_port)
     op = Operator(asks, page_url(args.http_host, args.http_port, "/"), svc)
     client, tally = RobotClient(svc, svc.spec.run.seed, op.stopped), Tally()
+    client.stats = lambda: {"episodes": len(tally.episodes)}
     if asks is not None:
         log.info("the operator's page: %s", op.url)
     log.info("evaluating %s: %d forward episodes of ≤ %d steps", args.run, args.episodes,

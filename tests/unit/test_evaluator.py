@@ -191,6 +191,22 @@ def test_a_driver_epoch_that_is_no_number_reads_as_0(epoch):
     assert identity(7, {"epoch": 3.0}) == (7, 3) and identity(None, {}) == (None, 0)
 
 
+def test_the_heartbeat_goes_on_while_a_command_is_resent(monkeypatch):
+    """A start the driver does not answer (its readings stale) is asked for as long as the
+    driver is up, for minutes maybe: the evaluator's heartbeat ticks at every try meanwhile, not
+    only between a forward episode's steps."""
+    monkeypatch.setattr(evc, "ANSWER_S", 0.01)
+    bus = DriverBus()
+    bus.stale = set(range(1, 2 * evc.TRIES + 2))  # the first start's tries: no answer
+    svc, ticks = make_svc(bus), []
+    svc.beat = SimpleNamespace(tick=lambda stats: ticks.append(stats()))
+    client = evc.RobotClient(svc, 0)
+    client.stats = lambda: {"episodes": 7}
+    client.start()
+    assert bus.kinds.count("start") > 2 * evc.TRIES
+    assert len(ticks) >= 2 * evc.TRIES and ticks[0] == {"episodes": 7}
+
+
 def test_a_refused_hold_still_asks_the_operator(monkeypatch):
     """A violation whose hold the driver refuses (it needs a new start: its readings were lost
     right after): the operator is asked all the same, then the robot started, not reset."""
@@ -206,10 +222,12 @@ def test_a_refused_hold_still_asks_the_operator(monkeypatch):
     assert asks.acked and bus.kinds[-2:] == ["hold", "start"] and obs.kind == "start"
 
 
-def test_a_start_is_asked_for_as_long_as_the_driver_is_up(evaluate):
+def test_a_start_is_asked_for_as_long_as_the_driver_is_up(evaluate, monkeypatch):
     """After a jump, the robot's readings stay stale for longer than TRIES answers (a router
     rebooting): the driver is up (its heartbeat comes), so its start is asked for until it
-    answers; the evaluation had ended there."""
+    answers; the evaluation had ended there. As on a robot, the tries outlast ALIVE_S (20 × 0.5
+    s against 3 s): the heartbeat must be heard during them, not only before."""
+    monkeypatch.setattr(evc, "ALIVE_S", 0.05)  # < (TRIES + 10) × ANSWER_S = 0.3 s
     dry = DriverBus(jumps={3})
     evaluate(dry)
     restart = [i for i, kind in enumerate(dry.kinds, start=1) if kind == "start"][1]
