@@ -24,6 +24,8 @@ import urllib.error
 import urllib.request
 from typing import Any
 
+from .fleet_answers import robot_status
+
 log = logging.getLogger("srrl.fleet")
 
 POLL_S = 0.5
@@ -36,7 +38,7 @@ STALE_S = 3.0  # no status for this long: the robot's supervisor counts as unrea
 def robot_of(reset_id: str) -> str:
     """The robot a hard reset's id names: `r1-3` → `r1` (ids are `<robot>-<n>`)."""
     robot, _, n = reset_id.rpartition("-")
-    return robot if robot and n.isdigit() else ""
+    return robot if robot and n.isascii() and n.isdigit() else ""
 
 
 def call(url: str, method: str = "GET", headers: dict[str, str] | None = None,
@@ -58,7 +60,7 @@ def call(url: str, method: str = "GET", headers: dict[str, str] | None = None,
     if "json" in kind:
         try:
             return code, json.loads(raw)
-        except ValueError:
+        except (ValueError, RecursionError):  # (nested ~1000 deep: a RecursionError)
             return code, {"detail": "malformed JSON"}
     return code, raw.decode(errors="replace")
 
@@ -78,24 +80,32 @@ class FleetBoard:
     # --- the gatherer --------------------------------------------------------------------------
     def poll(self, robots: list[str] | None = None) -> None:
         for robot in robots or list(self.pages):
-            code, status = call(self.pages[robot] + "/api/status")
-            _, world = call(self.pages[robot] + "/api/map") if code == 200 else (0, None)
+            code, answer = call(self.pages[robot] + "/api/status")
+            status, malformed = robot_status(answer) if code == 200 else (None, None)
+            _, world = call(self.pages[robot] + "/api/map") if status else (0, None)
             with self._lock:
-                if code == 200 and isinstance(status, dict):
+                if status is not None:
                     self._status[robot], self._seen[robot] = status, self.clock()
                     self._error.pop(robot, None)
                     if isinstance(world, dict):
                         self._map[robot] = world
                 else:
                     why = {0: "not reachable", SENT: "no answer in time"}
-                    self._error[robot] = why.get(code, f"HTTP {code}")
+                    self._error[robot] = malformed or why.get(code, f"HTTP {code}")
 
     def run(self, stop: threading.Event) -> None:
         """One thread per robot: a slow or dead supervisor never delays another's status."""
 
         def follow(robot: str) -> None:
             while not stop.is_set():
-                self.poll([robot])
+                try:
+                    self.poll([robot])
+                except Exception as err:  # never the end of this robot's status (it comes back)
+                    why = f"its status could not be read: {err!r}"[:200]
+                    with self._lock:
+                        new, self._error[robot] = self._error.get(robot) != why, why
+                    if new:  # (logged once, not twice a second)
+                        log.exception("robot %s: %s", robot, why)
                 stop.wait(POLL_S)
 
         for robot in self.pages:

@@ -210,6 +210,73 @@ def fake_fleet(monkeypatch):
     return board, TestClient(make_fleet_app(board)), calls
 
 
+GARBAGE = [  # what a robot's port might answer (another service, another version): not a status
+    {"steps": None}, {"steps": float("nan")}, {"max_steps": "100"}, {"counters": [1]},
+    {"services": [1]}, {"pending_hard_resets": {"r1-1": 1}}, {"steps": True}, [1, 2], "text",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("garbage", GARBAGE, ids=range(len(GARBAGE)))
+def test_one_robot_answering_garbage_is_that_robots_error_never_a_500_of_the_fleet(
+    monkeypatch, garbage
+):
+    """r1 answers garbage everywhere, r0 as a supervisor does: the page, its health, events,
+    metrics and hard resets stay up, r1 shows why, and a Stop of all still reaches r0 and says
+    r1's real status code (a robot's own `code` field never overrides it)."""
+    weird = {"echo": "\ud800", "n": float("nan")}  # a 422 may echo these (the supervisor does)
+
+    def call(url, method="GET", headers=None, body=None, timeout=2.0):
+        robot, path = url.split("//")[1].split(".")[0], "/" + url.split("/", 3)[3]
+        if robot == "r0":
+            return 200, {"/api/status": STATUS["r0"], "/metrics": METRICS}.get(path, {"ok": 1})
+        if path.endswith("/ack"):
+            return 422, {"detail": [weird]}
+        if path == "/api/stop":
+            return 500, {"code": 200, "stopped": True}
+        return 200, garbage if path != "/metrics" else "garbage {{{ 1"
+
+    monkeypatch.setattr(fleet_board, "call", call)
+    board = FleetBoard({r: f"http://{r}.test:1" for r in ("r0", "r1")})
+    board.poll()
+    client = TestClient(make_fleet_app(board))
+    status = client.get("/api/status")
+    assert status.status_code == 200 and status.json()["robots"]["r0"]["steps"] == 40
+    assert "/api/status" in status.json()["robots"]["r1"]["error"]
+    assert client.get("/health").json() == {"ok": False, "unreachable": ["r1"]}
+    assert client.get("/api/hard-resets").status_code == 200
+    families = {f.name for f in text_string_to_metric_families(client.get("/metrics").text)}
+    assert "srrl_steps" in families  # r0's, r1's text left out
+    ack = client.post("/api/hard-resets/r1-1/ack", content=b"{}")
+    assert ack.status_code == 422 and ack.json()["detail"][0] == {"echo": "\ud800", "n": None}
+    everyone = client.post("/api/stop")
+    assert everyone.status_code == 500
+    assert {r: a["code"] for r, a in everyone.json()["robots"].items()} == {"r0": 200, "r1": 500}
+
+
+def test_a_robots_status_thread_survives_any_error_and_its_status_comes_back(monkeypatch):
+    import threading
+    import time
+
+    answers = iter([RecursionError("deep"), RuntimeError("odd")])
+
+    def call(url, method="GET", headers=None, body=None, timeout=2.0):
+        err = next(answers, None)
+        if err is not None:
+            raise err
+        return 200, STATUS["r0"] if url.endswith("/api/status") else {}
+
+    monkeypatch.setattr(fleet_board, "call", call)
+    monkeypatch.setattr(fleet_board, "POLL_S", 0.01)
+    board, stop = FleetBoard({"r0": "http://r0.test:1"}), threading.Event()
+    board.run(stop)
+    deadline = time.monotonic() + 5
+    while not board.reachable("r0") and time.monotonic() < deadline:
+        time.sleep(0.01)
+    stop.set()
+    assert board.reachable("r0") and board.status()["robots"]["r0"]["steps"] == 40
+    assert robot_of("r0-\u0663") == "" and robot_of("r0-3") == "r0"  # (an Arabic-Indic 3: 404)
+
+
 def test_the_fleet_status_has_todays_fields_and_every_robot(fake_fleet):
     _, client, _ = fake_fleet
     s = client.get("/api/status").json()

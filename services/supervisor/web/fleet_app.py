@@ -18,8 +18,9 @@ fleet-wide routes keep the single robot's paths:
 from __future__ import annotations
 
 import asyncio
-import json
+import logging
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -28,13 +29,17 @@ from fastapi.responses import FileResponse, JSONResponse, Response, StreamingRes
 from fastapi.staticfiles import StaticFiles
 from prometheus_client.parser import text_string_to_metric_families
 
+from ..fleet_answers import hard_resets as checked_resets
 from ..fleet_board import FleetBoard, robot_of
 from .app import EVENT_PERIOD_S, STATIC, raw_body
 from .metrics import CONTENT_TYPE
+from .safe_json import SafeJSON, dumps
+
+log = logging.getLogger("srrl.fleet")
 
 
 def make_fleet_app(board: FleetBoard) -> FastAPI:
-    app = FastAPI(title="SRRL fleet", version="1")
+    app = FastAPI(title="SRRL fleet", version="1", default_response_class=SafeJSON)
     app.state.closing = threading.Event()
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
@@ -47,7 +52,12 @@ def make_fleet_app(board: FleetBoard) -> FastAPI:
         code, answer = board.forward(robot, "POST", path, auth, body)
         if not isinstance(answer, dict | list):
             answer = {"detail": str(answer)}
-        return JSONResponse(answer, code)
+        return SafeJSON(answer, code)  # (its 422 may echo a lone surrogate, a NaN)
+
+    def each_robot(ask: Callable[[str], Any]) -> dict[str, Any]:
+        """`ask(robot)` of every robot at once: one slow robot delays no other's answer."""
+        with ThreadPoolExecutor(max_workers=len(board.pages)) as pool:
+            return dict(zip(board.pages, pool.map(ask, board.pages), strict=True))
 
     @app.get("/", include_in_schema=False)
     def page() -> FileResponse:
@@ -67,10 +77,8 @@ def make_fleet_app(board: FleetBoard) -> FastAPI:
 
     @app.get("/api/hard-resets")
     def hard_resets() -> list[dict[str, Any]]:
-        out = []
-        for robot in board.pages:
-            code, listing = board.forward(robot, "GET", "/api/hard-resets", None)
-            out += listing if code == 200 and isinstance(listing, list) else []
+        listings = each_robot(lambda r: board.forward(r, "GET", "/api/hard-resets", None))
+        out = [h for code, got in listings.values() if code == 200 for h in checked_resets(got)]
         return sorted(out, key=lambda h: h.get("requested_at", 0))
 
     # The routes that pass an action on are plain `def`s: FastAPI runs them in its thread pool,
@@ -112,24 +120,23 @@ def make_fleet_app(board: FleetBoard) -> FastAPI:
         if action not in ("stop", "resume"):
             return JSONResponse({"detail": f"no action {action!r} (stop or resume)"}, 404)
 
-        def one(robot: str) -> tuple[str, dict[str, Any]]:
+        def one(robot: str) -> dict[str, Any]:
             if board.finished(robot):
-                return robot, {"code": 200, "finished": True}
+                return {"code": 200, "finished": True}
             code, answer = board.forward(robot, "POST", f"/api/{action}", authorization, body)
-            return robot, {"code": code, **(answer if isinstance(answer, dict) else {})}
+            return {**(answer if isinstance(answer, dict) else {}), "code": code}  # code: ours
 
-        with ThreadPoolExecutor(max_workers=len(board.pages)) as pool:
-            answers = dict(pool.map(one, board.pages))
+        answers = each_robot(one)
         codes = [a["code"] for a in answers.values()]
         code = next((c for c in (503, 504) if c in codes), None)
         code = code or next((c for c in codes if c != 200), 200)
-        return JSONResponse({"robots": answers}, code)
+        return SafeJSON({"robots": answers}, code)
 
     @app.get("/api/events", include_in_schema=False)
     async def events(request: Request) -> StreamingResponse:
         async def stream():
             while not app.state.closing.is_set() and not await request.is_disconnected():
-                data = json.dumps({"status": board.status(), "map": board.maps()})
+                data = dumps({"status": board.status(), "map": board.maps()})
                 yield f"data: {data}\n\n"
                 await asyncio.sleep(EVENT_PERIOD_S)
 
@@ -144,11 +151,8 @@ def make_fleet_app(board: FleetBoard) -> FastAPI:
 
     @app.get("/metrics", response_class=Response)
     def prometheus() -> Response:
-        texts = {}
-        for robot in board.pages:
-            code, text = board.forward(robot, "GET", "/metrics", None)
-            if code == 200 and isinstance(text, str):
-                texts[robot] = text
+        answers = each_robot(lambda r: board.forward(r, "GET", "/metrics", None))
+        texts = {r: t for r, (code, t) in answers.items() if code == 200 and isinstance(t, str)}
         return Response(merged_metrics(texts), media_type=CONTENT_TYPE)
 
     return app
@@ -159,7 +163,12 @@ def merged_metrics(texts: dict[str, str]) -> bytes:
     learners' and actors' series too: each robot's view of them), one family per name."""
     families: dict[str, tuple[str, str, list[str]]] = {}
     for robot, text in texts.items():
-        for fam in text_string_to_metric_families(text):
+        try:
+            parsed = list(text_string_to_metric_families(text))
+        except (ValueError, TypeError, IndexError) as err:  # not Prometheus text: left out
+            log.warning("robot %s: its /metrics is not Prometheus text (%s): left out", robot, err)
+            continue
+        for fam in parsed:
             name = f"{fam.name}_total" if fam.type == "counter" else fam.name
             _, _, lines = families.setdefault(name, (fam.documentation, fam.type, []))
             for sample in fam.samples:
