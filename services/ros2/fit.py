@@ -47,7 +47,10 @@ def scan_vs_world(env: ChargingBayEnv, pose: Any, distances: np.ndarray) -> dict
 
 
 def disagreement(agree: dict[str, Any]) -> str | None:
-    """A warning when too many of the robot's echoes are off the world's (None: they fit)."""
+    """A warning when the robot's echoes are off the world's (None: they fit): more than
+    OFF_SHARE of them off by more than OFF_M, or their spread about the median Δ over
+    OFF_SPREAD_M (a turned or shifted frame with few echoes far off). A scan of fewer than 10
+    echoes is not judged (too few to tell: a sparse fan, a mostly blind scan)."""
     share, spread, median = agree["share_off"], agree["spread_m"], agree["median_abs_m"]
     if share is None or agree["echoes"] < 10:
         return None
@@ -72,7 +75,8 @@ def best_pose(env: ChargingBayEnv, pose: Any, distances: np.ndarray) -> tuple[fl
     corridor and ±0.3 rad on a grid (a turned frame and a shifted one trade off, so not one at
     a time), then ±2 m along it, then each again finer. The fit of a pose: Σ over the robot's
     echoes of max(0, 1 − (Δ/OFF_M)²), so that an echo off by more than OFF_M (something in the
-    corridor) counts nothing either way. ~20 ms (a few hundred ray casts)."""
+    corridor) counts nothing either way. ~1 400 ray casts, 20–30 ms; the heading found is
+    wrapped into (−π, π]."""
     got = np.asarray(distances, np.float64)
     echo = got >= 0
 
@@ -95,7 +99,7 @@ def best_pose(env: ChargingBayEnv, pose: Any, distances: np.ndarray) -> tuple[fl
             trial = [*best[:i], float(v), *best[i + 1 :]]
             if (s := score(trial)) > top + 1e-9:
                 best, top = trial, s
-    return tuple(best)
+    return best[0], best[1], wrap_angle(best[2])
 
 
 def origin_for(origin: Any, observed: Any, fitted: Any) -> tuple[float, float, float]:
