@@ -73,6 +73,8 @@ def test_the_pose_the_scan_fits_best_and_the_frame_origin_that_gives_it():
     for true, read in cases:
         d, _ = env.lidar.scan(*true, env.world.walls, None)
         assert best_pose(env, read, d) == pytest.approx(true, abs=0.03)
+    d, _ = env.lidar.scan(-7.0, 0.8, -3.13, env.world.walls, None)  # read 3.10: across ±π
+    assert best_pose(env, (-7.0, 0.8, 3.10), d) == pytest.approx((-7.0, 0.8, -3.13), abs=0.03)
     truth, wrong = (5.0, -2.0, 0.3), (5.0, -2.5, 0.35)  # frame origins, in the odometry's frame
     c, s = math.cos(truth[2]), math.sin(truth[2])
     odom = (5.0 + c * -2.0, -2.0 + s * -2.0, truth[2])  # the robot at (-2, 0, 0) in the corridor
