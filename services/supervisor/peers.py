@@ -9,7 +9,6 @@ frozen process keeps its token until the lease ends). Thread-safe: one lock.
 
 from __future__ import annotations
 
-import math
 import queue
 import threading
 import time
@@ -18,7 +17,7 @@ from typing import Any
 
 from shared.srrl import ROLES
 from shared.transport.keys import Keys, service_name
-from shared.transport.messages import Decoder, Heartbeat, LearnerAck
+from shared.transport.messages import Decoder, Heartbeat, LearnerAck, is_finite_number
 
 STALE_S = 3.0  # six missed heartbeats
 
@@ -80,11 +79,7 @@ class Peers:
     def on_heartbeat(self, msg: Heartbeat) -> None:
         """A heartbeat's stats are shown and summed: only finite numbers are kept (any client
         of the bus can publish one, so its values are not trusted to be numbers)."""
-        stats = {
-            k: v
-            for k, v in msg.stats.items()
-            if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-        }
+        stats = {k: v for k, v in msg.stats.items() if is_finite_number(v)}
         with self._lock:
             e = self._entry(msg.service)
             if e["pid"] is not None and e["pid"] != msg.pid:

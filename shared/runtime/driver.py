@@ -5,11 +5,10 @@ pacing — a fixed control grid and the deadman (`Pacer`). Pure: the time is pas
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Mapping
 from typing import Any
 
-from shared.transport.messages import Command, Observation, encode, wire_info
+from shared.transport.messages import Command, Observation, encode, is_finite_number, wire_info
 
 
 class NotStarted(ValueError):
@@ -32,8 +31,7 @@ def identity(pid: int | None, stats: Mapping[str, Any]) -> tuple[int | None, int
     way the robot must be started again. `stats` come off the wire, untrusted: an epoch that
     is not a finite number (a text, a bool) reads as 0."""
     epoch = stats.get("epoch", 0)
-    number = isinstance(epoch, int | float) and not isinstance(epoch, bool)
-    return pid, int(epoch) if number and math.isfinite(epoch) else 0
+    return pid, int(epoch) if is_finite_number(epoch) else 0
 
 
 class Replies:

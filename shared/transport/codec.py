@@ -142,9 +142,14 @@ def check_finite(arrays: list[tuple[str, np.ndarray]]) -> None:
         raise WireError("not_finite", f"{bad}: NaN or inf")
 
 
+def is_finite_number(value: Any) -> bool:
+    """An int or float that is finite; not a bool (a number off the wire or in a peer's stats)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _plain(name: str, raw: Any, kind: type) -> Any:
     if kind is float:
-        if isinstance(raw, bool) or not isinstance(raw, int | float) or not math.isfinite(raw):
+        if not is_finite_number(raw):
             raise WireError("bad_field", f"{name}: expected a finite number, got {raw!r}")
         return float(raw)
     if kind is int and (isinstance(raw, bool) or not isinstance(raw, int)):

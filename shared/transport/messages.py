@@ -38,6 +38,7 @@ from shared.transport.codec import (
     decode_field,
     encode_block,
     encode_value,
+    is_finite_number,
 )
 from shared.transport.message_types import (
     MAX_BATCH,
@@ -90,6 +91,7 @@ __all__ = [
     "WireError",
     "decode",
     "encode",
+    "is_finite_number",
     "schema_of",
     "wire_info",
 ]  # fmt: skip
