@@ -145,20 +145,17 @@ def _read_stop(body: bytes) -> tuple[str, str | None]:
         return STOP_REASON, None
     if not isinstance(given, dict):
         return STOP_REASON, 'the body is not a JSON object {"reason": "…"}: ignored'
-    extra = sorted(repr(k) for k in given if k != "reason")
-    more = f" and {len(extra) - 3} more" if len(extra) > 3 else ""  # (a short note, any body)
-    named = ", ".join(x[:40] for x in extra[:3])
-    note = f"unknown field(s) {named}{more} ignored" if extra else None
-    reason = given.get("reason")
-    if reason is None:
-        return STOP_REASON, note
-    if not isinstance(reason, str) or not reason.strip() or not _utf8(reason):
-        bad = f"reason must be a text of 1–{MAX_REASON} characters (valid Unicode): ignored"
-        return STOP_REASON, bad if note is None else f"{note}; {bad}"
-    if len(reason) > MAX_REASON:
-        cut = f"reason cut to its first {MAX_REASON} characters"
-        return reason[:MAX_REASON], cut if note is None else f"{note}; {cut}"
-    return reason, note
+    notes, reason = [], given.get("reason")
+    if extra := sorted(repr(k) for k in given if k != "reason"):
+        more = f" and {len(extra) - 3} more" if len(extra) > 3 else ""  # (a short note, any body)
+        notes.append(f"unknown field(s) {', '.join(x[:40] for x in extra[:3])}{more} ignored")
+    if reason is not None and not (isinstance(reason, str) and reason.strip() and _utf8(reason)):
+        notes.append(f"reason must be a text of 1–{MAX_REASON} characters (valid Unicode): ignored")
+        reason = None
+    if reason is not None and len(reason) > MAX_REASON:
+        notes.append(f"reason cut to its first {MAX_REASON} characters")
+        reason = reason[:MAX_REASON]
+    return reason or STOP_REASON, "; ".join(notes) or None
 
 
 def _utf8(text: str) -> bool:

@@ -42,6 +42,7 @@ from shared.runtime.net import page_url
 from ..operator import Conflict, Operator
 from .auth import anyone_resumes, operator_name, resumer_name
 from .metrics import CONTENT_TYPE, Metrics
+from .safe_json import SafeJSON
 from .view import StatusBoard, status_of
 
 log = logging.getLogger("srrl.supervisor")
@@ -114,9 +115,8 @@ def make_app(
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> Response:
         # FastAPI's own 422 echoes the input, and one that is no text (a lone surrogate, valid
-        # JSON) cannot be encoded: that was a 500. ASCII-escaped, any input can be.
-        detail = json.dumps({"detail": jsonable_encoder(exc.errors())}, ensure_ascii=True)
-        return Response(detail, status_code=422, media_type="application/json")
+        # JSON) cannot be encoded: that was a 500. ASCII-escaped (safe_json.py), any input can be.
+        return SafeJSON({"detail": jsonable_encoder(exc.errors())}, status_code=422)
 
     @app.middleware("http")
     async def count_refused(request: Request, call_next: Any) -> Any:

@@ -1,4 +1,5 @@
-"""JSON for the fleet's page out of what robots answered, whatever they answered: ASCII-escaped
+"""JSON out of what robots or clients sent, whatever they sent (the fleet's page, the
+supervisor's 422s, which echo the input): ASCII-escaped
 (a lone surrogate cannot be UTF-8 encoded: Starlette's JSONResponse raised, a 500) and with no
 NaN or infinity (not JSON: a browser's JSON.parse refuses the whole answer), each such number
 shown as null."""
