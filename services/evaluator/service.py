@@ -181,10 +181,6 @@ def run_episodes(client: RobotClient, pol: Policies, tally: Tally, op: Operator,
             obs = client.start()
 
 
-def audit_path(report: Path) -> Path:
-    return report.with_name("audit.jsonl")
-
-
 def serve(svc: Service) -> int:
     args = svc.args
     if args.episodes < 1:
@@ -193,7 +189,7 @@ def serve(svc: Service) -> int:
     asks, server = None, None
     if not args.auto_ack:
         tokens = operator_tokens(args.token_file, False)  # ConfigError: exit 2, one line
-        asks = Asks(svc.keys.robot, args.episodes, AuditLog(audit_path(args.out)))
+        asks = Asks(svc.keys.robot, args.episodes, AuditLog(args.out.with_name("audit.jsonl")))
         asks.audit.append(event="evaluation_started", robot=svc.keys.robot, run=str(args.run),
                           episodes=args.episodes, at=time.time())  # fmt: skip
         server = serve_http(make_app(asks, tokens), args.http_host, args.http_port)
@@ -219,7 +215,7 @@ def serve(svc: Service) -> int:
         if tally.episodes:
             stops = [] if asks is None else asks.every_stop()  # who, why, who resumed
             report = {"run": str(args.run), **tally.report(), "stops": stops}
-            report["audit"] = None if asks is None else str(audit_path(args.out))
+            report["audit"] = None if asks is None else str(asks.audit.path)
             write_json_atomic(args.out, report, indent=1)
             print(table(report), flush=True)
         if server is not None:

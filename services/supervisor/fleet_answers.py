@@ -58,20 +58,20 @@ class RobotStatus(_Part):
     config_digest: str | None = None
 
 
-def robot_status(answer: Any) -> tuple[dict[str, Any] | None, str | None]:
-    """(the status as the fleet may read it, None) or (None, why it is not one)."""
+def status_error(answer: Any) -> str | None:
+    """Why a robot's `/api/status` answer is not one the fleet may read; None if it is."""
     if not isinstance(answer, dict):
-        return None, "its /api/status is not a JSON object"
+        return "its /api/status is not a JSON object"
     try:
         RobotStatus.model_validate(answer)
     except ValidationError as err:
         first = err.errors()[0]
         where = ".".join(str(x) for x in first["loc"])
-        return None, f"a malformed /api/status ({where}: {first['msg']})"
-    return answer, None
+        return f"a malformed /api/status ({where}: {first['msg']})"
+    return None
 
 
-def hard_resets(answer: Any) -> list[dict[str, Any]]:
+def valid_hard_resets(answer: Any) -> list[dict[str, Any]]:
     """The items of a robot's `/api/hard-resets` that are hard resets (the rest left out)."""
     if not isinstance(answer, list):
         return []

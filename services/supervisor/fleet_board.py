@@ -24,7 +24,7 @@ import urllib.error
 import urllib.request
 from typing import Any
 
-from .fleet_answers import robot_status
+from .fleet_answers import status_error
 
 log = logging.getLogger("srrl.fleet")
 
@@ -80,11 +80,12 @@ class FleetBoard:
     # --- the gatherer --------------------------------------------------------------------------
     def poll(self, robots: list[str] | None = None) -> None:
         for robot in robots or list(self.pages):
-            code, answer = call(self.pages[robot] + "/api/status")
-            status, malformed = robot_status(answer) if code == 200 else (None, None)
-            _, world = call(self.pages[robot] + "/api/map") if status else (0, None)
+            code, status = call(self.pages[robot] + "/api/status")
+            malformed = status_error(status) if code == 200 else None
+            fine = code == 200 and malformed is None
+            _, world = call(self.pages[robot] + "/api/map") if fine else (0, None)
             with self._lock:
-                if status is not None:
+                if fine:
                     self._status[robot], self._seen[robot] = status, self.clock()
                     self._error.pop(robot, None)
                     if isinstance(world, dict):

@@ -29,7 +29,7 @@ from fastapi.responses import FileResponse, JSONResponse, Response, StreamingRes
 from fastapi.staticfiles import StaticFiles
 from prometheus_client.parser import text_string_to_metric_families
 
-from ..fleet_answers import hard_resets as checked_resets
+from ..fleet_answers import valid_hard_resets
 from ..fleet_board import FleetBoard, robot_of
 from .app import EVENT_PERIOD_S, STATIC, raw_body
 from .metrics import CONTENT_TYPE
@@ -78,7 +78,7 @@ def make_fleet_app(board: FleetBoard) -> FastAPI:
     @app.get("/api/hard-resets")
     def hard_resets() -> list[dict[str, Any]]:
         listings = each_robot(lambda r: board.forward(r, "GET", "/api/hard-resets", None))
-        out = [h for code, got in listings.values() if code == 200 for h in checked_resets(got)]
+        out = [h for code, got in listings.values() if code == 200 for h in valid_hard_resets(got)]
         return sorted(out, key=lambda h: h.get("requested_at", 0))
 
     # The routes that pass an action on are plain `def`s: FastAPI runs them in its thread pool,
